@@ -1,0 +1,205 @@
+"""Host-side driver: runs jitted chunks, grows capacities, catches NaNs.
+
+Inside a chunk nothing returns to the host.  Between chunks the driver reads
+three small scalars (error bits, the first bad step/particle/quantity) and
+
+* on a capacity overflow (neighbour list, cell list or pair array) grows that
+  capacity, rebuilds the pair array at the chunk's *start* state (history is
+  carried by pair identity) and replays the chunk, so contacts are never lost;
+* on a NaN/Inf or a particle leaving the domain raises :class:`SimulationError`
+  naming the step, the particle and the quantity.  The state passed to the
+  last callback (and so the last checkpoint) is the last good one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Callable, Optional
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from .integrate import Engine
+from .neighbours import Capacity
+from .scene import ConfigError, Params
+from .state import (BAD_QUANTITIES, ERR_NAMES, Pairs, Particles, State)
+
+
+class SimulationError(RuntimeError):
+    """A numerical failure, with the step, the particle and the quantity."""
+
+    def __init__(self, msg, step=None, particle=None, quantity=None, member=None):
+        super().__init__(msg)
+        self.step, self.particle, self.quantity, self.member = step, particle, quantity, member
+
+
+def make_particles(scene, diameter, species) -> Particles:
+    """Masses from one density (m = rho pi d^3/6) and I = m d^2/10."""
+    d = np.asarray(diameter, dtype=np.float64)
+    sp = np.asarray(species, dtype=np.int32)
+    if d.ndim != 1 or d.size == 0:
+        raise ConfigError(f"diameter has shape {d.shape}: expected a non-empty 1-D array")
+    if not np.all(np.isfinite(d)) or np.any(d <= 0):
+        raise ConfigError(f"diameter contains {d[~(np.isfinite(d) & (d > 0))][:3]}: expected finite values > 0")
+    if sp.shape != d.shape:
+        raise ConfigError(f"species has shape {sp.shape}: expected {d.shape} like diameter")
+    if np.any((sp < 0) | (sp >= scene.n_species)):
+        raise ConfigError(f"species contains {sorted(set(sp[(sp < 0) | (sp >= scene.n_species)]))[:3]}: "
+                          f"expected values in [0, {scene.n_species - 1}]")
+    if d.max() > scene.d_max + 1e-9:
+        raise ConfigError(f"diameter max = {d.max():.4f} exceeds the largest species diameter "
+                          f"{scene.d_max:.4f}: the neighbour cutoff would miss contacts")
+    m = scene.density * math.pi * d ** 3 / 6.0
+    dt = scene.jdtype
+    return Particles(jnp.asarray(d, dt), jnp.asarray(sp), jnp.asarray(m, dt), jnp.asarray(m * d ** 2 / 10.0, dt))
+
+
+class Simulation:
+    """One scene, its engine, and the capacities it currently runs with."""
+
+    def __init__(self, scene, chunk: int = 500, neighbours: str = "sweep"):
+        if int(chunk) < 1:
+            raise ConfigError(f"chunk = {chunk!r}: expected an integer >= 1")
+        self.scene = scene
+        self.engine = Engine(scene, neighbours)
+        self.chunk = int(chunk)
+        self.capacity: Optional[Capacity] = None
+        self._lists = None
+        self._fns = {}
+        self.stats = dict(replays=0, compile_s=0.0)
+
+    # --------------------------------------------------------------- states
+    def _set_capacity(self, position, cap: Capacity):
+        if cap != self.capacity or self._lists is None:
+            self.capacity, self._lists = cap, self.engine.nb.lists(position, cap)
+            self._fns = {}
+
+    def init_state(self, position, velocity=None, particles: Particles = None, omega=None,
+                   diameter=None, species=None, capacity: Capacity = None) -> State:
+        """A state with pair array and histories as the scene's effects need."""
+        sc = self.scene
+        dt = sc.jdtype
+        if particles is None:
+            particles = make_particles(sc, diameter, species)
+        pos = np.asarray(position, np.float64)
+        N = particles.diameter.shape[0]
+        if pos.shape != (N, 3):
+            raise ConfigError(f"position has shape {pos.shape}: expected ({N}, 3)")
+        if not np.all(np.isfinite(pos)):
+            raise ConfigError("position contains non-finite values")
+        vel = np.zeros_like(pos) if velocity is None else np.asarray(velocity, np.float64)
+        if vel.shape != (N, 3):
+            raise ConfigError(f"velocity has shape {vel.shape}: expected ({N}, 3)")
+        om = None
+        if sc.spin:
+            om = jnp.asarray(np.zeros((N, 3)) if omega is None else np.asarray(omega, np.float64), dt)
+        hist = sc.history != "none"
+        wall_u = jnp.zeros((N, 3), dt) if (hist and sc.cylinder is not None and sc.cylinder.rough) else None
+        nr = len(sc.rough_planes)
+        plane_u = jnp.zeros((nr, N, 3), dt) if (hist and nr) else None
+        posj = jnp.asarray(pos, dt)
+        if capacity is None:
+            capacity = self.engine.nb.allocate_capacity(posj, particles.diameter)
+        P = capacity.pairs
+        pairs = Pairs(jnp.full((P,), N, jnp.int32), jnp.full((P,), N, jnp.int32),
+                      jnp.zeros((P, 3), dt) if hist else None)
+        st = State(position=posj, velocity=jnp.asarray(vel, dt), omega=om, particles=particles, pairs=pairs,
+                   wall_u=wall_u, plane_u=plane_u, ref_position=posj, step=jnp.int32(0),
+                   error=jnp.int32(0), bad=jnp.full((3,), -1, jnp.int32), n_rebuilds=jnp.int32(0))
+        return self._rebuild_until_fits(st, batched=False, cap=capacity)
+
+    def stack(self, states):
+        """Stack single states into a batch (same capacities required)."""
+        P = max(s.pairs.i.shape[0] for s in states)
+        states = [self._with_capacity(s, dataclasses.replace(self.capacity, pairs=P), False)
+                  if s.pairs.i.shape[0] != P else s for s in states]
+        return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+
+    def _with_capacity(self, state, cap: Capacity, batched: bool) -> State:
+        pos0 = state.position[0] if batched else state.position
+        self._set_capacity(pos0, cap)
+        lists = self._lists
+
+        def build(s):
+            pairs, err = self.engine.nb.build(lists, s.position, s.particles.diameter, s.pairs)
+            if s.pairs.u is None:
+                pairs = pairs.replace(u=None)
+            return s.replace(pairs=pairs, ref_position=s.position, error=err)
+
+        f = jax.jit(jax.vmap(build) if batched else build)
+        return f(state)
+
+    def _rebuild_until_fits(self, state, batched, cap=None) -> State:
+        cap = self.capacity if cap is None else cap
+        for _ in range(30):
+            s = self._with_capacity(state, cap, batched)
+            err = int(jnp.max(s.error))
+            if not err:
+                return s
+            cap = self.engine.nb.grown(cap, err)
+        raise SimulationError("could not find capacities that fit the initial state")
+
+    # ------------------------------------------------------------------ run
+    def _chunk_fn(self, n, batched, params_batched):
+        key = (n, batched, params_batched)
+        if key not in self._fns:
+            lists = self._lists
+            eng = self.engine
+
+            def f(params, state):
+                s, _ = eng.rollout(lists, params, state, n, batched=batched, params_batched=params_batched)
+                return s
+            self._fns[key] = jax.jit(f)
+        return self._fns[key]
+
+    def run(self, state: State, n_steps: int, params: Params = None, callback: Callable = None,
+            batched: bool = None, params_batched: bool = False, chunk: int = None) -> State:
+        """Advance ``n_steps`` in chunks; ``callback(state)`` after each chunk.
+
+        Batched (leading ensemble axis) states are detected from their shape."""
+        sc = self.scene
+        if params is None:
+            params = sc.params
+        params = params.astype(sc.jdtype)
+        if batched is None:
+            batched = state.position.ndim == 3
+        n_steps = int(n_steps)
+        if n_steps < 0:
+            raise ConfigError(f"n_steps = {n_steps}: expected >= 0")
+        chunk = self.chunk if chunk is None else int(chunk)
+        if state.pairs.i.shape[-1] != self.capacity.pairs:
+            state = self._with_capacity(state, dataclasses.replace(self.capacity, pairs=state.pairs.i.shape[-1]),
+                                        batched)
+        done = 0
+        while done < n_steps:
+            n = min(chunk, n_steps - done)
+            t0 = time.perf_counter()
+            new = self._chunk_fn(n, batched, params_batched)(params, state)
+            err = int(jnp.max(new.error))
+            if err:
+                names = ", ".join(v for k, v in ERR_NAMES.items() if err & k)
+                cap = self.engine.nb.grown(self.capacity, err)
+                self.stats["replays"] += 1
+                state = self._rebuild_until_fits(state.replace(error=jnp.zeros_like(state.error)), batched, cap)
+                self.stats.setdefault("log", []).append(
+                    f"step {int(jnp.max(state.step))}: {names} overflow, capacity -> {self.capacity}, chunk replayed")
+                continue
+            bad = np.asarray(new.bad).reshape(-1, 3)
+            hit = np.nonzero(bad[:, 0] >= 0)[0]
+            if hit.size:
+                m = int(hit[np.argmin(bad[hit, 0])])
+                stp, p, q = (int(x) for x in bad[m])
+                what = BAD_QUANTITIES.get(q, "?")
+                mem = f" in ensemble member {m}" if batched else ""
+                raise SimulationError(
+                    f"non-finite or escaped state at step {stp}{mem}: particle {p}, quantity '{what}'. "
+                    f"The last good state is the one at step {int(np.max(np.asarray(state.step)))}; "
+                    f"reduce dt (collision time / dt = {sc.collision_time() / sc.dt:.1f}) or the initial overlap.",
+                    step=stp, particle=p, quantity=what, member=m if batched else None)
+            state = new
+            done += n
+            if callback is not None:
+                callback(state)
+        return state

@@ -1,0 +1,215 @@
+"""Forces and the leapfrog step, composed at trace time from the scene's effects.
+
+Integrator (Rapaport's leapfrog, for translation and rotation)::
+
+    F(t)      = F(r(t), v(t - dt/2), omega(t - dt/2))
+    v(t+dt/2) = v(t-dt/2) + dt F(t)/m,    omega likewise with T/I
+    r(t+dt)   = r(t) + dt v(t+dt/2)
+
+Velocity-dependent forces (normal damping, viscous friction, the increment of
+the restoring-spring displacement) therefore see the half-step velocity
+v(t - dt/2), as in LAMMPS' velocity-Verlet.  The lag is O(dt); its effect on
+restitution is measured in tests/test_collisions.py and docs/accuracy.md.
+"""
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from .contact import law_for, gather_coeffs, safe_norm
+from .neighbours import NeighbourBuilder, needs_rebuild
+from .state import State
+from . import walls
+
+
+class Engine:
+    """The compiled physics of one scene: ``forces``, ``step``, ``rollout``.
+
+    All methods are pure functions of (state, params) and may be jitted,
+    vmapped and differentiated.  Only Python-level choices made from the
+    (static) scene decide which code is traced."""
+
+    def __init__(self, scene, neighbours: str = "sweep"):
+        self.scene = scene
+        self.law = law_for(scene)
+        self.nb = NeighbourBuilder(scene, neighbours)
+        self.disp = self.nb.disp
+
+    # ------------------------------------------------------------------ forces
+    def pair_forces(self, params, state: State):
+        """Pair forces (Eqs. 1-5) on the padded pair array; returns per-pair data.
+
+        Returns dict with f (P,3) force on i, t_i, t_j (P,3) torques or None,
+        u (P,3) or None, fn (P,), contact (P,)."""
+        scene, law = self.scene, self.law
+        pos, vel, om = state.position, state.velocity, state.omega
+        parts, pr = state.particles, state.pairs
+        N = pos.shape[0]
+        valid = pr.i < N
+        i = jnp.minimum(pr.i, N - 1)
+        j = jnp.minimum(pr.j, N - 1)
+        with jax.named_scope("pairs"):
+            # one packed gather per side instead of one per quantity (the kernel is memory bound)
+            cols = [pos, vel] + ([om] if om is not None else []) + [parts.diameter[:, None]]
+            packed = jnp.concatenate(cols, 1)
+            gi, gj = packed[i], packed[j]
+            rij = self.disp(gi[:, 0:3], gj[:, 0:3])
+            di, dj = gi[:, -1], gj[:, -1]
+            dij = 0.5 * (di + dj)
+            r = safe_norm(rij)
+            ex = jnp.array([1.0, 0.0, 0.0], pos.dtype)
+            # coincident centres: push along x rather than not at all
+            n = jnp.where((r > 0)[:, None], rij / jnp.where(r > 0, r, 1.0)[:, None], ex)
+            overlap = jnp.where(valid, dij - r, -1.0)
+            contact = overlap > 0
+            vij = gi[:, 3:6] - gj[:, 3:6]
+            v_n = jnp.sum(vij * n, -1)
+            c = gather_coeffs(params, parts.species[i], parts.species[j])
+            fn = law.normal_force(c, overlap, r, dij, v_n, params.epsilon)
+            f = fn[:, None] * n
+            out = dict(fn=fn, contact=contact, t_i=None, t_j=None, u=None, f_t=None)
+            if law.tangential:
+                v_s = vij - v_n[:, None] * n
+                wi = (di / (di + dj))[:, None]
+                wj = 1.0 - wi
+                if om is not None:
+                    # Eq. 4: the contact point divides r_ij in the ratio d_i : d_j
+                    v_s = v_s - jnp.cross(wi * gi[:, 6:9] + wj * gj[:, 6:9], rij)
+                f_t, u_new = law.tangential_force(c, v_s, jnp.abs(fn), pr.u, contact, scene.dt,
+                                                  params.u_reset, n)
+                f = f + f_t
+                arm = jnp.cross(rij, f_t)
+                out.update(t_i=-wi * arm, t_j=-wj * arm, u=u_new, f_t=f_t)
+            out["f"] = f
+        return out
+
+    def forces(self, params, state: State):
+        """Total force, torque (or None) and new histories."""
+        scene, law = self.scene, self.law
+        pos, vel, om, parts = state.position, state.velocity, state.omega, state.particles
+        N = pos.shape[0]
+        pf = self.pair_forces(params, state)
+        idx = jnp.concatenate([state.pairs.i, state.pairs.j])
+        with jax.named_scope("scatter"):
+            if pf["t_i"] is not None and om is not None:
+                vals = jnp.concatenate([jnp.concatenate([pf["f"], pf["t_i"]], 1),
+                                        jnp.concatenate([-pf["f"], pf["t_j"]], 1)])
+                acc = jnp.zeros((N, 6), pos.dtype).at[idx].add(vals, mode="drop")
+                F, T = acc[:, :3], acc[:, 3:]
+            else:
+                F = jnp.zeros((N, 3), pos.dtype).at[idx].add(
+                    jnp.concatenate([pf["f"], -pf["f"]]), mode="drop")
+                T = None
+        wall_u = plane_u = None
+        if scene.cylinder is not None:
+            fw, tw, wall_u = walls.cylinder_forces(law, scene, params, pos, vel, om, parts,
+                                                   state.wall_u, scene.dt)
+            F = F + fw
+            if tw is not None and T is not None:
+                T = T + tw
+            if scene.caps:
+                F = F + walls.cap_forces(law, scene, params, pos, vel, parts, scene.dt)
+        if scene.planes:
+            fp, tp, plane_u = walls.plane_forces(law, scene, params, pos, vel, om, parts,
+                                                 state.plane_u, scene.dt)
+            F = F + fp
+            if tp is not None and T is not None:
+                T = T + tp
+        if "gravity" in scene.effects:
+            with jax.named_scope("gravity"):
+                F = F + parts.mass[:, None] * params.gravity.astype(pos.dtype)
+        return F, T, pf["u"], wall_u, plane_u
+
+    # -------------------------------------------------------------- integrate
+    def integrate(self, params, state: State) -> State:
+        """One leapfrog step with the current pair array (no rebuild)."""
+        scene = self.scene
+        dt = scene.dt
+        F, T, pair_u, wall_u, plane_u = self.forces(params, state)
+        parts = state.particles
+        with jax.named_scope("leapfrog"):
+            v = state.velocity + dt * F / parts.mass[:, None]
+            x = state.position + dt * v
+            if scene.periodic_z:
+                L = scene.cylinder.L
+                x = x.at[:, 2].set(jnp.mod(x[:, 2], L))
+            om = state.omega
+            if om is not None:
+                om = om + dt * T / parts.inertia[:, None]
+        new = state.replace(position=x, velocity=v, omega=om,
+                            pairs=state.pairs.replace(u=pair_u) if pair_u is not None else state.pairs,
+                            wall_u=wall_u if wall_u is not None else state.wall_u,
+                            plane_u=plane_u if plane_u is not None else state.plane_u,
+                            step=state.step + 1)
+        return self._check(new)
+
+    def _check(self, s: State) -> State:
+        """Record the first step, particle and quantity that went bad (no host sync)."""
+        lo = jnp.asarray(self.scene.domain_lo, s.position.dtype)
+        hi = jnp.asarray(self.scene.domain_hi, s.position.dtype)
+        tests = [~jnp.all(jnp.isfinite(s.position), -1), ~jnp.all(jnp.isfinite(s.velocity), -1)]
+        tests.append(jnp.zeros_like(tests[0]) if s.omega is None else ~jnp.all(jnp.isfinite(s.omega), -1))
+        margin = self.scene.d_max
+        if self.scene.cylinder is not None:
+            rho = jnp.sqrt(s.position[:, 0] ** 2 + s.position[:, 1] ** 2)
+            out = rho > self.scene.cylinder.R + margin
+            if self.scene.caps:
+                out = out | (s.position[:, 2] < -margin) | (s.position[:, 2] > self.scene.cylinder.L + margin)
+        else:
+            out = jnp.any((s.position < lo - margin) | (s.position > hi + margin), -1)
+        tests.append(out)
+        m = jnp.stack(tests)                       # (4, N)
+        per_particle = jnp.any(m, 0)
+        anybad = jnp.any(per_particle)
+        p = jnp.argmax(per_particle).astype(jnp.int32)
+        q = jnp.argmax(m[:, p]).astype(jnp.int32)
+        fresh = (s.bad[0] < 0) & anybad
+        bad = jnp.where(fresh, jnp.stack([s.step, p, q]), s.bad)
+        return s.replace(bad=bad)
+
+    # ---------------------------------------------------------------- rebuild
+    def rebuild(self, lists, state: State) -> State:
+        pairs, err = self.nb.build(lists, state.position, state.particles.diameter, state.pairs)
+        return state.replace(pairs=pairs, ref_position=state.position,
+                             error=state.error | err, n_rebuilds=state.n_rebuilds + 1)
+
+    def needs_rebuild(self, state: State):
+        return needs_rebuild(self.disp, state.position, state.ref_position, self.scene.skin)
+
+    def advance(self, lists, params, state: State, batched=False, params_batched=False) -> State:
+        """integrate + (batch-wide) rebuild decision."""
+        if not batched:
+            s = self.integrate(params, state)
+            return lax.cond(self.needs_rebuild(s), partial(self.rebuild, lists), lambda x: x, s)
+        s = jax.vmap(self.integrate, in_axes=(0 if params_batched else None, 0))(params, state)
+        need = jnp.any(jax.vmap(self.needs_rebuild)(s))
+        return lax.cond(need, jax.vmap(partial(self.rebuild, lists)), lambda x: x, s)
+
+    def rollout(self, lists, params, state: State, n_steps: int, checkpoint: bool = False,
+                batched=False, params_batched=False, block: int = 0, record=None):
+        """``n_steps`` steps in a ``lax.scan`` (pure; jit/vmap/grad-able).
+
+        checkpoint: wrap each step in ``jax.checkpoint`` (memory O(n_steps * state)
+        for reverse mode instead of O(n_steps * all intermediates)); ``block > 0``
+        adds a second level (scan of checkpointed blocks of ``block`` steps).
+        record: optional fn(state) -> pytree stacked every step."""
+        params = params.astype(self.scene.jdtype) if hasattr(params, "astype") else params
+
+        def one(s, _):
+            s = self.advance(lists, params, s, batched, params_batched)
+            return s, (None if record is None else record(s))
+
+        body = jax.checkpoint(one) if checkpoint else one
+        if block and n_steps % block == 0 and n_steps > block:
+            def blk(s, _):
+                return lax.scan(body, s, None, length=block)
+            blk = jax.checkpoint(blk)
+            s, ys = lax.scan(blk, state, None, length=n_steps // block)
+            if ys is not None:
+                ys = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), ys)
+            return s, ys
+        return lax.scan(body, state, None, length=n_steps)

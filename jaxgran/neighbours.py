@@ -1,0 +1,340 @@
+"""Neighbours and contact history.
+
+Two stages, each with its own capacity and its own overflow bit:
+
+1. a jax-md cell list + ``OrderedSparse`` neighbour list with the single cutoff
+   ``d_max + skin`` (candidates), rebuilt *only when we decide* (the jax-md list
+   is built with ``dr_threshold = 0``, i.e. "always rebuild when called", and we
+   call it under our own ``lax.cond``; under vmap the decision is taken once
+   for the whole batch instead of jax-md's per-member cond turning into a
+   select that rebuilds every step);
+2. the pruned pair array (:class:`jaxgran.state.Pairs`) that keeps candidates
+   within the pair-specific reach ``d_ij + skin``, one slot per pair, with the
+   tangential history ``u`` carried over exactly by pair identity.
+
+Rebuild criterion: some particle moved more than ``skin/2`` since the last
+rebuild (then no pair can have closed a gap of ``skin`` unseen).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax_md import partition
+
+from .state import (Pairs, ERR_CELL_OVERFLOW, ERR_NEIGHBOUR_OVERFLOW, ERR_PAIR_OVERFLOW)
+
+
+def make_displacement(scene) -> Callable:
+    """Displacement r_a - r_b: free in x, y; minimum image in z for a periodic drum."""
+    if scene.periodic_z:
+        L = scene.cylinder.L
+
+        def disp(ra, rb):
+            d = ra - rb
+            dz = d[..., 2] - L * jnp.round(d[..., 2] / L)
+            return d.at[..., 2].set(dz)
+    else:
+        def disp(ra, rb):
+            return ra - rb
+    return disp
+
+
+@dataclass(frozen=True)
+class Capacity:
+    """Static capacities; changing one recompiles the step.
+
+    pairs: slots of the pair array; window: candidates per neighbouring column
+    (sweep builder); neighbours, cells: jax-md list and cell capacities (jax-md builder)."""
+    pairs: int
+    window: int = 0
+    neighbours: int = 0
+    cells: int = 0
+
+
+class NeighbourBuilder:
+    """Builds pair arrays for one scene.
+
+    ``method='sweep'`` (default): particles are binned into x-y columns of width
+    >= cutoff and sorted by z inside each column; the candidates of particle i
+    are fixed-length windows in z of the own column (forward only) and of four
+    neighbouring columns (a half shell, so every pair appears once).  The window
+    length is a static capacity whose overflow is detected.  Periodic z is
+    handled by cyclic windows.  It produces about 6x fewer padded candidates
+    than a 27-cell stencil with per-cell capacity.
+
+    ``method='jaxmd'``: jax-md's cell list and OrderedSparse neighbour list
+    (reference implementation; the tests check both give the same pairs)."""
+
+    def __init__(self, scene, method: str = "sweep"):
+        if method not in ("sweep", "jaxmd"):
+            raise ValueError(f"neighbour method = {method!r}: expected 'sweep' or 'jaxmd'")
+        self.scene = scene
+        self.method = method
+        self.disp = make_displacement(scene)
+        lo = np.asarray(scene.domain_lo, np.float64)
+        hi = np.asarray(scene.domain_hi, np.float64)
+        self.lo, self.hi = lo, hi
+        self.offset = -lo
+        self.box = np.maximum(hi - lo, 1e-3)
+        self.cutoff = cut = scene.d_max + scene.skin + 1e-3
+        self.ncol = np.maximum(np.floor(self.box[:2] / cut), 1).astype(int)
+        self.colw = self.box[:2] / self.ncol
+        if scene.periodic_z and scene.cylinder.L < 3 * cut:
+            raise ValueError(f"cylinder.L = {scene.cylinder.L}: periodic z needs L >= 3 x cutoff = {3 * cut:.3f}")
+        if method == "jaxmd":
+            self.fns = partition.neighbor_list(
+                self._metric_disp, self.box, r_cutoff=cut, dr_threshold=0.0,
+                format=partition.OrderedSparse, capacity_multiplier=1.25)
+
+    def _metric_disp(self, ra, rb, **kw):
+        if ra.shape[-1] != 3:  # jax-md probes dimensions 1..3 with eval_shape
+            raise TypeError("jaxgran scenes are three-dimensional")
+        return self.disp(ra, rb)
+
+    def _boxed(self, pos):
+        """Positions shifted into [0, box) (clamped: escapes are reported elsewhere)."""
+        p = pos + jnp.asarray(self.offset, pos.dtype)
+        if self.scene.periodic_z:
+            p = p.at[:, 2].set(jnp.mod(p[:, 2], self.scene.cylinder.L))
+        return jnp.clip(p, 0.0, jnp.asarray(self.box, pos.dtype) * (1 - 1e-6))
+
+    # -- host-side allocation ---------------------------------------------------
+    def template(self, position, capacity: Capacity | None = None):
+        """jax-md builder only: a NeighborList used for its static capacities."""
+        if self.method != "jaxmd":
+            return None
+        nb = self.fns.allocate(self._boxed(jnp.asarray(position)))
+        if capacity is not None and capacity.neighbours:
+            nb = dataclasses.replace(nb, max_occupancy=max(capacity.neighbours, 1),
+                                     cell_list_capacity=(capacity.cells or nb.cell_list_capacity))
+        nb = dataclasses.replace(nb, idx=jnp.zeros((2, 1), jnp.int32), reference_position=jnp.zeros((1, 3)))
+        return nb
+
+    def allocate_capacity(self, position, diameter, grow: float = 1.25) -> Capacity:
+        """Measure what ``position`` needs and add a margin of ``grow`` (with floors:
+        a loose initial state compacts, so leave room for a dense one)."""
+        position = jnp.asarray(position)
+        N = position.shape[0]
+        if self.method == "sweep":
+            w = int(self._max_window(position))
+            window = max(int(math.ceil(w * grow)) + 4, 8)
+            cap = Capacity(pairs=4 * N, window=window)
+        else:
+            nb = self.fns.allocate(self._boxed(position))
+            cap = Capacity(pairs=4 * N, neighbours=max(nb.max_occupancy, 8 * N), cells=nb.cell_list_capacity or 0)
+        tmpl = self.template(position, cap)
+        _, _, n = self._build(tmpl, position, jnp.asarray(diameter), None, cap)
+        need = int(n)
+        return dataclasses.replace(cap, pairs=max(int(math.ceil(need * grow)) + 16, 4 * N))
+
+    def grown(self, cap: Capacity, error: int, factor: float = 1.5) -> Capacity:
+        kw = {}
+        if error & ERR_NEIGHBOUR_OVERFLOW:
+            if self.method == "sweep":
+                kw["window"] = int(cap.window * factor) + 2
+            else:
+                kw["neighbours"] = int(cap.neighbours * factor) + 16
+        if error & ERR_CELL_OVERFLOW:
+            kw["cells"] = int(cap.cells * factor) + 2
+        if error & ERR_PAIR_OVERFLOW:
+            kw["pairs"] = int(cap.pairs * factor) + 16
+        return dataclasses.replace(cap, **kw)
+
+    # -- sweep builder (traced) -------------------------------------------------
+    def _columns(self, p):
+        """Column index per particle and the sorted order (by column, then z)."""
+        cxy = jnp.floor(p[:, :2] / jnp.asarray(self.colw, p.dtype)).astype(jnp.int32)
+        cxy = jnp.clip(cxy, 0, jnp.asarray(self.ncol - 1, jnp.int32))
+        return cxy
+
+    def _sweep_setup(self, position):
+        p = self._boxed(position).astype(jnp.float64)
+        N = p.shape[0]
+        cxy = self._columns(p)
+        ny = int(self.ncol[1])
+        col = cxy[:, 0] * ny + cxy[:, 1]
+        span = float(self.box[2]) + 4 * self.cutoff
+        # z quantised to 1e-5 so that (column, z) packs into an int64 sort key with the index;
+        # windows are searched with a 1e-3 margin, so the quantisation cannot drop a pair
+        q = 1e5
+        ncols = int(self.ncol[0] * self.ncol[1])
+        zq = jnp.floor(p[:, 2] * q).astype(jnp.int64)
+        ikey = col.astype(jnp.int64) * int(span * q) + zq
+        sk, order = sort_with_index(ikey, ncols * int(span * q) + 1)
+        skey = sk.astype(jnp.float64) / q
+        return p, cxy, col, span, order, skey
+
+    def _window_starts(self, p, cxy, span, skey, dx, dy):
+        """For column offset (dx, dy): (valid, column start, count, first index >= z - rc)."""
+        nx, ny = int(self.ncol[0]), int(self.ncol[1])
+        cx, cy = cxy[:, 0] + dx, cxy[:, 1] + dy
+        ok = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny)
+        c = jnp.where(ok, cx * ny + cy, 0).astype(jnp.float64)
+        s0 = jnp.searchsorted(skey, c * span, side="left")
+        s1 = jnp.searchsorted(skey, (c + 1) * span, side="left")
+        nc = jnp.where(ok, s1 - s0, 0)
+        z0 = p[:, 2] - self.cutoff
+        if self.scene.periodic_z:
+            z0 = jnp.where(z0 < 0, z0 + self.scene.cylinder.L, z0)
+        k0 = jnp.searchsorted(skey, c * span + z0, side="left") - s0
+        k0 = jnp.where(k0 >= nc, 0, k0)   # cyclic: past the end wraps to the column start
+        return ok, s0, nc, k0
+
+    def _sweep_candidates(self, position, cap: Capacity):
+        """(j_candidates (N, C), i (N,), overflow) in original particle indices."""
+        p, cxy, col, span, order, skey = self._sweep_setup(position)
+        N = p.shape[0]
+        W = cap.window
+        W1 = max(W // 2 + 2, 4)
+        rank = jnp.zeros(N, jnp.int32).at[order].set(jnp.arange(N, dtype=jnp.int32))
+        cands, over = [], jnp.zeros((), bool)
+        z = p[:, 2]
+        rc = self.cutoff
+
+        def zgap(j):
+            dz = jnp.abs(p[j, 2] - z[:, None])
+            if self.scene.periodic_z:
+                L = self.scene.cylinder.L
+                dz = jnp.minimum(dz, L - dz)
+            return dz
+
+        # own column, forward window (the half shell along z)
+        ok, s0, nc, _ = self._window_starts(p, cxy, span, skey, 0, 0)
+        t = jnp.arange(1, W1 + 2, dtype=jnp.int32)
+        k = (rank - s0)[:, None] + t[None, :]
+        k = jnp.where(nc[:, None] > 0, jnp.mod(k, jnp.maximum(nc, 1)[:, None]), 0)
+        j = order[s0[:, None] + k]
+        valid = t[None, :] < nc[:, None]
+        if not self.scene.periodic_z:
+            valid = valid & ((rank - s0)[:, None] + t[None, :] < nc[:, None])
+        near = valid & (zgap(j) < rc)
+        over = over | jnp.any(near[:, -1])
+        cands.append(jnp.where(valid[:, :-1], j[:, :-1], N))
+        # four neighbouring columns: full windows in z
+        t = jnp.arange(W + 1, dtype=jnp.int32)
+        for dx, dy in ((1, -1), (1, 0), (1, 1), (0, 1)):
+            ok, s0, nc, k0 = self._window_starts(p, cxy, span, skey, dx, dy)
+            k = k0[:, None] + t[None, :]
+            if self.scene.periodic_z:
+                k = jnp.mod(k, jnp.maximum(nc, 1)[:, None])
+                valid = t[None, :] < nc[:, None]
+            else:
+                valid = k < nc[:, None]
+            j = order[jnp.clip(s0[:, None] + k, 0, N - 1)]
+            valid = valid & ok[:, None]
+            near = valid & (zgap(j) < rc)
+            over = over | jnp.any(near[:, -1])
+            cands.append(jnp.where(valid[:, :-1], j[:, :-1], N))
+        return jnp.concatenate(cands, 1), over
+
+    def _max_window(self, position):
+        """Largest number of particles in a z-window of length 2 rc of one column."""
+        p, cxy, col, span, order, skey = self._sweep_setup(position)
+        ok, s0, nc, k0 = self._window_starts(p, cxy, span, skey, 0, 0)
+        z1 = p[:, 2] + self.cutoff
+        c = col.astype(jnp.float64)
+        k1 = jnp.searchsorted(skey, c * span + jnp.minimum(z1, float(self.box[2])), side="left") - s0
+        cnt = k1 - k0
+        if self.scene.periodic_z:
+            cnt = jnp.where(cnt < 0, cnt + nc, cnt)
+            extra = jnp.where(z1 > self.scene.cylinder.L,
+                              jnp.searchsorted(skey, c * span + z1 - self.scene.cylinder.L) - s0, 0)
+            cnt = cnt + extra
+        return jnp.max(cnt)
+
+    # -- shared (traced) ----------------------------------------------------------
+    def _prune(self, pos, diam, i, j, cap_pairs):
+        """Keep candidates with r < d_ij + skin; compact into the pair array."""
+        N = pos.shape[0]
+        valid = (i < N) & (j < N)
+        ic = jnp.minimum(i, N - 1)
+        jc = jnp.minimum(j, N - 1)
+        d = self.disp(pos[ic], pos[jc])
+        reach = 0.5 * (diam[ic] + diam[jc]) + self.scene.skin
+        keep = valid & (jnp.sum(d * d, -1) < reach * reach)
+        n = jnp.sum(keep.astype(jnp.int32))
+        slot = jnp.where(keep, jnp.cumsum(keep.astype(jnp.int32)) - 1, cap_pairs)
+        # store the larger index as i so that pair identity (i, j) is canonical
+        hi_ = jnp.maximum(ic, jc)
+        lo_ = jnp.minimum(ic, jc)
+        pi = jnp.full((cap_pairs,), N, jnp.int32).at[slot].set(hi_.astype(jnp.int32), mode="drop")
+        pj = jnp.full((cap_pairs,), N, jnp.int32).at[slot].set(lo_.astype(jnp.int32), mode="drop")
+        return (pi, pj), n
+
+    def _build(self, template, position, diameter, old, cap: Capacity):
+        position = lax.stop_gradient(position)
+        N = position.shape[0]
+        if self.method == "sweep":
+            cand, over = self._sweep_candidates(position, cap)
+            i = jnp.broadcast_to(jnp.arange(N, dtype=jnp.int32)[:, None], cand.shape).reshape(-1)
+            j = cand.reshape(-1)
+            err = jnp.where(over, ERR_NEIGHBOUR_OVERFLOW, 0)
+        else:
+            nb = self.fns.update(self._boxed(position), template)
+            err = jnp.where(nb.error.code & partition.PEC.NEIGHBOR_LIST_OVERFLOW, ERR_NEIGHBOUR_OVERFLOW, 0)
+            err = err | jnp.where(nb.error.code & partition.PEC.CELL_LIST_OVERFLOW, ERR_CELL_OVERFLOW, 0)
+            j, i = nb.idx[0], nb.idx[1]
+        (pi, pj), n = self._prune(position, diameter, i, j, cap.pairs)
+        err = err | jnp.where(n > cap.pairs, ERR_PAIR_OVERFLOW, 0)
+        u = None
+        if old is not None and old.u is not None:
+            u = carry_history(old.i, old.j, old.u, pi, pj, N)
+        return Pairs(pi, pj, u), err.astype(jnp.int32), n
+
+    def lists(self, position, cap: Capacity) -> "Lists":
+        return Lists(cap, self.template(position, cap))
+
+    def build(self, lists: "Lists", position, diameter, old: Pairs | None):
+        """Rebuild the pair array at ``position``, carrying history from ``old``.
+
+        Returns (Pairs, error bits)."""
+        pairs, err, _ = self._build(lists.template, position, diameter, old, lists.cap)
+        return pairs, err
+
+
+@dataclass(frozen=True)
+class Lists:
+    """Static neighbour configuration closed over by the compiled step."""
+    cap: Capacity
+    template: object = None   # jax-md NeighborList (jaxmd builder) or None
+
+
+def sort_with_index(key, max_key: int):
+    """(sorted keys, permutation) for non-negative int64 keys < max_key.
+
+    XLA's argsort is ~6x slower than a plain sort on CPU, so where the bits
+    allow, the slot index is packed into the low bits of the key."""
+    n = key.shape[0]
+    bits = max(1, int(n).bit_length())
+    if int(max_key).bit_length() + bits <= 62:
+        packed = jnp.sort((key << bits) | jnp.arange(n, dtype=jnp.int64))
+        return packed >> bits, (packed & ((1 << bits) - 1)).astype(jnp.int32)
+    order = jnp.argsort(key)
+    return key[order], order
+
+
+def carry_history(old_i, old_j, old_u, new_i, new_j, n_particles: int = 1 << 31):
+    """History of the new pair slots, copied exactly from the old slot of the same pair.
+
+    Pair identity is the key i * (N+1) + j; old keys are sorted once and the
+    new ones looked up with a binary search (no N^2 table)."""
+    P = old_i.shape[0]
+    m = int(n_particles) + 1
+    ko = old_i.astype(jnp.int64) * m + old_j.astype(jnp.int64)
+    kn = new_i.astype(jnp.int64) * m + new_j.astype(jnp.int64)
+    ks, order = sort_with_index(ko, m * m)
+    pos = jnp.minimum(jnp.searchsorted(ks, kn), P - 1)
+    found = ks[pos] == kn
+    return jnp.where(found[:, None], old_u[order[pos]], 0.0)
+
+
+def needs_rebuild(disp, position, ref_position, skin):
+    d = disp(position, ref_position)
+    return jnp.max(jnp.sum(d * d, -1)) > (0.5 * skin) ** 2

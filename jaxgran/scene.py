@@ -1,0 +1,378 @@
+"""Scenes: an immutable, validated description of what is simulated.
+
+A :class:`Scene` holds everything that fixes the *structure* of the compiled
+step (which contact sub-models are on, which walls exist, the time step, the
+dtype) plus the default values of the differentiable coefficients
+(:class:`Params`).  Per-particle data (diameters, species, masses) live in the
+state (:mod:`jaxgran.state`) so that an ensemble of seeds, each with its own
+random sizes, runs as one vmapped program over one scene.
+
+Every constructor validates its input and raises :class:`ConfigError` naming the
+field, the value and the allowed range before any expensive work is done.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+D_SMALL = 2.0 ** (1.0 / 6.0)  # nominal small diameter (MODEL.md)
+
+
+class ConfigError(ValueError):
+    """Bad scene or run input.  The message names field, value and allowed range."""
+
+
+def _check(cond: bool, name: str, value, allowed: str):
+    if not cond:
+        raise ConfigError(f"{name} = {value!r} is not allowed: expected {allowed}")
+
+
+def _finite(x) -> bool:
+    return bool(np.all(np.isfinite(np.asarray(x, dtype=float))))
+
+
+# ----------------------------------------------------------------------------
+# Differentiable coefficients
+# ----------------------------------------------------------------------------
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Params:
+    """Coefficients the step is differentiable in (and vmappable over).
+
+    Species-pair tables are ``(S, S)`` symmetric arrays; particle-wall contacts
+    use the diagonal entry of the particle's species (MODEL.md reading).
+    ``k_n``/``gamma_n`` Eqs. 1-2, ``gamma_s``/``mu`` Eq. 3, ``k_s`` Eq. 5.
+    """
+    k_n: jax.Array
+    gamma_n: jax.Array
+    gamma_s: jax.Array
+    mu: jax.Array
+    k_s: jax.Array
+    u_reset: jax.Array      # |u| above which the restoring spring resets (Eq. 5)
+    epsilon: jax.Array      # strength of the repulsive LJ normal model
+    gravity: jax.Array      # (3,) acceleration vector
+    omega: jax.Array        # drum angular velocity about +z
+
+    def replace(self, **kw) -> "Params":
+        return dataclasses.replace(self, **kw)
+
+    def astype(self, dtype) -> "Params":
+        return jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), self)
+
+    def set_pair(self, name: str, a: int, b: int, value) -> "Params":
+        """Return a copy with ``name[a, b] = name[b, a] = value`` (works under trace)."""
+        t = getattr(self, name)
+        t = t.at[a, b].set(value).at[b, a].set(value)
+        return dataclasses.replace(self, **{name: t})
+
+
+PAIR_TABLES = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+
+
+# ----------------------------------------------------------------------------
+# Boundaries
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Cylinder:
+    """Rotating cylinder wall of diameter ``D`` about the z axis, ``0 <= z <= L``.
+
+    ``ends='caps'``: flat smooth caps at z = 0 and z = L (only f_r and f_d act);
+    ``ends='periodic'``: axial periodicity with period L and no caps.
+    ``rough=True``: the curved wall applies the full contact law, using the wall's
+    surface velocity Omega z x r_c at the contact point.
+    """
+    D: float
+    L: float
+    ends: str = "caps"
+    rough: bool = True
+
+    def __post_init__(self):
+        _check(_finite(self.D) and self.D > 0, "cylinder.D", self.D, "a finite diameter > 0")
+        _check(_finite(self.L) and self.L > 0, "cylinder.L", self.L, "a finite length > 0")
+        _check(self.ends in ("caps", "periodic"), "cylinder.ends", self.ends, "'caps' or 'periodic'")
+
+    @property
+    def R(self) -> float:
+        return 0.5 * self.D
+
+
+@dataclass(frozen=True)
+class Plane:
+    """Flat wall through ``point`` with unit ``normal`` pointing into the domain."""
+    point: Tuple[float, float, float]
+    normal: Tuple[float, float, float]
+    rough: bool = False
+
+    def __post_init__(self):
+        p = np.asarray(self.point, float)
+        n = np.asarray(self.normal, float)
+        _check(p.shape == (3,) and _finite(p), "plane.point", self.point, "3 finite numbers")
+        _check(n.shape == (3,) and _finite(n) and np.linalg.norm(n) > 0, "plane.normal",
+               self.normal, "a non-zero 3-vector")
+        object.__setattr__(self, "point", tuple(float(x) for x in p))
+        object.__setattr__(self, "normal", tuple(float(x) for x in n / np.linalg.norm(n)))
+
+
+# ----------------------------------------------------------------------------
+# Contact-law choice (trace-time composition, LAMMPS GRANULAR style)
+# ----------------------------------------------------------------------------
+NORMAL_MODELS = ("linear", "hertz", "lj")
+DAMPING_MODELS = ("viscous", "none")
+FRICTION_MODELS = ("viscous_coulomb", "none")
+HISTORY_MODELS = ("spring", "spring_projected", "none")
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """Names of the sub-models.  ``'auto'`` = on iff its coefficients are non-zero."""
+    normal: str = "linear"
+    damping: str = "auto"
+    friction: str = "auto"
+    history: str = "auto"
+
+
+# ----------------------------------------------------------------------------
+# Species
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Species:
+    """A particle species: nominal diameter and the width of its size spread.
+
+    Actual diameters are uniform in [d - spread, d] (MODEL.md)."""
+    name: str
+    d: float
+    spread: float = 0.2
+
+    def __post_init__(self):
+        _check(_finite(self.d) and self.d > 0, f"species[{self.name}].d", self.d, "> 0")
+        _check(_finite(self.spread) and 0 <= self.spread < self.d, f"species[{self.name}].spread",
+               self.spread, f"in [0, d={self.d})")
+
+
+def _table(name, value, S):
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full((S, S), float(a))
+    _check(a.shape == (S, S), name, value, f"a scalar or an {S}x{S} table")
+    _check(_finite(a), name, value, "finite numbers")
+    _check(np.allclose(a, a.T), name, value, "a symmetric species-pair table")
+    _check(bool(np.all(a >= 0)), name, value, ">= 0 in every entry")
+    return a
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What is simulated.  Build with :func:`make_scene` (validates everything)."""
+    species: Tuple[Species, ...]
+    params: Params                      # default coefficient values (numpy-backed)
+    dt: float
+    density: float
+    contact: ContactModel
+    cylinder: Optional[Cylinder]
+    planes: Tuple[Plane, ...]
+    domain_lo: Tuple[float, float, float]
+    domain_hi: Tuple[float, float, float]
+    skin: float
+    dtype: str
+    # resolved effect switches (computed in make_scene, do not pass)
+    normal: str = "linear"
+    damping: bool = True
+    friction: bool = True
+    history: str = "spring"            # 'spring' | 'spring_projected' | 'none'
+
+    # -- derived, structural ------------------------------------------------
+    @property
+    def n_species(self) -> int:
+        return len(self.species)
+
+    @property
+    def periodic_z(self) -> bool:
+        return self.cylinder is not None and self.cylinder.ends == "periodic"
+
+    @property
+    def caps(self) -> bool:
+        return self.cylinder is not None and self.cylinder.ends == "caps"
+
+    @property
+    def rough_planes(self) -> Tuple[int, ...]:
+        return tuple(k for k, p in enumerate(self.planes) if p.rough)
+
+    @property
+    def tangential(self) -> bool:
+        """Whether any pair or wall contact carries a tangential force."""
+        pair_t = self.friction or self.history != "none"
+        wall_t = (self.cylinder is not None and self.cylinder.rough) or bool(self.rough_planes)
+        return pair_t or (wall_t and (self.friction or self.history != "none"))
+
+    @property
+    def spin(self) -> bool:
+        """Spins exist only when some tangential force can produce a torque."""
+        return self.tangential
+
+    @property
+    def d_max(self) -> float:
+        return max(s.d for s in self.species)
+
+    @property
+    def effects(self) -> Tuple[str, ...]:
+        e = ["normal" if self.normal == "linear" else f"normal_{self.normal}"]
+        if self.damping:
+            e.append("damping")
+        if self.friction:
+            e.append("friction")
+        if self.history != "none":
+            e.append("history" if self.history == "spring" else "history_projected")
+        if self.cylinder is not None:
+            e.append("cylinder" if self.cylinder.rough else "cylinder_smooth")
+            e.append("caps" if self.caps else "periodic")
+        if self.planes:
+            e.append("planes")
+        if _finite(self.params.gravity) and np.any(np.asarray(self.params.gravity) != 0):
+            e.append("gravity")
+        return tuple(e)
+
+    @property
+    def jdtype(self):
+        return jnp.float64 if self.dtype == "float64" else jnp.float32
+
+    def replace(self, **kw) -> "Scene":
+        """Copy with fields changed; re-validated and effects re-resolved."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                  if f.name not in ("normal", "damping", "friction", "history")}
+        fields.update(kw)
+        p = fields.pop("params")
+        return make_scene(params=p, **fields)
+
+    def steps_per_revolution(self) -> float:
+        om = float(np.asarray(self.params.omega))
+        return math.inf if om == 0 else 2 * math.pi / (abs(om) * self.dt)
+
+    def collision_time(self) -> float:
+        """Shortest linear spring-dashpot contact time among species pairs (Eq. 1-2)."""
+        tc = math.inf
+        kn = np.asarray(self.params.k_n)
+        gn = np.asarray(self.params.gamma_n)
+        for a, sa in enumerate(self.species):
+            for b, sb in enumerate(self.species):
+                ma = self.density * math.pi * (sa.d - sa.spread) ** 3 / 6
+                mb = self.density * math.pi * (sb.d - sb.spread) ** 3 / 6
+                meff = ma * mb / (ma + mb)
+                w2 = kn[a, b] / meff - (gn[a, b] / (2 * meff)) ** 2
+                if kn[a, b] > 0 and w2 > 0:
+                    tc = min(tc, math.pi / math.sqrt(w2))
+        return tc
+
+
+def default_params(n_species: int = 2, **kw) -> Params:
+    """The paper's defaults (MODEL.md): species 0 = small, 1 = big."""
+    S = n_species
+    gs = np.full((S, S), 2.0)
+    mu = np.full((S, S), 0.1)
+    if S >= 2:
+        gs[1, 1] = 10.0
+        mu[1, 1] = 0.5
+    base = dict(k_n=1000.0, gamma_n=5.0, gamma_s=gs, mu=mu, k_s=500.0, u_reset=0.1,
+                epsilon=1.0, gravity=(0.0, -5.0, 0.0), omega=0.0)
+    base.update(kw)
+    return _make_params(base, S)
+
+
+def _make_params(p, S) -> Params:
+    if isinstance(p, Params):
+        p = dataclasses.asdict(p)
+    p = dict(p)
+    unknown = set(p) - {f.name for f in dataclasses.fields(Params)}
+    _check(not unknown, "params", sorted(unknown), f"keys among {[f.name for f in dataclasses.fields(Params)]}")
+    out = {}
+    for name in PAIR_TABLES:
+        out[name] = _table(f"params.{name}", p[name], S)
+    ur = float(np.asarray(p["u_reset"]))
+    _check(_finite(ur) and ur > 0, "params.u_reset", ur, "> 0")
+    eps = float(np.asarray(p["epsilon"]))
+    _check(_finite(eps) and eps >= 0, "params.epsilon", eps, ">= 0")
+    g = np.asarray(p["gravity"], float)
+    _check(g.shape == (3,) and _finite(g), "params.gravity", p["gravity"], "3 finite numbers")
+    om = float(np.asarray(p["omega"]))
+    _check(_finite(om), "params.omega", om, "a finite number")
+    return Params(**out, u_reset=np.float64(ur), epsilon=np.float64(eps), gravity=g, omega=np.float64(om))
+
+
+def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optional[float] = None,
+               contact: ContactModel = ContactModel(), cylinder: Optional[Cylinder] = None,
+               planes=(), domain_lo=None, domain_hi=None, skin: float = 0.3,
+               dtype: str = "float32") -> Scene:
+    """Build and validate a scene.
+
+    ``density`` defaults to the value that gives a nominal small particle
+    (d = 2^(1/6)) unit mass, so that m = (d/d_s)^3 (MODEL.md: mass ~ d^3).
+    ``domain_lo/hi`` bound the region particles may occupy (cell-list grid and
+    the "particle left the domain" check); for a drum they follow from D and L.
+    """
+    if species is None:
+        species = (Species("small", D_SMALL), Species("big", 1.8 * D_SMALL))
+    species = tuple(species)
+    _check(len(species) >= 1, "species", species, "at least one species")
+    S = len(species)
+    params = default_params(S) if params is None else _make_params(params, S)
+    _check(_finite(dt) and 0 < dt <= 0.05, "dt", dt, "0 < dt <= 0.05")
+    if density is None:
+        density = 6.0 / (math.pi * D_SMALL ** 3)
+    _check(_finite(density) and density > 0, "density", density, "> 0")
+    _check(_finite(skin) and 0 < skin <= 5, "skin", skin, "0 < skin <= 5")
+    _check(dtype in ("float32", "float64"), "dtype", dtype, "'float32' or 'float64'")
+    _check(isinstance(contact, ContactModel), "contact", contact, "a ContactModel")
+    _check(contact.normal in NORMAL_MODELS, "contact.normal", contact.normal, str(NORMAL_MODELS))
+    _check(contact.damping in DAMPING_MODELS + ("auto",), "contact.damping", contact.damping,
+           str(DAMPING_MODELS + ("auto",)))
+    _check(contact.friction in FRICTION_MODELS + ("auto",), "contact.friction", contact.friction,
+           str(FRICTION_MODELS + ("auto",)))
+    _check(contact.history in HISTORY_MODELS + ("auto",), "contact.history", contact.history,
+           str(HISTORY_MODELS + ("auto",)))
+    planes = tuple(planes)
+    for p in planes:
+        _check(isinstance(p, Plane), "planes", p, "Plane objects")
+
+    kn = np.asarray(params.k_n)
+    if contact.normal in ("linear", "hertz"):
+        _check(bool(np.all(kn > 0)), "params.k_n", kn.tolist(), "> 0 for every species pair")
+
+    def auto(choice, on_name, coeffs):
+        if choice == "auto":
+            return on_name if any(np.any(np.asarray(c) != 0) for c in coeffs) else "none"
+        return choice
+
+    damping = auto(contact.damping, "viscous", [params.gamma_n]) != "none"
+    friction = auto(contact.friction, "viscous_coulomb", [params.gamma_s]) != "none"
+    history = auto(contact.history, "spring", [params.k_s])
+    if (friction or history != "none"):
+        _check(bool(np.any(np.asarray(params.mu) > 0)), "params.mu", np.asarray(params.mu).tolist(),
+               "> 0 somewhere when friction or the restoring spring is on (Coulomb limit)")
+
+    if cylinder is not None:
+        R = cylinder.R
+        pad = 1.0
+        lo = (-R - pad, -R - pad, 0.0 if cylinder.ends == "periodic" else -pad)
+        hi = (R + pad, R + pad, cylinder.L if cylinder.ends == "periodic" else cylinder.L + pad)
+        if cylinder.ends == "caps":
+            _check(cylinder.L > 2 * max(s.d for s in species), "cylinder.L", cylinder.L,
+                   "longer than two particle diameters")
+        domain_lo = lo if domain_lo is None else domain_lo
+        domain_hi = hi if domain_hi is None else domain_hi
+        fr = float(np.asarray(params.omega)) ** 2 * cylinder.D / (2 * max(np.linalg.norm(params.gravity), 1e-300))
+        _check(fr <= 1.0, "Froude number Omega^2 D/(2g)", round(fr, 4), "<= 1 (the paper keeps Fr < 0.2)")
+    _check(domain_lo is not None and domain_hi is not None, "domain_lo/domain_hi",
+           (domain_lo, domain_hi), "bounds for a scene without a cylinder")
+    lo = np.asarray(domain_lo, float)
+    hi = np.asarray(domain_hi, float)
+    _check(lo.shape == (3,) and hi.shape == (3,) and _finite(lo) and _finite(hi) and bool(np.all(hi > lo)),
+           "domain", (tuple(lo), tuple(hi)), "3-vectors with hi > lo")
+    return Scene(species=species, params=params, dt=float(dt), density=float(density), contact=contact,
+                 cylinder=cylinder, planes=planes, domain_lo=tuple(lo), domain_hi=tuple(hi),
+                 skin=float(skin), dtype=dtype, normal=contact.normal, damping=damping,
+                 friction=friction, history=history)

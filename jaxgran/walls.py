@@ -1,0 +1,102 @@
+"""Walls: the rotating cylinder, its end caps and flat planes.
+
+Walls reuse the pair :class:`~jaxgran.contact.ContactLaw`; a wall contact is a
+pair contact whose partner has infinite mass and a prescribed surface
+velocity.  The contact point lies on the wall surface, at distance ``h`` from
+the particle centre, and ``h`` is also the torque arm (so angular momentum
+about the contact point is exactly balanced, as for pairs).
+Particle-wall coefficients are the particle's own species-pair values.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .contact import ContactLaw, gather_coeffs, safe_norm
+
+
+def wall_contact(law: ContactLaw, params, species, diameter, h, n, v_rel, omega, u, dt, with_history=True):
+    """Force and torque of one wall on every particle.
+
+    h: (N,) distance centre-wall; n: (N,3) unit normal from wall into particle;
+    v_rel: (N,3) particle velocity minus wall surface velocity at the contact.
+    Returns (force, torque or None, new u or None)."""
+    c = gather_coeffs(params, species, species)
+    reach = 0.5 * diameter
+    overlap = reach - h
+    contact = overlap > 0
+    v_n = jnp.sum(v_rel * n, -1)
+    fn = law.normal_force(c, overlap, h, reach, v_n, params.epsilon)
+    force = fn[:, None] * n
+    torque, u_new = None, None
+    if law.tangential:
+        v_s = v_rel - v_n[:, None] * n
+        if omega is not None:
+            # surface velocity of the particle at the contact point: omega x (-h n)  (Eq. 4 with the wall)
+            v_s = v_s - h[:, None] * jnp.cross(omega, n)
+        f_t, u_new = law.tangential_force(c, v_s, jnp.abs(fn), u, contact, dt, params.u_reset, n)
+        force = force + f_t
+        torque = -h[:, None] * jnp.cross(n, f_t)
+    return force, torque, u_new
+
+
+def cylinder_geometry(position, R):
+    """Distance to the curved wall and inward normal (safe for a particle on the axis)."""
+    xy = position.at[:, 2].set(0.0)
+    rho = safe_norm(xy)
+    on_axis = rho <= 0
+    n = jnp.where(on_axis[:, None], jnp.array([-1.0, 0.0, 0.0], position.dtype),
+                  -xy / jnp.where(on_axis, 1.0, rho)[:, None])
+    return R - rho, n
+
+
+def cylinder_forces(law, scene, params, pos, vel, omega, parts, u, dt):
+    R = scene.cylinder.R
+    with jax.named_scope("cylinder"):
+        h, n = cylinder_geometry(pos, R)
+        c = -R * n                                       # contact point on the wall
+        zhat = jnp.array([0.0, 0.0, 1.0], pos.dtype)
+        v_wall = params.omega * jnp.cross(jnp.broadcast_to(zhat, c.shape), c)
+        wlaw = law if scene.cylinder.rough else law.without_tangential()
+        return wall_contact(wlaw, params, parts.species, parts.diameter, h, n, vel - v_wall,
+                            omega, u, dt)
+
+
+def cap_forces(law, scene, params, pos, vel, parts, dt):
+    """Smooth flat caps at z = 0 and z = L: normal force and damping only."""
+    L = scene.cylinder.L
+    slaw = law.without_tangential()
+    with jax.named_scope("caps"):
+        f = 0.0
+        for h, nz in ((pos[:, 2], 1.0), (L - pos[:, 2], -1.0)):
+            n = jnp.broadcast_to(jnp.array([0.0, 0.0, nz], pos.dtype), pos.shape)
+            fk, _, _ = wall_contact(slaw, params, parts.species, parts.diameter, h, n, vel, None, None, dt)
+            f = f + fk
+        return f
+
+
+def plane_forces(law, scene, params, pos, vel, omega, parts, plane_u, dt):
+    """Static flat planes; rough ones carry per-particle history in ``plane_u``."""
+    force = jnp.zeros_like(pos)
+    torque = None if omega is None else jnp.zeros_like(pos)
+    new_u = []
+    k_rough = 0
+    with jax.named_scope("planes"):
+        for plane in scene.planes:
+            p = jnp.asarray(plane.point, pos.dtype)
+            nn = jnp.asarray(plane.normal, pos.dtype)
+            h = (pos - p) @ nn
+            n = jnp.broadcast_to(nn, pos.shape)
+            if plane.rough:
+                u = None if plane_u is None else plane_u[k_rough]
+                f, t, un = wall_contact(law, params, parts.species, parts.diameter, h, n, vel, omega, u, dt)
+                if un is not None:
+                    new_u.append(un)
+                k_rough += 1
+            else:
+                f, t, _ = wall_contact(law.without_tangential(), params, parts.species, parts.diameter,
+                                       h, n, vel, None, None, dt)
+            force = force + f
+            if t is not None:
+                torque = torque + t
+    return force, torque, (jnp.stack(new_u) if new_u else None)
