@@ -110,6 +110,13 @@ class Simulation:
                    error=jnp.int32(0), bad=jnp.full((3,), -1, jnp.int32), n_rebuilds=jnp.int32(0))
         return self._rebuild_until_fits(st, batched=False, cap=capacity)
 
+    def adopt(self, state: State):
+        """Take capacities for a state made elsewhere (another Simulation, a checkpoint)."""
+        pos = state.position[0] if state.position.ndim == 3 else state.position
+        diam = state.particles.diameter[0] if state.position.ndim == 3 else state.particles.diameter
+        cap = self.engine.nb.allocate_capacity(pos, diam)
+        self._set_capacity(pos, dataclasses.replace(cap, pairs=state.pairs.i.shape[-1]))
+
     def stack(self, states):
         """Stack single states into a batch (same capacities required)."""
         P = max(s.pairs.i.shape[0] for s in states)
@@ -169,6 +176,8 @@ class Simulation:
         if n_steps < 0:
             raise ConfigError(f"n_steps = {n_steps}: expected >= 0")
         chunk = self.chunk if chunk is None else int(chunk)
+        if self.capacity is None:
+            self.adopt(state)
         if state.pairs.i.shape[-1] != self.capacity.pairs:
             state = self._with_capacity(state, dataclasses.replace(self.capacity, pairs=state.pairs.i.shape[-1]),
                                         batched)

@@ -1,0 +1,29 @@
+"""Ready-made scenes: the drum, and small test scenes (a pair, a sphere on a plane)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .scene import (ContactModel, Cylinder, Plane, Species, D_SMALL, default_params, make_scene)
+
+
+def drum(D=30.0, L=60.0, omega=0.2, b=1.8, ends="caps", dtype="float32", dt=0.005, skin=0.3,
+         contact=ContactModel(), **param_overrides):
+    """The paper's rotating drum with its default coefficients (MODEL.md)."""
+    species = (Species("small", D_SMALL), Species("big", b * D_SMALL))
+    params = default_params(2, omega=omega, **param_overrides)
+    return make_scene(species=species, params=params, cylinder=Cylinder(D, L, ends=ends), dt=dt,
+                      dtype=dtype, skin=skin, contact=contact)
+
+
+def box_scene(half=6.0, dtype="float64", dt=0.005, gravity=(0.0, 0.0, 0.0), planes=(),
+              contact=ContactModel(), b=1.8, skin=0.3, **param_overrides):
+    """A wall-less (or plane-bounded) cubic region for pair and plane tests."""
+    species = (Species("small", D_SMALL), Species("big", b * D_SMALL))
+    params = default_params(2, gravity=gravity, **param_overrides)
+    return make_scene(species=species, params=params, planes=planes, domain_lo=(-half,) * 3,
+                      domain_hi=(half,) * 3, dt=dt, dtype=dtype, contact=contact, skin=skin)
+
+
+def floor_scene(rough=True, **kw):
+    """A box with a floor plane at y = 0 (normal +y)."""
+    return box_scene(planes=(Plane((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), rough=rough),), **kw)

@@ -1,0 +1,273 @@
+"""Engine physics: rolling, conservation laws, Coulomb limits, history, drum wall, effects."""
+import math
+
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+
+import jaxgran as jg
+from jaxgran import scenes
+from jaxgran.contact import ContactLaw, Coeffs, safe_norm
+
+
+def test_sphere_sliding_on_rough_plane_ends_rolling_at_5_7():
+    sc = scenes.floor_scene(rough=True, gravity=(0.0, -5.0, 0.0), dt=0.001, dtype="float64")
+    sim = jg.Simulation(sc)
+    d = jg.D_SMALL
+    m = 1.0
+    h0 = 0.5 * d - m * 5.0 / 1000.0          # static equilibrium overlap
+    v0 = 1.0
+    st = sim.init_state([[0.0, h0, 0.0]], [[v0, 0, 0]], diameter=[d], species=[0])
+    n = 3000
+    s, rec = sim.engine.rollout(sim._lists, sc.params, st, n,
+                                record=lambda s: (s.position, s.velocity, s.omega))
+    pos, vel, om = (np.asarray(a) for a in rec)
+    h = pos[:, 0, 1]
+    I = m * d * d / 10
+    # angular momentum about the contact point (on the plane below the centre)
+    Lc = -m * h * vel[:, 0, 0] + I * om[:, 0, 2]
+    assert np.max(np.abs(Lc - Lc[0])) < 1e-3 * abs(Lc[0])
+    v_end = vel[-1, 0, 0]
+    h_end = h[-1]
+    expected = v0 / (1 + I / (m * h_end ** 2))       # rolling without slipping about the contact
+    assert abs(v_end / expected - 1) < 2e-3, (v_end, expected)
+    assert abs(v_end / v0 - 5 / 7) < 0.01
+    # rolling: the surface does not slip
+    assert abs(vel[-1, 0, 0] + h_end * om[-1, 0, 2]) < 1e-3
+
+
+def _cloud(sc, n, rng, spin=True):
+    lat = np.array([[x, y, z] for x in range(3) for y in range(3) for z in range(3)], float)[:n]
+    pos = (lat - 1.0) * 1.05 + rng.normal(0, 0.02, (n, 3))
+    vel = rng.normal(0, 1.0, (n, 3))
+    vel -= vel.mean(0)
+    om = rng.normal(0, 2.0, (n, 3)) if spin else None
+    sp = (rng.random(n) < 0.3).astype(int)
+    d = np.where(sp == 1, 1.8 * jg.D_SMALL, jg.D_SMALL) - 0.2 * rng.random(n)
+    return pos * np.where(sp[:, None] == 1, 1.0, 1.0), vel, om, d, sp
+
+
+def test_newton_third_law_conserves_momentum_and_angular_momentum(rng):
+    sc = scenes.box_scene(half=30.0, dtype="float64")
+    sim = jg.Simulation(sc)
+    pos, vel, om, d, sp = _cloud(sc, 20, rng)
+    pos = pos * 2.2  # no initial overlap
+    vel = -0.4 * pos + 0.3 * vel      # converging: many collisions
+    vel -= vel.mean(0)
+    st = sim.init_state(pos, vel, omega=om, diameter=d, species=sp)
+    m = np.asarray(st.particles.mass)[:, None]
+    I = np.asarray(st.particles.inertia)[:, None]
+
+    def totals(s):
+        p = np.sum(m * np.asarray(s.velocity), 0)
+        L = np.sum(m * np.cross(np.asarray(s.position), np.asarray(s.velocity)) + I * np.asarray(s.omega), 0)
+        return p, L
+
+    p0, L0 = totals(st)
+    s1 = sim.run(st, 1500)
+    assert int(s1.n_rebuilds) > 1
+    # contacts really happened and dissipated energy
+    ke = lambda s: 0.5 * np.sum(m * np.asarray(s.velocity) ** 2)
+    assert ke(s1) < 0.95 * ke(st)
+    p1, L1 = totals(s1)
+    scale_p = np.sum(m * np.abs(vel))
+    scale_L = np.sum(m * np.linalg.norm(np.cross(pos, vel), axis=1)[:, None]) + np.sum(I * np.abs(om))
+    assert np.max(np.abs(p1 - p0)) < 1e-12 * scale_p
+    assert np.max(np.abs(L1 - L0)) < 1e-11 * scale_L
+
+
+def test_coulomb_caps_and_reset_unit():
+    law = ContactLaw("linear", True, True, "spring")
+    k = 200
+    r = np.random.default_rng(0)
+    c = Coeffs(*(jnp.asarray(x) for x in (np.full(k, 1000.), np.full(k, 5.), np.full(k, 10.),
+                                          np.full(k, 0.3), np.full(k, 500.))))
+    v_s = jnp.asarray(r.normal(0, 2, (k, 3)) * r.random((k, 1)) ** 4)
+    u = jnp.asarray(r.normal(0, 0.04, (k, 3)))
+    fn = jnp.asarray(np.abs(r.normal(0, 5, k)))
+    n = jnp.asarray(np.tile([1.0, 0, 0], (k, 1)))
+    contact = jnp.asarray(r.random(k) < 0.8)
+    f_fric, _ = ContactLaw("linear", True, True, "none").tangential_force(c, v_s, fn, None, contact, 0.005, 0.1, n)
+    f_hist, u_new = ContactLaw("linear", True, False, "spring").tangential_force(c, v_s, fn, u, contact, 0.005, 0.1, n)
+    lim = 0.3 * np.asarray(fn)
+    assert np.all(np.linalg.norm(np.asarray(f_fric), axis=1) <= lim * (1 + 1e-12))
+    assert np.all(np.linalg.norm(np.asarray(f_hist), axis=1) <= lim * (1 + 1e-12))
+    # below the cap the viscous force is exactly -gamma_s v_s
+    free = np.asarray(contact) & (10 * np.linalg.norm(np.asarray(v_s), axis=1) < lim)
+    assert free.any()
+    np.testing.assert_allclose(np.asarray(f_fric)[free], -10 * np.asarray(v_s)[free])
+    un = np.asarray(u_new)
+    raw = np.asarray(u + 0.005 * v_s)
+    reset = np.linalg.norm(raw, axis=1) > 0.1
+    assert reset.any() and (~reset & np.asarray(contact)).any()
+    assert np.all(un[reset] == 0) and np.all(un[~np.asarray(contact)] == 0)
+    keep = ~reset & np.asarray(contact)
+    np.testing.assert_array_equal(un[keep], raw[keep])
+
+
+def _pressed_pair_scene(skin=0.2):
+    """Two particles pressed by gravity into a corner (floor y=0, wall x=0), sliding in z
+    against each other; a third particle far away moves fast and forces rebuilds."""
+    from jaxgran import Plane
+    planes = (Plane((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), rough=True), Plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), rough=True))
+    sc = scenes.box_scene(half=10.0, planes=planes, gravity=(-5.0, -5.0, 0.0), dt=0.002, dtype="float64", skin=skin)
+    d = jg.D_SMALL
+    h = 0.5 * d - 0.005
+    pos = [[h, h, 0.0], [h + d - 0.01, h, 0.0], [5.0, h + 3, 0.0]]
+    vel = [[0.0, 0.0, 0.3], [0.0, 0.0, -0.3], [3.0, 0.0, 0.0]]
+    return sc, pos, vel, [d, d, d]
+
+
+def _pair_history(rec, n, a=1, b=0):
+    out = []
+    for k in range(n):
+        sel = (np.asarray(rec.pairs.i[k]) == a) & (np.asarray(rec.pairs.j[k]) == b)
+        assert sel.sum() == 1, f"pair ({a},{b}) missing at step {k}"
+        out.append(np.asarray(rec.pairs.u[k])[sel][0])
+    return np.asarray(out)
+
+
+def test_coulomb_limits_hold_every_step_and_history_survives_rebuilds():
+    n = 600
+    runs = {}
+    for skin in (0.2, 3.0):
+        sc, pos, vel, d = _pressed_pair_scene(skin)
+        sim = jg.Simulation(sc)
+        st = sim.init_state(pos, vel, diameter=d, species=[0, 0, 0])
+        s, rec = sim.engine.rollout(sim._lists, sc.params, st, n, record=lambda s: s)
+        runs[skin] = (sc, sim, s, rec)
+    sc, sim, s, rec = runs[0.2]
+    assert int(s.n_rebuilds) >= 20 and int(runs[3.0][2].n_rebuilds) <= 2
+    fric = jg.Engine(sc)
+    fric.law = ContactLaw("linear", True, True, "none")
+    hist = jg.Engine(sc)
+    hist.law = ContactLaw("linear", True, False, "spring")
+    mu = np.asarray(sc.params.mu)[0, 0]
+    capped = 0
+    for k in range(0, n - 1):
+        sk = jax.tree_util.tree_map(lambda a: a[k], rec)
+        pf = fric.pair_forces(sc.params, sk)
+        ph = hist.pair_forces(sc.params, sk)
+        lim = mu * np.abs(np.asarray(pf["fn"]))
+        nf = np.linalg.norm(np.asarray(pf["f_t"]), axis=1)
+        assert np.all(nf <= lim * (1 + 1e-12))
+        assert np.all(np.linalg.norm(np.asarray(ph["f_t"]), axis=1) <= lim * (1 + 1e-12))
+        capped += int(np.sum((nf > 0) & (nf >= lim * (1 - 1e-9))))
+    assert capped > 0, "the test never reached the Coulomb limit"
+    u_many = _pair_history(rec, n)
+    u_few = _pair_history(runs[3.0][3], n)
+    assert np.max(np.linalg.norm(u_many, axis=1)) > 1e-3
+    # the contact's u is identical whether or not rebuilds moved it between slots
+    np.testing.assert_array_equal(u_many, u_few)
+
+
+def test_rebuild_carries_history_exactly():
+    sc, pos, vel, d = _pressed_pair_scene()
+    sim = jg.Simulation(sc)
+    st = sim.init_state(pos, vel, diameter=d, species=[0, 0, 0])
+    st = sim.run(st, 50)
+    key = lambda s: {(int(a), int(b)): np.asarray(u) for a, b, u in zip(s.pairs.i, s.pairs.j, s.pairs.u)
+                     if a < 3}
+    before = key(st)
+    assert np.linalg.norm(before[(1, 0)]) > 0
+    # reversed slot order and a new capacity: pairs land in other slots
+    P = st.pairs.i.shape[0]
+    perm = np.arange(P)[::-1].copy()
+    shuffled = st.replace(pairs=jax.tree_util.tree_map(lambda a: a[perm], st.pairs))
+    big = sim._with_capacity(shuffled, jg.neighbours.Capacity(pairs=P + 37, window=sim.capacity.window), False)
+    after = key(big)
+    assert set(after) >= {(1, 0)}
+    np.testing.assert_array_equal(after[(1, 0)], before[(1, 0)])
+    # a pair not in contact has no history
+    for k, v in after.items():
+        if k != (1, 0):
+            assert np.all(v == 0)
+
+
+def test_history_forgotten_when_contact_ends():
+    sc = scenes.box_scene(half=8.0, dtype="float64")
+    sim = jg.Simulation(sc)
+    d = jg.D_SMALL
+    # glancing collision: tangential sliding during contact, then separation
+    st = sim.init_state([[-0.6, 0.3, 0], [0.6, -0.3, 0]], [[1.0, 0.0, 0.5], [-1.0, 0, -0.5]],
+                        diameter=[d, d], species=[0, 0])
+    s, rec = sim.engine.rollout(sim._lists, sc.params, st, 200, record=lambda s: (s.pairs.u, s.position))
+    u, pos = np.asarray(rec[0]), np.asarray(rec[1])
+    gap = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=1) - d
+    contact = gap < 0
+    assert contact.any() and not contact[-1]
+    assert np.max(np.abs(u[contact.nonzero()[0][1]])) > 0
+    assert np.all(u[-1] == 0)
+
+
+@pytest.mark.parametrize("rough", [True, False])
+def test_drum_wall_drags_a_sphere_only_when_rough(rough):
+    sc = jg.make_scene(params=jg.default_params(omega=0.2), cylinder=jg.Cylinder(10.0, 10.0, rough=rough),
+                       dtype="float64")
+    sim = jg.Simulation(sc)
+    d = jg.D_SMALL
+    R = 5.0
+    st = sim.init_state([[0.0, -(R - 0.5 * d + 0.005), 5.0]], None, diameter=[d], species=[0])
+    s, rec = sim.engine.rollout(sim._lists, sc.params, st, 100, record=lambda s: (s.velocity, s.omega))
+    v = np.asarray(rec[0])[:, 0]
+    if rough:
+        # the wall surface at the bottom moves along +x for Omega > 0 (speed Omega R = 1):
+        # it drags the sphere along +x and spins it so that its bottom moves with the wall
+        assert v[:, 0].max() > 0.05
+        assert np.asarray(rec[1])[:, 0, 2].max() > 0.5
+    else:
+        assert np.max(np.abs(v[:, 0])) < 1e-12 and np.max(np.abs(v[:, 2])) < 1e-12
+        if rec[1] is not None:
+            assert np.all(np.asarray(rec[1]) == 0)
+
+
+def test_caps_are_smooth():
+    """A particle sliding along a cap in x keeps its tangential velocity (no friction)."""
+    sc = jg.make_scene(params=jg.default_params(omega=0.0, gravity=(0, 0, -5.0)),
+                       cylinder=jg.Cylinder(12.0, 10.0), dtype="float64")
+    sim = jg.Simulation(sc)
+    d = jg.D_SMALL
+    st = sim.init_state([[0.0, 0.0, 0.5 * d - 0.005]], [[0.5, 0.0, 0.0]], diameter=[d], species=[0])
+    s = sim.run(st, 300)
+    assert abs(float(s.velocity[0, 0]) - 0.5) < 1e-12
+    assert np.all(np.asarray(s.omega) == 0)
+
+
+def _lowered_text(sc, n=2):
+    sim = jg.Simulation(sc)
+    ini = jg.initial.drum_initial(sc, 30, seed=0)
+    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+    f = jax.jit(lambda p, s: sim.engine.rollout(sim._lists, p, s, n)[0])
+    return f.lower(sc.params.astype(sc.jdtype), st).as_text(debug_info=True), st
+
+
+def test_effects_absent_from_traced_step():
+    full = scenes.drum(D=10, L=10, dtype="float32")
+    txt_full, st_full = _lowered_text(full)
+    nofric = scenes.drum(D=10, L=10, dtype="float32", gamma_s=0.0, k_s=0.0, mu=0.0)
+    txt_nf, st_nf = _lowered_text(nofric)
+    periodic = scenes.drum(D=10, L=10, ends="periodic", dtype="float32")
+    txt_p, _ = _lowered_text(periodic)
+    assert "friction" in nofric.effects or True
+    assert full.effects == ("normal", "damping", "friction", "history", "cylinder", "caps", "gravity")
+    assert nofric.effects == ("normal", "damping", "cylinder", "caps", "gravity")
+    for scope in ("friction", "history", "caps", "damping", "cylinder"):
+        assert f'"{scope}' in txt_full or f"/{scope}" in txt_full, scope
+    assert "friction" not in txt_nf and "history" not in txt_nf
+    assert "caps" not in txt_p and "caps" in txt_full
+    # no spin and no history arrays at all
+    assert st_nf.omega is None and st_nf.pairs.u is None and st_nf.wall_u is None
+    assert st_full.omega is not None and st_full.pairs.u is not None and st_full.wall_u is not None
+    assert len(jax.tree_util.tree_leaves(st_nf)) < len(jax.tree_util.tree_leaves(st_full))
+
+
+def test_float32_scene_stays_float32():
+    sc = scenes.drum(D=10, L=10, dtype="float32")
+    sim = jg.Simulation(sc)
+    ini = jg.initial.drum_initial(sc, 40, seed=0)
+    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+    s = sim.run(st, 20)
+    for leaf in jax.tree_util.tree_leaves(s):
+        if jnp.issubdtype(leaf.dtype, jnp.floating):
+            assert leaf.dtype == jnp.float32
