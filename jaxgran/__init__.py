@@ -11,6 +11,7 @@ from .scene import (ConfigError, ContactModel, Cylinder, Params, Plane, Scene, S
 from .state import State, Particles, Pairs  # noqa: E402
 from .driver import Simulation, SimulationError, make_particles  # noqa: E402
 from .integrate import Engine  # noqa: E402
-from . import initial, scenes, neighbours  # noqa: E402,F401
-
 __version__ = "0.1.0"
+
+from . import initial, scenes, neighbours, measures, config, io  # noqa: E402,F401
+from .runner import Run  # noqa: E402,F401

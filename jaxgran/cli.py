@@ -1,0 +1,188 @@
+"""The ``jaxgran`` command line: run, resume, plot, export, bench, sweep, accuracy."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .scene import ConfigError
+
+
+def _add_common_run(p):
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config entry, e.g. --set params.gamma_s.bb=2 --set scene.dtype=float64")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def cmd_run(a):
+    from . import config as C
+    from .runner import Run
+    sets = list(a.set)
+    if a.revolutions is not None:
+        sets.append(f"run.revolutions={a.revolutions}")
+    if a.seed is not None:
+        sets.append(f"initial.seed={a.seed}")
+    cfg = C.load(a.config, sets)
+    out = Path(a.out) if a.out else Path("runs") / cfg["run"]["name"]
+    t0 = time.perf_counter()
+    run = Run.create(cfg, out, force=a.force)
+    run.execute(progress=not a.quiet)
+    _finish(run, out, t0, plots=not a.no_plots)
+
+
+def _finish(run, out, t0, plots=True):
+    s = run.series
+    msg = (f"jaxgran: done, {run.revolutions:.2f} revolutions, {run.state.n} particles, "
+           f"S_a = {s['S_a'][-1]:.3f}, S_r = {s['S_r'][-1]:.3f} (max {max(s['S_r']):.3f}), "
+           f"bands = {s['bands'][-1]}, {time.perf_counter() - t0:.0f} s in all")
+    if plots:
+        from . import plots as P
+        files = P.make_all(out)
+        msg += f"; pictures: {', '.join(f.name for f in files)}"
+    print(msg)
+    print(f"jaxgran: results in {out / 'run.h5'}")
+
+
+def cmd_resume(a):
+    from .runner import Run
+    out = Path(a.dir)
+    t0 = time.perf_counter()
+    run = Run.open(out)
+    if a.revolutions is not None:
+        import math
+        run.cfg["run"]["revolutions"] = float(a.revolutions)
+        run.total_steps = int(math.ceil(a.revolutions * run.spr / run.chunk)) * run.chunk
+    print(f"jaxgran: resuming {out} at {run.revolutions:.3f} of {run.total_steps / run.spr:.2f} revolutions")
+    run.execute(progress=not a.quiet)
+    _finish(run, out, t0, plots=not a.no_plots)
+
+
+def cmd_plot(a):
+    from . import plots as P
+    files = P.make_all(Path(a.dir))
+    for f in files:
+        print(f)
+
+
+def cmd_export(a):
+    from . import io
+    d = Path(a.dir)
+    run = io.read_run(d / "run.h5", checkpoint=False)
+    out = Path(a.output) if a.output else d / "snapshots.xyz"
+    io.export_xyz(run, out, every=a.every)
+    print(out)
+
+
+def cmd_bench(a):
+    from . import bench
+    cases = bench.default_cases(quick=a.quick)
+    if a.case:
+        cases = [c for c in cases if f"{c['name']}:{c['effects']}:{c['dtype']}" in a.case
+                 or c["effects"] in a.case or c["name"] in a.case]
+    common = {}
+    if a.steps:
+        common["steps"] = a.steps
+    if a.batch:
+        common["batch"] = a.batch
+    if a.D:
+        common["D"] = a.D
+    if a.L:
+        common["L"] = a.L
+    bench.main(cases, **common)
+
+
+def cmd_sweep(a):
+    from . import ensemble
+    ensemble.cli(a)
+
+
+def cmd_accuracy(a):
+    from . import accuracy
+    accuracy.main(quick=a.quick, out=a.out)
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="jaxgran", description="Differentiable DEM of granular matter in a rotating drum "
+                                "(Rapaport, PRE 75, 031301, 2007) in JAX.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    r = sub.add_parser("run", help="run a drum experiment (no CONFIG: a small default scene, a few minutes)")
+    r.add_argument("config", nargs="?", help="TOML configuration (see experiments/)")
+    r.add_argument("--out", help="output directory (default runs/<run.name>)")
+    r.add_argument("--revolutions", type=float, help="override run.revolutions")
+    r.add_argument("--seed", type=int, help="override initial.seed")
+    r.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
+    r.add_argument("--no-plots", action="store_true", help="do not write pictures at the end")
+    _add_common_run(r)
+    r.set_defaults(fn=cmd_run)
+
+    r = sub.add_parser("resume", help="resume a run from its last checkpoint")
+    r.add_argument("dir")
+    r.add_argument("--revolutions", type=float, help="extend the run to this many revolutions")
+    r.add_argument("--no-plots", action="store_true")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(fn=cmd_resume)
+
+    r = sub.add_parser("plot", help="write the pictures of a run next to its run.h5")
+    r.add_argument("dir")
+    r.set_defaults(fn=cmd_plot)
+
+    r = sub.add_parser("export", help="export snapshots as extended XYZ (OVITO, ParaView)")
+    r.add_argument("dir")
+    r.add_argument("--output", "-o", help="output file (default DIR/snapshots.xyz)")
+    r.add_argument("--every", type=int, default=1, help="keep every k-th snapshot")
+    r.set_defaults(fn=cmd_export)
+
+    r = sub.add_parser("bench", help="benchmark: one JSON line per case (particle-steps/s, memory, ...)")
+    r.add_argument("--quick", action="store_true", help="few steps (smoke test)")
+    r.add_argument("--case", action="append", help="only cases whose name/effects match (repeatable)")
+    r.add_argument("--steps", type=int)
+    r.add_argument("--batch", type=int, help="vmapped ensemble size")
+    r.add_argument("--D", type=float)
+    r.add_argument("--L", type=float)
+    r.set_defaults(fn=cmd_bench)
+
+    r = sub.add_parser("sweep", help="an ensemble of seeds and/or a parameter grid as one vmapped program")
+    r.add_argument("config", nargs="?")
+    r.add_argument("--seeds", type=int, default=4, help="seeds per parameter point")
+    r.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a parameter axis, e.g. --grid params.gamma_s.bb=2,10 (repeatable: outer product)")
+    r.add_argument("--out", help="output directory (default runs/<run.name>-sweep)")
+    r.add_argument("--revolutions", type=float)
+    r.add_argument("--force", action="store_true")
+    _add_common_run(r)
+    r.set_defaults(fn=cmd_sweep)
+
+    r = sub.add_parser("accuracy", help="measure error against cost; writes docs/accuracy.md data")
+    r.add_argument("--quick", action="store_true")
+    r.add_argument("--out", default="docs")
+    r.set_defaults(fn=cmd_accuracy)
+    return p
+
+
+def main(argv=None):
+    a = build_parser().parse_args(argv)
+    try:
+        a.fn(a)
+    except ConfigError as e:
+        print(f"jaxgran: error: {e}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as e:
+        print(f"jaxgran: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jaxgran: interrupted; the last checkpoint is kept (jaxgran resume DIR)", file=sys.stderr)
+        return 130
+    except Exception as e:  # SimulationError and friends: one clear line, non-zero exit
+        from .driver import SimulationError
+        if isinstance(e, SimulationError):
+            print(f"jaxgran: simulation failed: {e}", file=sys.stderr)
+            return 3
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""Run files (HDF5) and exports.
+
+Layout of ``run.h5`` (format ``jaxgran-run``, version 1)::
+
+    /                 attrs: format, version, config (TOML text of the run), effects,
+                      n_particles, steps_per_revolution, dt, omega, jaxgran, jax, complete
+    /particles/       diameter (N,), species (N,) int32 (0 small, 1 big), mass, inertia
+    /series/          revolutions, step, wall_s, S_a, S_r, bands, kinetic, kinetic_rot,
+                      repose_deg, surface_speed                            (T,)
+    /spacetime/       axial (T, n_axial_slices), radial (T, n_depth_slices),
+                      surface_big, surface_small (T, n_x_columns)  big volume fractions / heights
+    /snapshots/       revolutions (K,), step (K,), position (K, N, 3), velocity (K, N, 3),
+                      omega (K, N, 3) if the scene has spins         (float32)
+    /checkpoint/      the complete State (pairs and contact history included), in its own
+                      dtype, and attrs step and capacity_{pairs,window,neighbours,cells}
+
+Atomicity: the whole file is written to ``run.h5.tmp``, flushed and fsynced, and
+then renamed over ``run.h5`` with ``os.replace`` (atomic on POSIX).  A process
+killed at any moment leaves either the previous complete file or the new one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import h5py
+import jax.numpy as jnp
+
+from .state import Pairs, Particles, State
+
+FORMAT, VERSION = "jaxgran-run", 1
+
+
+def _flat_state(state: State) -> dict:
+    out = {}
+    for f in dataclasses.fields(State):
+        v = getattr(state, f.name)
+        if v is None:
+            continue
+        if isinstance(v, (Particles, Pairs)):
+            for g in dataclasses.fields(v):
+                w = getattr(v, g.name)
+                if w is not None:
+                    out[f"{f.name}/{g.name}"] = np.asarray(w)
+        else:
+            out[f.name] = np.asarray(v)
+    return out
+
+
+def _unflat_state(d: dict) -> State:
+    def get(k):
+        return jnp.asarray(d[k]) if k in d else None
+    parts = Particles(*(get(f"particles/{g.name}") for g in dataclasses.fields(Particles)))
+    pairs = Pairs(*(get(f"pairs/{g.name}") for g in dataclasses.fields(Pairs)))
+    kw = {}
+    for f in dataclasses.fields(State):
+        if f.name == "particles":
+            kw[f.name] = parts
+        elif f.name == "pairs":
+            kw[f.name] = pairs
+        else:
+            kw[f.name] = get(f.name)
+    return State(**kw)
+
+
+def write_atomic(path, data: dict):
+    """Write a run dict (see :func:`read_run`) to ``path`` atomically."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        for k, v in data["attrs"].items():
+            f.attrs[k] = v
+        for grp in ("particles", "series", "spacetime", "snapshots"):
+            g = f.create_group(grp)
+            for k, v in data.get(grp, {}).items():
+                g.create_dataset(k, data=np.asarray(v), compression=None if np.asarray(v).size < 4096 else "gzip",
+                                 compression_opts=None if np.asarray(v).size < 4096 else 1)
+        if data.get("checkpoint") is not None:
+            g = f.create_group("checkpoint")
+            for k, v in _flat_state(data["checkpoint"]).items():
+                g.create_dataset(k, data=v)
+            for k, v in data.get("checkpoint_attrs", {}).items():
+                g.attrs[k] = v
+        f.flush()
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    try:
+        dfd = os.open(path.parent, os.O_RDONLY)
+        os.fsync(dfd)
+        os.close(dfd)
+    except OSError:
+        pass
+
+
+def read_run(path, checkpoint=True) -> dict:
+    """Read ``run.h5`` into a dict with keys attrs, particles, series, spacetime,
+    snapshots, checkpoint (a :class:`State`) and checkpoint_attrs."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "run.h5"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no run file here")
+    out = {}
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != FORMAT:
+            raise ValueError(f"{path}: not a jaxgran run file (format = {f.attrs.get('format')!r})")
+        out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
+        for grp in ("particles", "series", "spacetime", "snapshots"):
+            out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}
+        out["checkpoint"] = None
+        if checkpoint and "checkpoint" in f:
+            g = f["checkpoint"]
+            d = {}
+            g.visititems(lambda name, obj: d.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+            out["checkpoint"] = _unflat_state(d)
+            out["checkpoint_attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()}
+    return out
+
+
+def export_xyz(run: dict, path, every: int = 1):
+    """Snapshots as extended XYZ (OVITO, ParaView, ASE): one frame per snapshot.
+
+    Columns: species name, position, radius, velocity; frame comment carries the
+    time in revolutions and the cylinder size."""
+    snaps = run["snapshots"]
+    if not snaps or "position" not in snaps:
+        raise ValueError("this run has no snapshots to export")
+    d = np.asarray(run["particles"]["diameter"])
+    sp = np.asarray(run["particles"]["species"])
+    names = np.where(sp == sp.max(), "B", "S") if sp.max() > 0 else np.full(sp.shape, "S")
+    import tomllib
+    cfg = tomllib.loads(run["attrs"]["config"])
+    D, L = cfg["scene"]["D"], cfg["scene"]["L"]
+    lattice = f'Lattice="{D + 2} 0 0 0 {D + 2} 0 0 0 {L}" Origin="{-(D + 2) / 2} {-(D + 2) / 2} 0"'
+    pos, vel = snaps["position"], snaps["velocity"]
+    tmp = Path(str(path) + ".tmp")
+    with open(tmp, "w") as fh:
+        for k in range(0, pos.shape[0], every):
+            fh.write(f"{len(d)}\n")
+            fh.write(f'{lattice} Properties=species:S:1:pos:R:3:radius:R:1:velo:R:3 '
+                     f'Time={snaps["revolutions"][k]:.6f} pbc="F F F"\n')
+            rows = np.column_stack([pos[k], 0.5 * d, vel[k]])
+            for name, r in zip(names, rows):
+                fh.write(name + " " + " ".join(f"{x:.6g}" for x in r) + "\n")
+    os.replace(tmp, path)
+    return Path(path)

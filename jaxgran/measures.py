@@ -1,0 +1,224 @@
+"""Segregation and flow measures, computed in JAX from a state (MODEL.md "Measures").
+
+All functions are pure and jittable; :func:`measure_all` bundles them into one
+compiled call per recorded time.  Species 0 is small, the last species is big;
+``b`` is the nominal size ratio d_big/d_small.
+
+Readings where the paper is ambiguous (also in docs/model.md):
+
+* **S_a** (Eq. 6): slices of width ``w = 2.5`` normal to the axis;
+  S_a = sum_q |b^3 n_b(q) - n_s(q)| / sum_q (b^3 n_b(q) + n_s(q)), 0 mixed, 1 fully banded.
+* **S_r** (Eq. 7): r is the distance from the axis parallel to z through the bed's
+  centre of mass; S_r = (<r_b> - <r_s>) / <r>.  Positive: a core of small particles.
+* **Free surface**: the cross section (x, y) is cut into columns of width 1; the
+  surface height of a column is the highest particle top (y + d/2) in it.  A line
+  y = a x + c is fitted to the inner 2/3 (in x) of the occupied columns.  The
+  dynamic angle of repose is atan(|a|).
+* **Radial profile**: slices parallel to that surface line, of width ``w``, by depth
+  below it; only particles in a slab normal to the surface, centred on the bed's
+  centre of mass and as wide as the fitted inner 2/3, are counted; volume-weighted
+  big fraction per slice (NaN where empty).
+* **Bands**: the axial big-volume fraction phi(q), smoothed over three slices, is
+  classed big-rich (phi > 1/2 + delta), small-rich (phi < 1/2 - delta) or undecided;
+  undecided slices take the class of the previous decided slice; the band count is
+  the number of runs of equal class (both kinds counted).  delta = 0.15.  A mixed
+  bed, whose phi stays within the dead zone, has 0 bands.
+* **Flowing-layer speed**: mean speed of the particles in the slab within ``w`` of
+  the surface.
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+SLICE = 2.5
+BAND_DELTA = 0.15
+
+
+def _big_small(species, n_species):
+    big = species == (n_species - 1)
+    small = species == 0
+    return big, small
+
+
+def axial_counts(z, species, L, n_species=2, width=SLICE, periodic=False):
+    """(n_b(q), n_s(q)) in slices of ``width`` along z (q = 0 .. nq-1)."""
+    nq = max(int(round(L / width)), 1)
+    q = jnp.clip(jnp.floor(z / (L / nq)).astype(jnp.int32), 0, nq - 1)
+    if periodic:
+        q = jnp.mod(jnp.floor(jnp.mod(z, L) / (L / nq)).astype(jnp.int32), nq)
+    big, small = _big_small(species, n_species)
+    nb = jax.ops.segment_sum(big.astype(z.dtype), q, nq)
+    ns = jax.ops.segment_sum(small.astype(z.dtype), q, nq)
+    return nb, ns
+
+
+def axial_segregation(z, species, L, b, n_species=2, width=SLICE, periodic=False):
+    """S_a, Eq. 6 (MODEL.md reading)."""
+    nb, ns = axial_counts(z, species, L, n_species, width, periodic)
+    b3 = b ** 3
+    den = jnp.sum(b3 * nb + ns)
+    return jnp.sum(jnp.abs(b3 * nb - ns)) / jnp.maximum(den, 1e-30)
+
+
+def axial_profile(z, diameter, species, L, n_species=2, width=SLICE, periodic=False):
+    """Volume-weighted big fraction per axial slice (NaN where a slice is empty)."""
+    nq = max(int(round(L / width)), 1)
+    zz = jnp.mod(z, L) if periodic else z
+    q = jnp.clip(jnp.floor(zz / (L / nq)).astype(jnp.int32), 0, nq - 1)
+    big, small = _big_small(species, n_species)
+    v = diameter ** 3
+    vb = jax.ops.segment_sum(jnp.where(big, v, 0.0), q, nq)
+    vs = jax.ops.segment_sum(jnp.where(small, v, 0.0), q, nq)
+    tot = vb + vs
+    return jnp.where(tot > 0, vb / jnp.where(tot > 0, tot, 1.0), jnp.nan)
+
+
+def radial_segregation(position, species, n_species=2):
+    """S_r, Eq. 7 (MODEL.md reading), about the bed's centre-of-mass axis."""
+    xy = position[:, :2]
+    c = jnp.mean(xy, axis=0)
+    d = xy - c
+    r = jnp.sqrt(jnp.sum(d * d, axis=1) + 1e-30)
+    big, small = _big_small(species, n_species)
+    nb = jnp.maximum(jnp.sum(big), 1)
+    ns = jnp.maximum(jnp.sum(small), 1)
+    rb = jnp.sum(jnp.where(big, r, 0.0)) / nb
+    rs = jnp.sum(jnp.where(small, r, 0.0)) / ns
+    return (rb - rs) / jnp.mean(r)
+
+
+def surface_line(position, diameter, R, column=1.0):
+    """Fit y = a x + c to the inner 2/3 of the free surface; returns (a, c, heights, occupied, x_lo, x_hi)."""
+    nx = max(int(math.ceil(2 * R / column)), 1)
+    x = position[:, 0]
+    k = jnp.clip(jnp.floor((x + R) / column).astype(jnp.int32), 0, nx - 1)
+    top = position[:, 1] + 0.5 * diameter
+    h = jax.ops.segment_max(top, k, nx)
+    occ = jax.ops.segment_sum(jnp.ones_like(x), k, nx) > 0
+    xc = -R + (jnp.arange(nx) + 0.5) * column
+    xc = xc.astype(position.dtype)
+    big = jnp.asarray(1e30, position.dtype)
+    x_lo = jnp.min(jnp.where(occ, xc, big))
+    x_hi = jnp.max(jnp.where(occ, xc, -big))
+    span = x_hi - x_lo
+    w = (occ & (xc >= x_lo + span / 6) & (xc <= x_hi - span / 6)).astype(position.dtype)
+    hs = jnp.where(occ, h, 0.0)
+    sw = jnp.maximum(jnp.sum(w), 1.0)
+    mx = jnp.sum(w * xc) / sw
+    my = jnp.sum(w * hs) / sw
+    var = jnp.sum(w * (xc - mx) ** 2)
+    a = jnp.sum(w * (xc - mx) * (hs - my)) / jnp.maximum(var, 1e-12)
+    c = my - a * mx
+    return a, c, jnp.where(occ, h, jnp.nan), occ, x_lo, x_hi
+
+
+def radial_profile(position, diameter, species, R, n_species=2, width=SLICE, n_depth=None):
+    """Volume-weighted big fraction in slices parallel to the free surface, by depth.
+
+    Returns (profile (n_depth,), slope a)."""
+    n_depth = n_depth or max(int(math.ceil(2 * R / width)), 1)
+    a, c, _, _, x_lo, x_hi = surface_line(position, diameter, R)
+    norm = jnp.sqrt(1 + a * a)
+    x, y = position[:, 0], position[:, 1]
+    depth = (a * x + c - y) / norm
+    s = (x + a * y) / norm
+    s_cm = jnp.mean(s)
+    half = (x_hi - x_lo) / 3.0 * norm   # half of the inner 2/3, measured along the surface
+    inslab = jnp.abs(s - s_cm) <= half
+    q = jnp.clip(jnp.floor(depth / width).astype(jnp.int32), 0, n_depth - 1)
+    big, small = _big_small(species, n_species)
+    v = diameter ** 3
+    vb = jax.ops.segment_sum(jnp.where(big & inslab, v, 0.0), q, n_depth)
+    vs = jax.ops.segment_sum(jnp.where(small & inslab, v, 0.0), q, n_depth)
+    tot = vb + vs
+    return jnp.where(tot > 0, vb / jnp.where(tot > 0, tot, 1.0), jnp.nan), a
+
+
+def band_count(profile, delta=BAND_DELTA, periodic=False):
+    """Number of axial bands in a big-fraction profile (see module docstring)."""
+    p = jnp.where(jnp.isnan(profile), 0.5, profile)
+    if p.shape[0] >= 3:
+        if periodic:
+            p = (jnp.roll(p, 1) + p + jnp.roll(p, -1)) / 3
+        else:
+            pad = jnp.concatenate([p[:1], p, p[-1:]])
+            p = (pad[:-2] + pad[1:-1] + pad[2:]) / 3
+    cls = jnp.where(p > 0.5 + delta, 1, jnp.where(p < 0.5 - delta, -1, 0))
+    idx = jnp.where(cls != 0, jnp.arange(cls.shape[0]), -1)
+    last = jax.lax.cummax(idx)
+    filled = jnp.where(last >= 0, cls[jnp.maximum(last, 0)], 0)
+    change = (filled[1:] != filled[:-1]) & (filled[1:] != 0)
+    n = (filled[0] != 0).astype(jnp.int32) + jnp.sum(change.astype(jnp.int32))
+    if periodic:
+        # a band that wraps around the period was counted twice
+        first = filled[jnp.argmax(filled != 0)]
+        n = jnp.where((n > 1) & (filled[-1] == first), n - 1, n)
+    return n
+
+
+def surface_profiles(position, diameter, species, R, n_species=2, column=1.0):
+    """Highest big and highest small particle top per x column (NaN where none)."""
+    nx = max(int(math.ceil(2 * R / column)), 1)
+    k = jnp.clip(jnp.floor((position[:, 0] + R) / column).astype(jnp.int32), 0, nx - 1)
+    top = position[:, 1] + 0.5 * diameter
+    big, small = _big_small(species, n_species)
+    neg = jnp.asarray(-1e30, position.dtype)
+    hb = jax.ops.segment_max(jnp.where(big, top, neg), k, nx)
+    hs = jax.ops.segment_max(jnp.where(small, top, neg), k, nx)
+    return jnp.where(hb > -1e29, hb, jnp.nan), jnp.where(hs > -1e29, hs, jnp.nan)
+
+
+def kinetic_energy(state):
+    """(translational, rotational) kinetic energy; the leapfrog half-step velocities."""
+    m = state.particles.mass
+    kt = 0.5 * jnp.sum(m * jnp.sum(state.velocity ** 2, axis=-1))
+    if state.omega is None:
+        return kt, jnp.zeros_like(kt)
+    kr = 0.5 * jnp.sum(state.particles.inertia * jnp.sum(state.omega ** 2, axis=-1))
+    return kt, kr
+
+
+def flowing_layer_speed(position, velocity, diameter, R, width=SLICE):
+    a, c, _, _, x_lo, x_hi = surface_line(position, diameter, R)
+    norm = jnp.sqrt(1 + a * a)
+    x, y = position[:, 0], position[:, 1]
+    depth = (a * x + c - y) / norm
+    s = (x + a * y) / norm
+    inslab = (jnp.abs(s - jnp.mean(s)) <= (x_hi - x_lo) / 3.0 * norm) & (depth < width)
+    sp = jnp.sqrt(jnp.sum(velocity[:, :2] ** 2, axis=1) + 1e-30)
+    return jnp.sum(jnp.where(inslab, sp, 0.0)) / jnp.maximum(jnp.sum(inslab), 1)
+
+
+def make_measure(scene, b=None):
+    """A jitted ``measure(state) -> dict`` of scalars and profiles for a drum scene."""
+    cyl = scene.cylinder
+    if cyl is None:
+        raise ValueError("drum measures need a scene with a cylinder")
+    S = scene.n_species
+    b = scene.species[-1].d / scene.species[0].d if b is None else b
+    R, L, per = cyl.R, cyl.L, scene.periodic_z
+
+    def measure(state):
+        pos = state.position
+        d, sp = state.particles.diameter, state.particles.species
+        prof = axial_profile(pos[:, 2], d, sp, L, S, periodic=per)
+        rprof, slope = radial_profile(pos, d, sp, R, S)
+        kt, kr = kinetic_energy(state)
+        hb, hs = surface_profiles(pos, d, sp, R, S)
+        return dict(
+            S_a=axial_segregation(pos[:, 2], sp, L, b, S, periodic=per),
+            S_r=radial_segregation(pos, sp, S),
+            bands=band_count(prof, periodic=per),
+            kinetic=kt, kinetic_rot=kr,
+            repose_deg=jnp.degrees(jnp.arctan(jnp.abs(slope))),
+            surface_speed=flowing_layer_speed(pos, state.velocity, d, R),
+            axial=prof, radial=rprof, surface_big=hb, surface_small=hs)
+
+    return jax.jit(measure)
+
+
+SERIES = ("S_a", "S_r", "bands", "kinetic", "kinetic_rot", "repose_deg", "surface_speed")
+PROFILES = ("axial", "radial", "surface_big", "surface_small")

@@ -1,0 +1,203 @@
+"""Drum runs: initial state, settling, the measured run, checkpoints and resume.
+
+The notebook API::
+
+    cfg = jaxgran.config.load("experiments/E_small.toml")        # or config.load() for the small default
+    run = jaxgran.Run.create(cfg, "runs/E", force=True)
+    run.execute(callback=lambda r, m: print(r.revolutions, m["S_r"]))
+    data = jaxgran.io.read_run("runs/E")                         # series, space-time, snapshots
+    jaxgran.plots.make_all("runs/E")
+
+A run advances in chunks of ``measure_every`` revolutions (one compiled scan
+per chunk); after each chunk the measures are computed on the device and
+appended, every ``snapshot_every`` a snapshot is kept, and every
+``checkpoint_every`` the whole run file is rewritten atomically (io.py).
+Resuming reads the checkpoint, restores the exact capacities (so the compiled
+program and the pair order are the same) and goes on: the resumed run is
+bit-for-bit the uninterrupted one on the same machine.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import jax
+
+from . import config as C
+from . import initial, io
+from .driver import Simulation, SimulationError
+from .measures import PROFILES, SERIES, make_measure
+from .neighbours import Capacity
+from .scene import ConfigError
+
+
+class Run:
+    """A drum run bound to an output directory."""
+
+    def __init__(self, cfg: dict, out: Path):
+        self.cfg = cfg
+        self.out = Path(out)
+        self.scene = C.scene_from(cfg)
+        spr = C.steps_per_revolution(cfg)
+        r = cfg["run"]
+        self.spr = spr
+        self.chunk = max(1, int(round(r["measure_every"] * spr)))
+        self.snap_every = max(1, int(round(r["snapshot_every"] / r["measure_every"])))
+        self.ckpt_every = max(1, int(round(r["checkpoint_every"] / r["measure_every"])))
+        self.total_steps = int(math.ceil(r["revolutions"] * spr / self.chunk)) * self.chunk
+        self.sim = Simulation(self.scene, chunk=self.chunk)
+        self.measure = make_measure(self.scene)
+        self.state = None
+        self.series = {k: [] for k in ("revolutions", "step", "wall_s") + SERIES}
+        self.spacetime = {k: [] for k in PROFILES}
+        self.snapshots = {k: [] for k in ("revolutions", "step", "position", "velocity", "omega")}
+        self.particles = {}
+        self.wall_s = 0.0
+
+    # ---------------------------------------------------------------- create
+    @classmethod
+    def create(cls, cfg: dict, out, force: bool = False, log=print) -> "Run":
+        """Validate, prepare ``out`` (refusing to overwrite without ``force``), build and
+        settle the initial state, record t = 0 and write the first checkpoint."""
+        out = Path(out)
+        run = cls(cfg, out)
+        n = C.n_particles(cfg)
+        ini = cfg["initial"]
+        fb = None if ini["big_fraction"] < 0 else ini["big_fraction"]
+        init = initial.drum_initial(run.scene, n, seed=ini["seed"], big_number_fraction=fb,
+                                    arrangement=ini["arrangement"])        # raises if N does not fit
+        if out.exists() and any(out.iterdir()):
+            if not force:
+                raise ConfigError(f"output directory {str(out)!r} exists and is not empty: "
+                                  f"use --force to overwrite it, or another --out")
+            shutil.rmtree(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.toml").write_text(C.dumps(cfg))
+        log(f"jaxgran: {n} particles, D = {cfg['scene']['D']}, L = {cfg['scene']['L']}, "
+            f"{cfg['scene']['ends']}, effects {','.join(run.scene.effects)}, {cfg['scene']['dtype']}; "
+            f"settling ...")
+        t0 = time.perf_counter()
+        st = initial.settle(run.sim, init, stages=cfg["run"]["settle_stages"])
+        log(f"jaxgran: settled in {time.perf_counter() - t0:.1f} s")
+        run.state = st
+        p = st.particles
+        run.particles = dict(diameter=np.asarray(p.diameter), species=np.asarray(p.species),
+                             mass=np.asarray(p.mass), inertia=np.asarray(p.inertia))
+        run._record(snapshot=True)
+        run.save()
+        return run
+
+    # ---------------------------------------------------------------- resume
+    @classmethod
+    def open(cls, out) -> "Run":
+        out = Path(out)
+        data = io.read_run(out / "run.h5")
+        import tomllib
+        cfg = C.validate(C.merge(C.DEFAULTS, tomllib.loads(data["attrs"]["config"])))
+        run = cls(cfg, out)
+        st = data["checkpoint"]
+        ca = data["checkpoint_attrs"]
+        cap = Capacity(pairs=int(ca["capacity_pairs"]), window=int(ca["capacity_window"]),
+                       neighbours=int(ca["capacity_neighbours"]), cells=int(ca["capacity_cells"]))
+        run.sim._set_capacity(st.position, cap)
+        run.state = st
+        run.particles = data["particles"]
+        run.wall_s = float(data["attrs"].get("wall_s", 0.0))
+        for k in run.series:
+            run.series[k] = list(data["series"].get(k, []))
+        for k in run.spacetime:
+            run.spacetime[k] = list(data["spacetime"].get(k, []))
+        for k in run.snapshots:
+            run.snapshots[k] = list(data["snapshots"].get(k, []))
+        return run
+
+    # ------------------------------------------------------------- recording
+    @property
+    def step(self) -> int:
+        return int(self.state.step)
+
+    @property
+    def revolutions(self) -> float:
+        return self.step / self.spr
+
+    def _record(self, snapshot=False):
+        m = jax.device_get(self.measure(self.state))
+        s = self.series
+        s["revolutions"].append(self.revolutions)
+        s["step"].append(self.step)
+        s["wall_s"].append(self.wall_s)
+        for k in SERIES:
+            s[k].append(np.asarray(m[k]).item())
+        for k in PROFILES:
+            self.spacetime[k].append(np.asarray(m[k], np.float32))
+        if snapshot:
+            sn = self.snapshots
+            sn["revolutions"].append(self.revolutions)
+            sn["step"].append(self.step)
+            sn["position"].append(np.asarray(self.state.position, np.float32))
+            sn["velocity"].append(np.asarray(self.state.velocity, np.float32))
+            if self.state.omega is not None:
+                sn["omega"].append(np.asarray(self.state.omega, np.float32))
+        return m
+
+    def save(self):
+        cap = self.sim.capacity
+        snaps = {k: np.asarray(v) for k, v in self.snapshots.items() if len(v)}
+        data = dict(
+            attrs=dict(format=io.FORMAT, version=io.VERSION, config=C.dumps(self.cfg),
+                       effects=",".join(self.scene.effects), n_particles=int(self.state.n),
+                       steps_per_revolution=self.spr, dt=self.scene.dt,
+                       omega=self.cfg["scene"]["omega"], jaxgran=_version(), jax=jax.__version__,
+                       complete=self.step >= self.total_steps, wall_s=self.wall_s),
+            particles=self.particles,
+            series={k: np.asarray(v) for k, v in self.series.items()},
+            spacetime={k: np.asarray(v) for k, v in self.spacetime.items()},
+            snapshots=snaps, checkpoint=self.state,
+            checkpoint_attrs=dict(step=self.step, capacity_pairs=cap.pairs, capacity_window=cap.window,
+                                  capacity_neighbours=cap.neighbours, capacity_cells=cap.cells))
+        io.write_atomic(self.out / "run.h5", data)
+
+    # ------------------------------------------------------------------- run
+    def execute(self, progress: bool = True, callback=None, max_chunks: int = None):
+        """Run to the configured number of revolutions (or ``max_chunks`` more chunks)."""
+        from tqdm import tqdm
+        total_rev = self.total_steps / self.spr
+        bar = tqdm(total=round(total_rev, 3), initial=round(self.revolutions, 3), unit="rev",
+                   disable=not progress, file=sys.stderr, mininterval=1.0,
+                   bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]")
+        n_done = 0
+        N = self.state.n
+        try:
+            while self.step < self.total_steps and (max_chunks is None or n_done < max_chunks):
+                t0 = time.perf_counter()
+                k = len(self.series["step"])
+                self.state = self.sim.run(self.state, self.chunk)
+                jax.block_until_ready(self.state.position)
+                dt = time.perf_counter() - t0
+                self.wall_s += dt
+                m = self._record(snapshot=(k % self.snap_every == 0))
+                n_done += 1
+                if k % self.ckpt_every == 0 or self.step >= self.total_steps:
+                    self.save()
+                bar.set_postfix_str(f"{N * self.chunk / dt:,.0f} p-steps/s, S_a={float(m['S_a']):.3f}, "
+                                    f"S_r={float(m['S_r']):.3f}", refresh=False)
+                bar.update(round(self.chunk / self.spr, 6))
+                if callback is not None:
+                    callback(self, m)
+        except SimulationError:
+            bar.close()
+            raise   # the last checkpoint on disk is the last good state
+        bar.close()
+        if self.step >= self.total_steps:
+            self.save()
+        return self
+
+
+def _version():
+    from . import __version__
+    return __version__

@@ -1,0 +1,155 @@
+"""Runs on disk: config validation, the CLI, kill-and-resume bit-for-bit, plots and export."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from jaxgran import config as C
+from jaxgran import io
+from jaxgran.cli import main
+from jaxgran.scene import ConfigError
+
+TINY = """
+[scene]
+D = 8.0
+L = 8.0
+ends = "periodic"
+[initial]
+N = 150
+seed = 3
+[run]
+revolutions = {rev}
+measure_every = 0.02
+checkpoint_every = 0.02
+snapshot_every = 0.04
+settle_stages = 2
+name = "tiny"
+"""
+
+
+def write(tmp_path, text, name="c.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[scene]\nDD = 3\n", ["unknown key 'scene.DD'"]),
+    ("[bogus]\nx = 1\n", ["unknown key 'bogus'"]),
+    ("[scene]\ndt = -0.001\n", ["scene.dt", "-0.001", "0 < dt"]),
+    ("[initial]\nfill = 1.5\n", ["initial.fill", "1.5", "0 < fill <= 1"]),
+    ("[scene]\nD = 40.0\nomega = 0.5\n", ["Froude", "<= 0.2"]),
+    ("[params]\nmu = {ss = 0.0}\n", ["params.mu"]),
+    ("[scene]\ndtype = \"float16\"\n", ["scene.dtype", "float16"]),
+    ("[scene]\nD = \"wide\"\n", ["scene.D", "expected a number"]),
+])
+def test_bad_configs_are_named(tmp_path, text, words):
+    with pytest.raises(ConfigError) as e:
+        C.load(write(tmp_path, text))
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_cli_rejects_bad_config_before_any_work(tmp_path, capsys):
+    out = tmp_path / "o"
+    t0 = time.perf_counter()
+    rc = main(["run", str(write(tmp_path, "[initial]\nfill = 1.5\n")), "--out", str(out)])
+    assert rc == 2 and not out.exists()
+    assert "initial.fill" in capsys.readouterr().err
+    # N that does not fit the drum
+    rc = main(["run", str(write(tmp_path, "[scene]\nD = 6.0\nL = 6.0\n[initial]\nN = 5000\n")), "--out", str(out)])
+    assert rc == 2 and not out.exists()
+    assert "does not fit" in capsys.readouterr().err
+    assert time.perf_counter() - t0 < 20
+
+
+def test_set_overrides_and_pairs():
+    cfg = C.load(None, ["params.gamma_s.bb=2", "params.mu=0.3", "scene.dtype=float64"])
+    assert cfg["params"]["gamma_s"] == {"ss": 2.0, "sb": 2.0, "bb": 2.0}
+    assert cfg["params"]["mu"] == {"ss": 0.3, "sb": 0.3, "bb": 0.3}
+    sc = C.scene_from(cfg)
+    assert sc.dtype == "float64" and np.allclose(np.asarray(sc.params.mu), 0.3)
+    # round trip through the TOML writer
+    import tomllib
+    assert C.merge(C.DEFAULTS, tomllib.loads(C.dumps(cfg))) == cfg
+
+
+def test_existing_output_is_not_overwritten_without_force(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    rc = main(["run", str(write(tmp_path, TINY.format(rev=0.02))), "--out", str(out)])
+    assert rc == 2 and "--force" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "precious"
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "jaxgran.cli", *args]
+
+
+def _n_series(path):
+    try:
+        with h5py.File(path, "r") as f:
+            return len(f["series/step"])
+    except (OSError, KeyError):
+        return 0
+
+
+def test_kill_and_resume_is_bit_identical(tmp_path):
+    cfg = write(tmp_path, TINY.format(rev=0.16))
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    ref = tmp_path / "ref"
+    subprocess.run(_cli("run", str(cfg), "--out", str(ref), "--quiet", "--no-plots"), check=True, env=env,
+                   timeout=600)
+    cut = tmp_path / "cut"
+    p = subprocess.Popen(_cli("run", str(cfg), "--out", str(cut), "--quiet", "--no-plots"), env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while _n_series(cut / "run.h5") < 3 and p.poll() is None and time.time() - t0 < 300:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    n_at_kill = _n_series(cut / "run.h5")
+    total = _n_series(ref / "run.h5")
+    assert 1 <= n_at_kill < total, (n_at_kill, total)
+    subprocess.run(_cli("resume", str(cut), "--quiet", "--no-plots"), check=True, env=env, timeout=600)
+    a, b = io.read_run(ref), io.read_run(cut)
+    for k, v in a["series"].items():
+        if k != "wall_s":
+            np.testing.assert_array_equal(v, b["series"][k], err_msg=k)
+    for k, v in a["spacetime"].items():
+        np.testing.assert_array_equal(v, b["spacetime"][k], err_msg=k)
+    fa, fb = io._flat_state(a["checkpoint"]), io._flat_state(b["checkpoint"])
+    assert fa.keys() == fb.keys()
+    for k in fa:
+        np.testing.assert_array_equal(fa[k], fb[k], err_msg=k)
+    assert a["attrs"]["complete"] and b["attrs"]["complete"]
+
+
+def test_plots_and_export(tmp_path):
+    out = tmp_path / "o"
+    assert main(["run", str(write(tmp_path, TINY.format(rev=0.08))), "--out", str(out), "--quiet"]) == 0
+    for name in ("spacetime_axial", "spacetime_radial", "segregation", "drum", "surface_profile", "tracking",
+                 "energy"):
+        f = out / f"{name}.png"
+        assert f.exists() and f.stat().st_size > 5000, name
+    assert main(["export", str(out)]) == 0
+    lines = (out / "snapshots.xyz").read_text().splitlines()
+    assert lines[0].strip() == "150"
+    assert "Properties=species:S:1:pos:R:3:radius:R:1:velo:R:3" in lines[1]
+    frames = sum(1 for ln in lines if ln.strip() == "150")
+    run = io.read_run(out, checkpoint=False)
+    assert frames == len(run["snapshots"]["step"])
+    # layout documented in io.py
+    with h5py.File(out / "run.h5") as f:
+        for k in ("series/revolutions", "series/S_a", "series/S_r", "series/bands", "spacetime/axial",
+                  "spacetime/radial", "snapshots/position", "checkpoint/position", "checkpoint/pairs/u",
+                  "checkpoint/wall_u"):
+            assert k in f, k
+        assert "config" in f.attrs
