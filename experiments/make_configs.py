@@ -1,0 +1,59 @@
+"""Write one TOML per run of the paper's Table I, and a scaled-down twin of each.
+
+    python experiments/make_configs.py [path/to/table1.csv]
+
+Paper-size runs keep D, L, fill, N, b, Omega, k_n, k_s and the initial arrangement of
+Table I.  Readings: gamma_s_all = 10 sets gamma_s = 10 and mu = 0.5 for every pair
+(MODEL.md: the mu ratio equals the gamma_s ratio); k_n = 2000 scales dt by
+sqrt(1000/k_n) so the collision time stays the same number of steps; repeats (F, G of E;
+N of M) differ only in the seed.  Twins halve D and L (N / 8, same fill, same L/D) and
+run 20 revolutions.
+"""
+import csv
+import math
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_TABLE = HERE.parent.parent / "shared" / "spec" / "table1.csv"
+
+
+def toml(row, small):
+    D, L = float(row["D"]), float(row["L"])
+    k_n = float(row["k_n"])
+    dt = 0.005 * math.sqrt(1000.0 / k_n)
+    seed = {"": 0}.get(row["repeat_of"], None)
+    if seed is None:   # a repeat: seed from its position among the repeats of the same run
+        seed = 1 + "FGN".index(row["id"]) % 2 if row["id"] in "FGN" else 1
+    n = int(row["N"])
+    rev = float(row["revolutions"])
+    if small:
+        D, L, n, rev = D / 2, L / 2, 0, 20.0
+    lines = [f"# Table I run {row['id']}" + (" (scaled-down twin: D/2, L/2, 20 revolutions)" if small else
+                                              f" at the paper's size ({row['revolutions']} revolutions)"),
+             f"# paper's outcome: radial {row['radial'] or 'none'}, axial bands {row['axial_bands']}",
+             "[scene]", f"D = {D}", f"L = {L}", 'ends = "caps"', f"b = {float(row['b'])}",
+             f"omega = {float(row['omega'])}", f"dt = {dt:.6g}", 'dtype = "float32"', "",
+             "[params]", f"k_n = {k_n}", f"k_s = {float(row['k_s'])}"]
+    if row["gamma_s_all"]:
+        g = float(row["gamma_s_all"])
+        lines += [f"gamma_s = {g}", "mu = 0.5"]
+    lines += ["", "[initial]", f"fill = {float(row['fill'])}", f"N = {n}",
+              f'arrangement = "{row["initial"]}"', f"seed = {seed}", "",
+              "[run]", f"revolutions = {rev}", f"measure_every = {0.05 if small else 0.1}",
+              f"snapshot_every = {1.0 if small else 10.0}", f"checkpoint_every = {0.5 if small else 2.0}",
+              f'name = "{row["id"]}{"_small" if small else ""}"', ""]
+    return "\n".join(lines)
+
+
+def main(table=DEFAULT_TABLE):
+    rows = list(csv.DictReader(open(table)))
+    for row in rows:
+        for small in (False, True):
+            name = f"{row['id']}{'_small' if small else ''}.toml"
+            (HERE / name).write_text(toml(row, small))
+    print(f"wrote {2 * len(rows)} configurations to {HERE}")
+
+
+if __name__ == "__main__":
+    main(*(sys.argv[1:2]))
