@@ -1,0 +1,321 @@
+"""Ensembles of seeds and parameter sweeps as one vmapped, sharded program.
+
+    members = ensemble.members(cfg, seeds=4, grid={"params.gamma_s.bb": [2.0, 10.0]})
+    ens = ensemble.Ensemble(cfg, members)          # settles every member as one batch
+    ens.run(revolutions=5)                         # one program for all members
+    ens.save("runs/sweep/ensemble.h5"); ensemble.plot("runs/sweep")
+
+* Members share one scene structure (N, D, L, effects, dtype): parameters that change
+  shapes (N, L, D, b, the initial fill) cannot share a program; :func:`members` groups
+  them and :func:`cli` runs one group after another.
+* Per-member data: its seed (initial positions, sizes, velocities) and its coefficients
+  (``Params`` with a leading member axis, ``params_batched=True``).
+* The member axis is sharded over every visible device with a ``NamedSharding`` on a 1-D
+  mesh ``('members',)`` made with ``jax.make_mesh(..., axis_types=(AxisType.Auto,))``.
+  XLA's partitioner then runs each device's members locally; the only cross-device
+  traffic is the batch-wide "rebuild now?" decision (one boolean per step).  The same
+  code uses 1 CPU, 8 GPUs, or several hosts after ``jax.distributed.initialize()``
+  (docs/api.md).  The member count is padded up to a multiple of the device count with
+  copies of the last member, which are dropped from the outputs.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+from jax.sharding import NamedSharding, PartitionSpec as P
+
+from . import config as C
+from . import initial, io
+from .driver import Simulation, make_particles
+from .measures import PROFILES, SERIES, make_measure
+from .scene import ConfigError
+
+SHAPE_KEYS = {"scene.D", "scene.L", "scene.b", "scene.ends", "scene.dtype", "scene.dt", "scene.omega",
+              "scene.skin", "scene.normal", "initial.fill", "initial.N", "initial.arrangement",
+              "initial.big_fraction"}
+
+
+def parse_grid(specs) -> dict:
+    """``["params.gamma_s.bb=2,10", ...]`` -> {"params.gamma_s.bb": [2.0, 10.0], ...}."""
+    grid = {}
+    for s in specs or ():
+        if "=" not in s:
+            raise ConfigError(f"--grid {s!r}: expected KEY=V1,V2,... e.g. params.gamma_s.bb=2,10")
+        k, vals = s.split("=", 1)
+        grid[k.strip()] = [C.parse_value(v.strip()) for v in vals.split(",") if v.strip()]
+        if not grid[k.strip()]:
+            raise ConfigError(f"--grid {s!r}: no values")
+    return grid
+
+
+def members(cfg: dict, seeds: int = 4, grid: dict = None, seed0: int = None):
+    """List of (config, label dict) for every grid point x seed, validated up front."""
+    if int(seeds) < 1:
+        raise ConfigError(f"seeds = {seeds}: expected >= 1")
+    grid = grid or {}
+    keys = list(grid)
+    s0 = cfg["initial"]["seed"] if seed0 is None else seed0
+    out = []
+    for combo in itertools.product(*(grid[k] for k in keys)) if keys else [()]:
+        sets = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in zip(keys, combo)]
+        for s in range(int(seeds)):
+            c = C.validate(C.apply_sets(cfg, sets + [f"initial.seed={s0 + s}"]))
+            label = dict(zip(keys, combo))
+            label["initial.seed"] = s0 + s
+            out.append((c, label))
+    return out
+
+
+def groups(mem):
+    """Split members into groups that can share one compiled program (same scene and
+    initial-state shapes; seeds and pair coefficients may differ)."""
+    by = {}
+    for c, lab in mem:
+        ini = {k: v for k, v in c["initial"].items() if k != "seed"}
+        key = json.dumps({"scene": c["scene"], "initial": ini, "gravity": c["params"]["gravity_y"]}, sort_keys=True)
+        by.setdefault(key, []).append((c, lab))
+    return list(by.values())
+
+
+def member_mesh():
+    """A 1-D mesh over all visible devices for the member axis."""
+    from jax.sharding import AxisType
+    return jax.make_mesh((jax.device_count(),), ("members",), axis_types=(AxisType.Auto,))
+
+
+def shard(tree, mesh):
+    """Place every leaf's leading (member) axis across the mesh."""
+    s = NamedSharding(mesh, P("members"))
+    return jax.tree_util.tree_map(lambda a: jax.device_put(a, s), tree)
+
+
+def stack_params(params_list):
+    return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(x) for x in a]), *params_list)
+
+
+class Ensemble:
+    """Members of one group (same shapes), run as one vmapped program."""
+
+    def __init__(self, cfg: dict, mem, sharded: bool = True, log=print):
+        if not mem:
+            raise ConfigError("an ensemble needs at least one member")
+        g = groups(mem)
+        if len(g) != 1:
+            raise ConfigError(f"these members need {len(g)} different programs (shape-changing keys "
+                              f"among {sorted(SHAPE_KEYS)}): run them with ensemble.run_groups")
+        self.cfg = mem[0][0]
+        self.labels = [lab for _, lab in mem]
+        self.cfgs = [c for c, _ in mem]
+        self.B = len(mem)
+        self.scene = C.scene_from(self.cfg)
+        self.spr = C.steps_per_revolution(self.cfg)
+        r = self.cfg["run"]
+        self.chunk = max(1, int(round(r["measure_every"] * self.spr)))
+        self.sim = Simulation(self.scene, chunk=self.chunk)
+        self.measure = jax.jit(jax.vmap(make_measure(self.scene)))
+        self.mesh = member_mesh() if sharded else None
+        ndev = self.mesh.devices.size if sharded else 1
+        self.Bp = int(math.ceil(self.B / ndev) * ndev)
+        self.params = stack_params([C.scene_from(c).params.astype(self.scene.jdtype) for c in self._padded(self.cfgs)])
+        self.log = log
+        self.state = None
+        self.series = {k: [] for k in ("revolutions",) + SERIES}
+        self.spacetime = {k: [] for k in PROFILES}
+        self.wall_s = 0.0
+
+    def _padded(self, xs):
+        return list(xs) + [xs[-1]] * (self.Bp - len(xs))
+
+    def _place(self, tree):
+        return shard(tree, self.mesh) if self.mesh is not None else tree
+
+    def settle(self):
+        """Initial lattice states of every member, inflated and settled as one batch."""
+        n = C.n_particles(self.cfg)
+        inits = [initial.drum_initial(self.scene, n, seed=c["initial"]["seed"], arrangement=c["initial"]["arrangement"],
+                                      big_number_fraction=None if c["initial"]["big_fraction"] < 0
+                                      else c["initial"]["big_fraction"])
+                 for c in self._padded(self.cfgs)]
+        sim = self.sim
+        sc = self.scene
+        stages = self.cfg["run"]["settle_stages"]
+        states = [sim.init_state(i.position, i.velocity, particles=make_particles(sc, i.start_diameter, i.species))
+                  for i in inits]
+        st = self._place(sim.stack(states))
+        params = self._place(self.params.replace(omega=jnp.zeros_like(self.params.omega)))
+        t0 = time.perf_counter()
+        for k in range(1, stages + 1):
+            parts = [make_particles(sc, i.start_diameter + (i.diameter - i.start_diameter) * k / stages, i.species)
+                     for i in inits]
+            st = st.replace(particles=self._place(jax.tree_util.tree_map(lambda *a: jnp.stack(a), *parts)))
+            st = sim.run(st, 200, params=params, params_batched=True)
+        st = sim.run(st, 500, params=params, params_batched=True)
+        st = st.replace(step=st.step * 0, velocity=st.velocity * 0.0)
+        self.log(f"jaxgran: {self.B} members x {n} particles settled in {time.perf_counter() - t0:.1f} s "
+                 f"on {jax.device_count()} device(s)")
+        self.state = st
+        self._record()
+        return st
+
+    @property
+    def revolutions(self) -> float:
+        return int(np.max(np.asarray(self.state.step))) / self.spr
+
+    def _record(self):
+        m = jax.device_get(self.measure(self.state))
+        self.series["revolutions"].append(self.revolutions)
+        for k in SERIES:
+            self.series[k].append(np.asarray(m[k])[: self.B])
+        for k in PROFILES:
+            self.spacetime[k].append(np.asarray(m[k], np.float32)[: self.B])
+        return m
+
+    def run(self, revolutions: float = None, progress: bool = True, callback=None):
+        from tqdm import tqdm
+        if self.state is None:
+            self.settle()
+        rev = self.cfg["run"]["revolutions"] if revolutions is None else revolutions
+        total = int(math.ceil(rev * self.spr / self.chunk)) * self.chunk
+        params = self._place(self.params)
+        bar = tqdm(total=round(total / self.spr, 3), unit="rev", disable=not progress, mininterval=1.0,
+                   bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]")
+        N = self.state.position.shape[1]
+        done = int(np.max(np.asarray(self.state.step)))
+        while done < total:
+            t0 = time.perf_counter()
+            self.state = self.sim.run(self.state, self.chunk, params=params, params_batched=True)
+            jax.block_until_ready(self.state.position)
+            dt = time.perf_counter() - t0
+            self.wall_s += dt
+            done += self.chunk
+            m = self._record()
+            sa, sr = np.asarray(m["S_a"])[: self.B], np.asarray(m["S_r"])[: self.B]
+            bar.set_postfix_str(f"{N * self.Bp * self.chunk / dt:,.0f} p-steps/s, S_a={sa.mean():.3f}"
+                                f"±{sa.std():.3f}, S_r={sr.mean():.3f}±{sr.std():.3f}", refresh=False)
+            bar.update(round(self.chunk / self.spr, 6))
+            if callback:
+                callback(self, m)
+        bar.close()
+        return self
+
+    def save(self, path):
+        """One HDF5 file with a leading member axis (series (B, T), space-time (B, T, n))."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        series = {"revolutions": np.asarray(self.series["revolutions"])}
+        for k in SERIES:
+            series[k] = np.stack(self.series[k], 1)
+        spacetime = {k: np.stack(v, 1) for k, v in self.spacetime.items()}
+        keys = sorted({k for lab in self.labels for k in lab})
+        members_tbl = {k.replace(".", "__"): np.asarray([lab.get(k) for lab in self.labels]) for k in keys}
+        st = jax.tree_util.tree_map(lambda a: np.asarray(a)[: self.B], self.state)
+        data = dict(attrs=dict(format=io.FORMAT, version=io.VERSION, kind="ensemble", config=C.dumps(self.cfg),
+                               members=self.B, member_labels=json.dumps(self.labels),
+                               effects=",".join(self.scene.effects), devices=jax.device_count(),
+                               wall_s=self.wall_s, steps_per_revolution=self.spr),
+                    particles={}, series=series, spacetime=spacetime, snapshots=members_tbl, checkpoint=st)
+        io.write_atomic(path, data)
+        return path
+
+
+def plot(path, out_dir=None):
+    """Mean ± spread of S_a and S_r, band-count histogram, every member's axial space-time plot."""
+    import matplotlib.pyplot as plt
+    from .plots import CMAP
+    path = Path(path)
+    run = io.read_run(path, checkpoint=False)
+    out_dir = Path(out_dir) if out_dir else path.parent
+    labels = json.loads(run["attrs"]["member_labels"])
+    s = run["series"]
+    rev = s["revolutions"]
+    files = []
+    groups_ = {}
+    for b, lab in enumerate(labels):
+        key = ", ".join(f"{k.split('.')[-2] + '.' + k.split('.')[-1] if k.count('.') > 1 else k}={v}"
+                        for k, v in lab.items() if k != "initial.seed") or "all"
+        groups_.setdefault(key, []).append(b)
+    fig, axs = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for key, idx in groups_.items():
+        for ax, q in zip(axs, ("S_a", "S_r")):
+            y = s[q][idx]
+            mu, sd = y.mean(0), y.std(0)
+            ln, = ax.plot(rev, mu, label=f"{key} ({len(idx)} seeds)")
+            ax.fill_between(rev, mu - sd, mu + sd, color=ln.get_color(), alpha=0.25)
+            ax.set_ylabel(f"${q[0]}_{q[2]}$ mean ± s.d.")
+    axs[0].legend(fontsize=8)
+    axs[1].set_xlabel("revolutions")
+    fig.tight_layout()
+    f = out_dir / "ensemble_segregation.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(f)
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    last = s["bands"][:, -1]
+    for key, idx in groups_.items():
+        ax.hist(last[idx], bins=np.arange(-0.5, max(last.max(), 1) + 1.5), alpha=0.6, label=key)
+    ax.set_xlabel("number of axial bands at the end")
+    ax.set_ylabel("members")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    f = out_dir / "ensemble_bands.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(f)
+
+    ax_st = run["spacetime"]["axial"]
+    B = ax_st.shape[0]
+    cfg = __import__("tomllib").loads(run["attrs"]["config"])
+    L = cfg["scene"]["L"]
+    fig, axs = plt.subplots(1, B, figsize=(min(2.2 * B + 1, 24), 4), sharey=True, squeeze=False)
+    for b in range(B):
+        axs[0, b].imshow(ax_st[b].astype(float), origin="lower", aspect="auto", cmap=CMAP, vmin=0, vmax=1,
+                         extent=(0, L, rev[0], rev[-1] if rev[-1] > rev[0] else rev[0] + 1), interpolation="nearest")
+        axs[0, b].set_title(", ".join(f"{k.split('.')[-1]}={v}" for k, v in labels[b].items()), fontsize=7)
+        axs[0, b].set_xlabel("z")
+    axs[0, 0].set_ylabel("revolutions")
+    fig.tight_layout()
+    f = out_dir / "ensemble_spacetime_axial.png"
+    fig.savefig(f, dpi=100)
+    plt.close(fig)
+    files.append(f)
+    return files
+
+
+def run_groups(cfg, mem, out_dir, revolutions=None, progress=True, log=print):
+    out_dir = Path(out_dir)
+    paths = []
+    for gi, g in enumerate(groups(mem)):
+        ens = Ensemble(cfg, g, log=log)
+        ens.run(revolutions, progress=progress)
+        p = ens.save(out_dir / (f"ensemble_{gi}.h5" if len(groups(mem)) > 1 else "ensemble.h5"))
+        plot(p)
+        paths.append(p)
+        s = ens.series
+        log(f"jaxgran: group {gi}: {ens.B} members, final S_a = {np.mean(s['S_a'][-1]):.3f} ± "
+            f"{np.std(s['S_a'][-1]):.3f}, S_r = {np.mean(s['S_r'][-1]):.3f} ± {np.std(s['S_r'][-1]):.3f}, "
+            f"{ens.wall_s:.0f} s -> {p}")
+    return paths
+
+
+def cli(a):
+    sets = list(a.set)
+    if a.revolutions is not None:
+        sets.append(f"run.revolutions={a.revolutions}")
+    cfg = C.load(a.config, sets)
+    grid = parse_grid(a.grid)
+    mem = members(cfg, a.seeds, grid)
+    out = Path(a.out) if a.out else Path("runs") / (cfg["run"]["name"] + "-sweep")
+    if out.exists() and any(out.iterdir()) and not a.force:
+        raise ConfigError(f"output directory {str(out)!r} exists and is not empty: use --force or another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(C.dumps(cfg))
+    run_groups(cfg, mem, out, progress=not a.quiet)
