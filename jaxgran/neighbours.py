@@ -28,6 +28,8 @@ import jax.numpy as jnp
 from jax import lax
 from jax_md import partition
 
+from .scene import ConfigError
+
 from .state import (Pairs, ERR_CELL_OVERFLOW, ERR_NEIGHBOUR_OVERFLOW, ERR_PAIR_OVERFLOW)
 
 
@@ -87,7 +89,7 @@ class NeighbourBuilder:
         self.ncol = np.maximum(np.floor(self.box[:2] / cut), 1).astype(int)
         self.colw = self.box[:2] / self.ncol
         if scene.periodic_z and scene.cylinder.L < 3 * cut:
-            raise ValueError(f"cylinder.L = {scene.cylinder.L}: periodic z needs L >= 3 x cutoff = {3 * cut:.3f}")
+            raise ConfigError(f"cylinder.L = {scene.cylinder.L}: periodic z needs L >= 3 x cutoff = {3 * cut:.3f}")
         if method == "jaxmd":
             self.fns = partition.neighbor_list(
                 self._metric_disp, self.box, r_cutoff=cut, dr_threshold=0.0,

@@ -1,0 +1,214 @@
+"""Sensitivities of drum measures to the friction parameters, with a validity check.
+
+Dense granular flow is chaotic: a perturbation of the state grows like e^{lambda t}.
+The pathwise (autodiff) derivative of a measure at time T contains that growth, so
+beyond a horizon of order ln(tolerance)/lambda it measures the chaos, not the mean
+response (a trial here: agreement with finite differences up to ~200 steps, then a
+tenfold growth every ~100 steps).  jaxgran therefore offers
+
+* :func:`pathwise` - value and ``jax.grad`` of any scalar of the final state with respect
+  to ``mu``, ``gamma_s``, ``k_s`` (per species pair) and ``gamma_n``, through a
+  checkpointed scan.  Exact for the realised trajectory; use it on short horizons.
+* :func:`tangent_growth` - the validity diagnostic: a Benettin estimate of the leading
+  Lyapunov exponent (two copies of the system, separation renormalised every window)
+  and the horizon ``reliable_steps = ln(tolerance) / lambda`` beyond which the pathwise
+  derivative should not be trusted (``tolerance = 10`` by default).
+* :func:`crn_derivative` - the long-horizon estimator used by default: central finite
+  differences of a time-averaged measure over an ensemble of seeds with **common random
+  numbers** (member k at theta + h and at theta - h starts from the same seed), run as one
+  vmapped program.  Its error bar is the standard error over seeds.  It estimates the
+  derivative of the *ensemble mean*, which is what a segregation study asks for, and its
+  O(h^2) bias is checked against a brute-force sweep in the tests.
+* :func:`window_pathwise` - the second candidate: pathwise derivatives over many short
+  windows (shorter than the reliable horizon) averaged over windows and seeds.  It is
+  cheap but measures the short-time response only; docs/accuracy.md compares both.
+
+:func:`calibrate` runs an optax optimiser on any (value, grad) function, so the same
+loop fits gamma_n to a restitution, mu to an angle of repose, or a segregation target.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from .scene import ConfigError
+
+FRICTION_PARAMS = ("mu", "gamma_s", "k_s", "gamma_n")
+
+
+def _with(params, theta: dict):
+    """Params with entries replaced by traced values; scalars broadcast to all species pairs,
+    ``name.ab`` (a, b in {s, b}) sets one pair."""
+    idx = {"s": 0, "b": -1}
+    for k, v in theta.items():
+        if "." in k:
+            name, pair = k.split(".")
+            S = getattr(params, name).shape[0]
+            a, b = (idx[c] % S for c in pair)
+            params = params.set_pair(name, a, b, v)
+        else:
+            t = getattr(params, k)
+            params = params.replace(**{k: jnp.broadcast_to(jnp.asarray(v, t.dtype), t.shape)})
+    return params
+
+
+def pathwise(sim, state, observable, n_steps: int, theta: dict, params=None, block: int = 0):
+    """Value and gradient of ``observable(final_state)`` w.r.t. the entries of ``theta``.
+
+    theta: e.g. {"mu": 0.1, "gamma_s.bb": 10.0, "k_s": 500.0, "gamma_n": 5.0}.
+    Runs ``n_steps`` in one checkpointed scan (memory O(n_steps x state))."""
+    params = sim.scene.params if params is None else params
+    dt = sim.scene.jdtype
+    params = params.astype(dt)
+    if sim._lists is None:
+        sim.adopt(state)
+    lists = sim._lists
+
+    def f(th):
+        p = _with(params, th)
+        s, _ = sim.engine.rollout(lists, p, state, n_steps, checkpoint=True, block=block)
+        return observable(s)
+
+    th = {k: jnp.asarray(v, dt) for k, v in theta.items()}
+    val, g = jax.jit(jax.value_and_grad(f))(th)
+    return float(val), {k: float(v) for k, v in g.items()}
+
+
+def tangent_growth(sim, state, n_steps: int, window: int = 50, eps: float = 1e-7, tolerance: float = 10.0,
+                   params=None, seed: int = 0):
+    """Leading Lyapunov exponent (per step and per time unit) by the Benettin method.
+
+    A copy of the state is displaced by ``eps`` (random direction in position space);
+    both copies run ``window`` steps as a batch of two (so they share neighbour
+    rebuilds), the separation in (position, velocity) is measured and scaled back to
+    ``eps``.  Returns dict(lambda_per_step, lambda_per_time, log_growth (per window),
+    reliable_steps = ln(tolerance)/lambda)."""
+    if n_steps < window:
+        raise ConfigError(f"n_steps = {n_steps}: expected >= window = {window}")
+    params = sim.scene.params if params is None else params
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=state.position.shape)
+    d *= eps / np.linalg.norm(d)
+    pert = state.replace(position=state.position + jnp.asarray(d, state.position.dtype))
+    pair = sim.stack([state, pert])
+    logs = []
+
+    def sep(s):
+        dp = s.position[1] - s.position[0]
+        dv = (s.velocity[1] - s.velocity[0]) * sim.scene.dt   # velocity scaled to a length per step
+        return float(jnp.sqrt(jnp.sum(dp ** 2) + jnp.sum(dv ** 2)))
+
+    for _ in range(n_steps // window):
+        pair = sim.run(pair, window, params=params, chunk=window)
+        g = sep(pair)
+        logs.append(math.log(max(g, 1e-300) / eps))
+        # renormalise the copy back to distance eps along the current separation
+        scale = eps / max(g, 1e-300)
+        p0, v0 = pair.position[0], pair.velocity[0]
+        p1 = p0 + (pair.position[1] - p0) * scale
+        v1 = v0 + (pair.velocity[1] - v0) * scale
+        pair = pair.replace(position=pair.position.at[1].set(p1), velocity=pair.velocity.at[1].set(v1))
+    lam = float(np.mean(logs)) / window
+    reliable = math.inf if lam <= 0 else math.log(tolerance) / lam
+    return dict(lambda_per_step=lam, lambda_per_time=lam / sim.scene.dt, log_growth=np.asarray(logs),
+                reliable_steps=reliable, window=window)
+
+
+def _time_mean(series, key, r0, r1):
+    rev = np.asarray(series["revolutions"])
+    y = np.stack(series[key], 1) if isinstance(series[key], list) else series[key]   # (B, T)
+    sel = (rev >= r0) & (rev <= r1)
+    if not np.any(sel):
+        raise ConfigError(f"averaging window [{r0}, {r1}] revolutions holds no recorded time")
+    return y[:, sel].mean(1)
+
+
+def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
+                   sharded: bool = True, log=print, progress=False):
+    """d<measure>/d(key) of the ensemble mean by central differences with common random numbers.
+
+    key: a config key such as "params.mu.bb" or "params.gamma_s.bb".  The time average of
+    ``measure`` over ``window`` (revolutions) is taken per member.  Returns
+    dict(derivative, stderr, per_seed, theta, h)."""
+    from . import config as C
+    from .ensemble import Ensemble, members
+    base = _get(cfg, key)
+    if h <= 0 or base - h < 0:
+        raise ConfigError(f"h = {h}: expected 0 < h <= {key} = {base}")
+    mem = members(cfg, seeds=seeds, grid={key: [base - h, base + h]})
+    ens = Ensemble(cfg, mem, sharded=sharded, log=log)
+    ens.run(revolutions=window[1], progress=progress)
+    y = _time_mean(ens.series, measure, *window)
+    lo, hi = y[:seeds], y[seeds:]
+    per = (hi - lo) / (2 * h)
+    return dict(derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
+                else math.nan, per_seed=per, theta=base, h=h, wall_s=ens.wall_s)
+
+
+def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
+                      seed0: int = 1000, sharded: bool = True, log=print):
+    """Least-squares slope of the ensemble mean against ``values`` with independent seeds
+    at every value (no common random numbers); returns dict(slope, stderr, means, sems)."""
+    from .ensemble import Ensemble, members
+    mem = members(cfg, seeds=seeds, grid={key: list(values)}, seed0=seed0)
+    ens = Ensemble(cfg, mem, sharded=sharded, log=log)
+    ens.run(revolutions=window[1], progress=False)
+    y = _time_mean(ens.series, measure, *window).reshape(len(values), seeds)
+    x = np.repeat(np.asarray(values, float), seeds)
+    A = np.c_[x, np.ones_like(x)]
+    coef, res, *_ = np.linalg.lstsq(A, y.ravel(), rcond=None)
+    resid = y.ravel() - A @ coef
+    s2 = resid @ resid / max(len(x) - 2, 1)
+    cov = s2 * np.linalg.inv(A.T @ A)
+    return dict(slope=float(coef[0]), stderr=float(math.sqrt(cov[0, 0])), means=y.mean(1),
+                sems=y.std(1, ddof=1) / math.sqrt(seeds), wall_s=ens.wall_s)
+
+
+def window_pathwise(sim, states, observable, window: int, theta: dict, params=None):
+    """Mean and standard error of pathwise derivatives over short windows started from
+    each of ``states`` (e.g. snapshots of several seeds at several times)."""
+    gs = []
+    for st in states:
+        _, g = pathwise(sim, st, observable, window, theta, params=params)
+        gs.append([g[k] for k in theta])
+    gs = np.asarray(gs)
+    n = len(gs)
+    return ({k: float(gs[:, i].mean()) for i, k in enumerate(theta)},
+            {k: float(gs[:, i].std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan for i, k in enumerate(theta)})
+
+
+def _get(cfg, key):
+    cur = cfg
+    for p in key.split("."):
+        if p not in cur:
+            raise ConfigError(f"unknown key '{key}'")
+        cur = cur[p]
+    if isinstance(cur, dict):
+        vals = set(cur.values())
+        if len(vals) != 1:
+            raise ConfigError(f"'{key}' = {cur} differs between pairs: name one pair, e.g. {key}.bb")
+        cur = vals.pop()
+    return float(cur)
+
+
+def calibrate(value_and_grad, theta0: dict, optimizer=None, steps: int = 50, tol: float = 0.0, callback=None):
+    """Minimise a loss with optax.  ``value_and_grad(theta) -> (loss, grads)`` with dict
+    pytrees; returns (theta, history of losses)."""
+    import optax
+    opt = optimizer or optax.adam(0.05)
+    theta = {k: jnp.asarray(v, jnp.float64) for k, v in theta0.items()}
+    state = opt.init(theta)
+    hist = []
+    for it in range(steps):
+        loss, g = value_and_grad(theta)
+        hist.append(float(loss))
+        if callback:
+            callback(it, theta, float(loss))
+        if float(loss) <= tol:
+            break
+        upd, state = opt.update(g, state, theta)
+        theta = optax.apply_updates(theta, upd)
+    return {k: float(v) for k, v in theta.items()}, hist

@@ -1,0 +1,69 @@
+"""Gradients a user can trust: pathwise vs finite differences, the chaos diagnostic, and
+the long-horizon CRN estimator against a brute-force sweep."""
+import math
+
+import numpy as np
+import jax.numpy as jnp
+import pytest
+
+import jaxgran as jg
+from jaxgran import config as C
+from jaxgran import initial, measures, scenes, sensitivity as S
+
+
+@pytest.fixture(scope="module")
+def small_drum():
+    sc = scenes.drum(D=8.0, L=8.0, ends="periodic", omega=0.2, dtype="float64")
+    sim = jg.Simulation(sc, chunk=200)
+    init = initial.drum_initial(sc, 80, seed=2)
+    st = initial.settle(sim, init, stages=1, steps_per_stage=200, final_steps=200)
+    st = sim.run(st, 400)       # the bed starts to turn
+    return sc, sim, st
+
+
+def ke(s):
+    return measures.kinetic_energy(s)[0]
+
+
+def test_pathwise_gradient_matches_central_differences(small_drum):
+    sc, sim, st = small_drum
+    theta = {"mu": 0.1, "gamma_s.bb": 10.0, "k_s": 500.0, "gamma_n": 5.0}
+    n = 100
+    val, g = S.pathwise(sim, st, ke, n, theta)
+    for k, v in theta.items():
+        h = 1e-4 * v
+        up = S.pathwise(sim, st, ke, n, {**theta, k: v + h})[0]
+        dn = S.pathwise(sim, st, ke, n, {**theta, k: v - h})[0]
+        fd = (up - dn) / (2 * h)
+        assert g[k] == pytest.approx(fd, rel=0.03, abs=1e-6 * abs(val) / v), k
+
+
+def test_tangent_growth_sees_chaos_in_the_flow_and_none_in_free_flight(small_drum):
+    sc, sim, st = small_drum
+    flow = S.tangent_growth(sim, st, 400, window=50)
+    assert flow["lambda_per_step"] > 0.005          # a perturbation grows in the dense flow
+    assert 20 < flow["reliable_steps"] < 2000
+    box = scenes.box_scene(half=20.0, dtype="float64")
+    bsim = jg.Simulation(box)
+    bst = bsim.init_state([[-5.0, 0, 0], [5.0, 0, 0]], [[0, 0.1, 0], [0, -0.1, 0]], diameter=[1.0, 1.0],
+                          species=[0, 0])
+    free = S.tangent_growth(bsim, bst, 400, window=50)
+    assert abs(free["lambda_per_step"]) < 1e-3      # free flight: at most linear growth
+
+
+@pytest.mark.slow   # about 4 minutes on 2 cores (56 members x 0.8 revolutions); run with -m slow
+def test_crn_estimator_agrees_with_brute_force_sweep():
+    """d(mean dynamic angle of repose)/d(mu), all pairs, on a tiny periodic drum."""
+    cfg = C.load(None, ["scene.D=8.0", "scene.L=8.0", "scene.ends='periodic'", "initial.N=100",
+                        "scene.omega=0.5", "run.measure_every=0.02", "run.settle_stages=1", "params.mu=0.3",
+                        "params.gamma_s=10.0"])
+    quiet = lambda *a: None
+    win = (0.3, 0.8)
+    crn = S.crn_derivative(cfg, "params.mu", h=0.15, seeds=8, measure="repose_deg", window=win, log=quiet)
+    brute = S.brute_force_slope(cfg, "params.mu", [0.1, 0.3, 0.5], seeds=8, measure="repose_deg",
+                                window=win, log=quiet)
+    print(crn["derivative"], crn["stderr"], brute["slope"], brute["stderr"])
+    assert brute["slope"] > 3 * brute["stderr"]          # the effect is real ...
+    err = math.hypot(crn["stderr"], brute["stderr"])
+    assert abs(crn["derivative"] - brute["slope"]) < 3 * err   # ... and both estimators agree
+    assert crn["stderr"] < brute["stderr"]               # common random numbers pay off
