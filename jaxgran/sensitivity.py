@@ -132,7 +132,7 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
 
     key: a config key such as "params.mu.bb" or "params.gamma_s.bb".  The time average of
     ``measure`` over ``window`` (revolutions) is taken per member.  Returns
-    dict(derivative, stderr, per_seed, theta, h)."""
+    dict(value (ensemble mean at theta, to O(h^2)), derivative, stderr, per_seed, theta, h)."""
     from . import config as C
     from .ensemble import Ensemble, members
     base = _get(cfg, key)
@@ -144,7 +144,7 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     y = _time_mean(ens.series, measure, *window)
     lo, hi = y[:seeds], y[seeds:]
     per = (hi - lo) / (2 * h)
-    return dict(derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
+    return dict(value=float(np.r_[lo, hi].mean()), derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
                 else math.nan, per_seed=per, theta=base, h=h, wall_s=ens.wall_s)
 
 

@@ -1,0 +1,80 @@
+"""Write the notebooks of docs/notebooks from the cells below (python docs/notebooks/build.py).
+
+They are committed unexecuted; tests/test_notebooks.py executes each top to bottom."""
+from pathlib import Path
+
+import nbformat as nbf
+
+HERE = Path(__file__).resolve().parent
+
+TINY = ('["scene.D=8.0", "scene.L=8.0", "scene.ends=\'periodic\'", "initial.N=120", '
+        '"run.measure_every=0.02", "run.snapshot_every=0.05", "run.settle_stages=2"]')
+
+NOTEBOOKS = {
+    "quickstart": [
+        ("md", "# jaxgran quick start\n\nBuild a drum scene from a configuration, settle an initial state, "
+               "run it with a callback, read the run file back and plot. The scene here is tiny so that the "
+               "notebook runs in a minute on a laptop CPU; `config.load()` with no overrides gives the "
+               "default scene of `jaxgran run`, and `experiments/*.toml` the paper's runs."),
+        ("code", "import jaxgran\nfrom jaxgran import config, io, plots\n\n"
+                 f"cfg = config.load(None, {TINY} + ['run.revolutions=0.2'])\n"
+                 "scene = config.scene_from(cfg)\nprint(scene.effects, scene.collision_time() / scene.dt, 'steps per contact')"),
+        ("code", "series = []\nrun = jaxgran.Run.create(cfg, 'runs/quickstart', force=True)\n"
+                 "run.execute(progress=False, callback=lambda r, m: series.append((r.revolutions, float(m['S_r']))))\n"
+                 "series[-3:]"),
+        ("code", "data = io.read_run('runs/quickstart')\nprint(sorted(data['series']), data['spacetime']['axial'].shape)\n"
+                 "files = plots.make_all('runs/quickstart')\n[f.name for f in files]"),
+        ("code", "from IPython.display import Image\nImage(filename='runs/quickstart/drum.png', width=700)"),
+        ("md", "Lower level: the same run by hand, with the engine's pieces."),
+        ("code", "from jaxgran import initial, measures\nsim = jaxgran.Simulation(scene, chunk=100)\n"
+                 "init = initial.drum_initial(scene, 120, seed=1)\nstate = initial.settle(sim, init, stages=2)\n"
+                 "state = sim.run(state, 500)\nm = measures.make_measure(scene)(state)\n"
+                 "print(float(m['S_a']), float(m['S_r']), float(m['repose_deg']))"),
+    ],
+    "ensemble": [
+        ("md", "# An ensemble of seeds and a parameter grid\n\nEvery member (seed x parameter value) runs in one "
+               "vmapped program whose member axis is sharded over all visible devices."),
+        ("code", "import numpy as np, jax\nfrom jaxgran import config, ensemble\n"
+                 f"cfg = config.load(None, {TINY})\n"
+                 "mem = ensemble.members(cfg, seeds=3, grid={'params.gamma_s.bb': [2.0, 10.0]})\n"
+                 "print(len(mem), 'members on', jax.device_count(), 'device(s)')"),
+        ("code", "ens = ensemble.Ensemble(cfg, mem)\nens.run(revolutions=0.1, progress=False)\n"
+                 "S_r = np.stack(ens.series['S_r'], 1)\nprint(S_r.shape, S_r[:, -1].round(3))"),
+        ("code", "path = ens.save('runs/ensemble/ensemble.h5')\nfiles = ensemble.plot(path)\n"
+                 "from IPython.display import Image\nImage(filename=str(files[0]), width=600)"),
+    ],
+    "sensitivity": [
+        ("md", "# Sensitivity of drum measures to friction\n\nPathwise gradients are exact for the realised "
+               "trajectory but chaos makes them grow without bound; `tangent_growth` estimates the Lyapunov "
+               "exponent and the horizon up to which they can be trusted. Over longer horizons use the "
+               "common-random-numbers ensemble estimator."),
+        ("code", "import jaxgran\nfrom jaxgran import scenes, initial, measures, sensitivity as S\n"
+                 "sc = scenes.drum(D=8.0, L=8.0, ends='periodic', dtype='float64')\nsim = jaxgran.Simulation(sc, chunk=200)\n"
+                 "st = initial.settle(sim, initial.drum_initial(sc, 80, seed=2), stages=1, final_steps=200)\n"
+                 "st = sim.run(st, 400)"),
+        ("code", "ke = lambda s: measures.kinetic_energy(s)[0]\n"
+                 "val, g = S.pathwise(sim, st, ke, 100, {'mu': 0.1, 'gamma_s.bb': 10.0, 'k_s': 500.0, 'gamma_n': 5.0})\n"
+                 "val, g"),
+        ("code", "diag = S.tangent_growth(sim, st, 400, window=50)\n"
+                 "print(f\"lambda = {diag['lambda_per_step']:.4f} per step; pathwise gradients reliable for about "
+                 "{diag['reliable_steps']:.0f} steps\")"),
+        ("code", "from jaxgran import config\n"
+                 "cfg = config.load(None, [\"scene.D=8.0\", \"scene.L=8.0\", \"scene.ends='periodic'\", \"initial.N=80\", "
+                 "\"scene.omega=0.5\", \"run.measure_every=0.02\", \"run.settle_stages=1\", \"params.mu=0.3\"])\n"
+                 "crn = S.crn_derivative(cfg, 'params.mu', h=0.15, seeds=2, measure='repose_deg', window=(0.1, 0.2))\n"
+                 "print(f\"d(repose)/d(mu) = {crn['derivative']:.1f} +- {crn['stderr']:.1f} deg (2 seeds: a demo, use >= 8)\")"),
+    ],
+}
+
+
+def main():
+    for name, cells in NOTEBOOKS.items():
+        nb = nbf.v4.new_notebook()
+        nb.cells = [nbf.v4.new_markdown_cell(t) if k == "md" else nbf.v4.new_code_cell(t) for k, t in cells]
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nbf.write(nb, HERE / f"{name}.ipynb")
+    print("wrote", ", ".join(NOTEBOOKS))
+
+
+if __name__ == "__main__":
+    main()
