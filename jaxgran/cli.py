@@ -100,7 +100,7 @@ def cmd_sweep(a):
 
 def cmd_accuracy(a):
     from . import accuracy
-    accuracy.main(quick=a.quick, out=a.out)
+    accuracy.main(quick=a.quick, out=a.out, parts=tuple(a.parts.split(",")))
 
 
 def build_parser():
@@ -158,6 +158,8 @@ def build_parser():
     r = sub.add_parser("accuracy", help="measure error against cost; writes docs/accuracy.md data")
     r.add_argument("--quick", action="store_true")
     r.add_argument("--out", default="docs")
+    r.add_argument("--parts", default="collisions,energy,drum",
+                   help="comma-separated subset of collisions,energy,drum (others kept from OUT/accuracy.json)")
     r.set_defaults(fn=cmd_accuracy)
     return p
 

@@ -131,6 +131,8 @@ def plot_spacetime(run, kind, path):
     if kind == "axial":
         ext, xl = (0, L, t0, t1), "axial position z"
     else:
+        filled = np.nonzero(np.any(np.isfinite(np.asarray(st, float)), axis=0))[0]
+        st = st[:, : (filled.max() + 1 if filled.size else st.shape[1])]   # drop depths the bed never reaches
         ext, xl = (0, st.shape[1] * 2.5, t0, t1), "depth below the free surface"
     im = ax.imshow(np.asarray(st, float), origin="lower", aspect="auto", extent=ext, cmap=CMAP, vmin=0, vmax=1,
                    interpolation="nearest")

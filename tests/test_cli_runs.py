@@ -153,3 +153,16 @@ def test_plots_and_export(tmp_path):
                   "checkpoint/wall_u"):
             assert k in f, k
         assert "config" in f.attrs
+
+
+def test_every_experiment_config_loads_and_fits():
+    from jaxgran import initial
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    files = sorted(root.glob("*.toml"))
+    assert len(files) == 44          # 22 runs of Table I and their twins
+    for f in files:
+        cfg = C.load(f)
+        sc = C.scene_from(cfg)
+        n = C.n_particles(cfg)
+        sites = initial.lattice_sites(sc, sc.species[0].d + 0.02)
+        assert n <= len(sites), f.name
