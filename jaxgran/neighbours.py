@@ -216,7 +216,15 @@ class NeighbourBuilder:
         valid = t[None, :] < nc[:, None]
         if not self.scene.periodic_z:
             valid = valid & ((rank - s0)[:, None] + t[None, :] < nc[:, None])
-        near = valid & (zgap(j) < rc)
+            near = valid & (zgap(j) < rc)
+        else:
+            # a cyclic walk may come round to particles *behind* i: count a pair from i only
+            # when j lies less than half a period ahead, so each pair appears exactly once
+            L = self.scene.cylinder.L
+            fwd = jnp.mod(p[j, 2] - z[:, None], L)
+            ahead = (fwd < 0.5 * L) | ((fwd == 0.5 * L) & (jnp.arange(N)[:, None] > j))
+            valid = valid & ahead
+            near = valid & (fwd < rc)
         over = over | jnp.any(near[:, -1])
         cands.append(jnp.where(valid[:, :-1], j[:, :-1], N))
         # four neighbouring columns: full windows in z

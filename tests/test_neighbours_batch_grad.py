@@ -12,7 +12,9 @@ from jaxgran.neighbours import Capacity
 def _pairs(s):
     i, j = np.asarray(s.pairs.i), np.asarray(s.pairs.j)
     N = s.position.shape[0]
-    return set(zip(i[i < N].tolist(), j[i < N].tolist()))
+    listed = list(zip(i[i < N].tolist(), j[i < N].tolist()))
+    assert len(listed) == len(set(listed)), "a pair appears twice in the pair array"
+    return set(listed)
 
 
 def _brute(s, sc):
