@@ -21,8 +21,9 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="runs/long")
     ap.add_argument("--revolutions", type=float, default=160.0)
+    ap.add_argument("--set", action="append", default=[], help="config overrides, e.g. scene.D=10.0")
     a = ap.parse_args()
-    cfg = C.load(None, [f"run.revolutions={a.revolutions}", "run.snapshot_every=10.0",
+    cfg = C.load(None, a.set + [f"run.revolutions={a.revolutions}", "run.snapshot_every=10.0",
                         "run.checkpoint_every=5.0", "run.measure_every=0.1", "run.name='long'"])
     t0 = time.perf_counter()
     try:

@@ -145,33 +145,32 @@ def plot_spacetime(run, kind, path):
     plt.close(fig)
 
 
-def plot_segregation(run, path):
+def _series_panels(run, path, panels):
+    """Stacked time-series panels: ``panels`` = [(ylabel, [(key, label or None), ...], zero_line)]."""
     s = run["series"]
-    fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    axs[0].plot(s["revolutions"], s["S_a"], color="k")
-    axs[0].set_ylabel("$S_a$ (axial)")
-    axs[1].plot(s["revolutions"], s["S_r"], color="k")
-    axs[1].axhline(0, color="0.6", lw=0.8)
-    axs[1].set_ylabel("$S_r$ (radial)")
-    axs[1].set_xlabel("revolutions")
+    fig, axs = plt.subplots(len(panels), 1, figsize=(7, 2.5 * len(panels)), sharex=True)
+    for ax, (ylabel, curves, zero) in zip(np.atleast_1d(axs), panels):
+        for key, label in curves:
+            ax.plot(s["revolutions"], s[key], label=label, **({} if label else {"color": "k"}))
+        if zero:
+            ax.axhline(0, color="0.6", lw=0.8)
+        if any(lab for _, lab in curves):
+            ax.legend(fontsize=8)
+        ax.set_ylabel(ylabel)
+    np.atleast_1d(axs)[-1].set_xlabel("revolutions")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_segregation(run, path):
+    _series_panels(run, path, [("$S_a$ (axial)", [("S_a", None)], False),
+                               ("$S_r$ (radial)", [("S_r", None)], True)])
 
 
 def plot_energy(run, path):
-    s = run["series"]
-    fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    axs[0].plot(s["revolutions"], s["kinetic"], label="translational")
-    axs[0].plot(s["revolutions"], s["kinetic_rot"], label="rotational")
-    axs[0].set_ylabel("kinetic energy")
-    axs[0].legend(fontsize=8)
-    axs[1].plot(s["revolutions"], s["repose_deg"], color="k")
-    axs[1].set_ylabel("dynamic angle of repose (deg)")
-    axs[1].set_xlabel("revolutions")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _series_panels(run, path, [("kinetic energy", [("kinetic", "translational"), ("kinetic_rot", "rotational")], False),
+                               ("dynamic angle of repose (deg)", [("repose_deg", None)], False)])
 
 
 def plot_surface(run, path):

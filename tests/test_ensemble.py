@@ -68,3 +68,19 @@ def test_odd_member_count_is_padded_and_saved(tmp_path):
     assert run["spacetime"]["axial"].shape[:2] == (3, len(run["series"]["revolutions"]))
     files = E.plot(p)
     assert all(f.exists() and f.stat().st_size > 5000 for f in files)
+
+
+def test_sweep_command_writes_one_file_with_a_member_axis(tmp_path):
+    from jaxgran.cli import main
+    from jaxgran import io
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[scene]\nD = 8.0\nL = 8.0\nends = "periodic"\n[initial]\nN = 100\n'
+                   '[run]\nrevolutions = 0.04\nmeasure_every = 0.02\nsettle_stages = 1\nname = "sw"\n')
+    out = tmp_path / "sw"
+    assert main(["sweep", str(cfg), "--seeds", "2", "--grid", "params.gamma_s.bb=2,10", "--out", str(out),
+                 "--quiet"]) == 0
+    run = io.read_run(out / "ensemble.h5", checkpoint=False)
+    assert run["series"]["S_r"].shape[0] == 4
+    for name in ("ensemble_segregation", "ensemble_bands", "ensemble_spacetime_axial"):
+        assert (out / f"{name}.png").exists()
+    assert main(["sweep", str(cfg), "--seeds", "2", "--out", str(out)]) == 2      # no overwrite without --force
