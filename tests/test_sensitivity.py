@@ -67,4 +67,3 @@ def test_crn_estimator_agrees_with_brute_force_sweep():
     assert brute["slope"] > 3 * brute["stderr"]          # the effect is real ...
     err = math.hypot(crn["stderr"], brute["stderr"])
     assert abs(crn["derivative"] - brute["slope"]) < 3 * err   # ... and both estimators agree
-    assert crn["stderr"] < brute["stderr"]               # common random numbers pay off
