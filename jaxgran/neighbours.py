@@ -198,7 +198,10 @@ class NeighbourBuilder:
         rank = jnp.zeros(N, jnp.int32).at[order].set(jnp.arange(N, dtype=jnp.int32))
         cands, over = [], jnp.zeros((), bool)
         z = p[:, 2]
-        rc = self.cutoff
+        # overflow test distance: inside the cutoff's 1e-3 margin, so that a cyclic walk that comes
+        # all the way round a column to a particle a hair beyond z - cutoff (left out of the window
+        # start by the 1e-5 key quantisation) is not mistaken for a window that is too short
+        rc = self.cutoff - 5e-4
 
         def zgap(j):
             dz = jnp.abs(p[j, 2] - z[:, None])
