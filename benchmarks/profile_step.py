@@ -8,9 +8,7 @@ import argparse
 import json
 import time
 
-import numpy as np
 import jax
-import jax.numpy as jnp
 
 from jaxgran import bench, scenes, walls
 from jaxgran.driver import Simulation, make_particles

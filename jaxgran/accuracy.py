@@ -25,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 import jax
-import jax.numpy as jnp
 
 from . import scenes
 from .driver import Simulation
-from .scene import ContactModel, Cylinder, D_SMALL, Species, default_params, make_scene
+from .scene import Cylinder, D_SMALL, Species, default_params, make_scene
 
 DT_LIST = (0.0005, 0.001, 0.0025, 0.005, 0.0075)
 

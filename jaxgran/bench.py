@@ -16,7 +16,6 @@ import time
 
 import numpy as np
 import jax
-import jax.numpy as jnp
 
 from . import initial, scenes
 from .driver import Simulation, make_particles

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from typing import Callable, Optional
 
 import numpy as np
@@ -184,7 +183,6 @@ class Simulation:
         done = 0
         while done < n_steps:
             n = min(chunk, n_steps - done)
-            t0 = time.perf_counter()
             new = self._chunk_fn(n, batched, params_batched)(params, state)
             err = int(jnp.max(new.error))
             if err:

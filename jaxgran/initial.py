@@ -104,9 +104,6 @@ def drum_initial(scene, n: int, seed: int = 0, big_number_fraction: float | None
     spread = np.array([s.spread for s in scene.species])
     diameter = d_nom[species] - spread[species] * rng.random(n)
     start = np.minimum(diameter, a - 0.02)
-    if arrangement == "presegregated" and n_big:
-        # a band of big particles occupies b^3 more room: spread each band over its share of the length
-        pass
     pos = pos + rng.uniform(-0.005, 0.005, pos.shape)
     vel = rng.normal(0.0, v_scale, (n, 3))
     return Initial(pos, vel, diameter, species, start)

@@ -13,7 +13,6 @@ restitution is measured in tests/test_collisions.py and docs/accuracy.md.
 """
 from __future__ import annotations
 
-import dataclasses
 from functools import partial
 
 import jax

@@ -125,7 +125,7 @@ def plot_spacetime(run, kind, path):
     st = run["spacetime"][kind]
     rev = run["series"]["revolutions"]
     cfg = _cfg(run)
-    D, L = cfg["scene"]["D"], cfg["scene"]["L"]
+    L = cfg["scene"]["L"]
     fig, ax = plt.subplots(figsize=(8, 4.5) if kind == "axial" else (5, 5))
     t0, t1 = _time_extent(rev, len(st))
     if kind == "axial":

@@ -1,8 +1,6 @@
 """Ready-made scenes: the drum, and small test scenes (a pair, a sphere on a plane)."""
 from __future__ import annotations
 
-import numpy as np
-
 from .scene import (ContactModel, Cylinder, Plane, Species, D_SMALL, default_params, make_scene)
 
 

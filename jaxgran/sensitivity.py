@@ -133,7 +133,6 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     key: a config key such as "params.mu.bb" or "params.gamma_s.bb".  The time average of
     ``measure`` over ``window`` (revolutions) is taken per member.  Returns
     dict(value (ensemble mean at theta, to O(h^2)), derivative, stderr, per_seed, theta, h)."""
-    from . import config as C
     from .ensemble import Ensemble, members
     base = _get(cfg, key)
     if h <= 0 or base - h < 0:
