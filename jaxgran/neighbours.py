@@ -178,10 +178,12 @@ class NeighbourBuilder:
         nx, ny = int(self.ncol[0]), int(self.ncol[1])
         cx, cy = cxy[:, 0] + dx, cxy[:, 1] + dy
         ok = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny)
-        c = jnp.where(ok, cx * ny + cy, 0).astype(jnp.float64)
-        s0 = jnp.searchsorted(skey, c * span, side="left")
-        s1 = jnp.searchsorted(skey, (c + 1) * span, side="left")
-        nc = jnp.where(ok, s1 - s0, 0)
+        ci = jnp.where(ok, cx * ny + cy, 0)
+        c = ci.astype(jnp.float64)
+        # column starts from a table of nx * ny + 1 searches, not two searches per particle
+        starts = jnp.searchsorted(skey, jnp.arange(nx * ny + 1, dtype=jnp.float64) * span, side="left")
+        s0 = starts[ci]
+        nc = jnp.where(ok, starts[ci + 1] - s0, 0)
         z0 = p[:, 2] - self.cutoff
         if self.scene.periodic_z:
             z0 = jnp.where(z0 < 0, z0 + self.scene.cylinder.L, z0)
@@ -189,63 +191,144 @@ class NeighbourBuilder:
         k0 = jnp.where(k0 >= nc, 0, k0)   # cyclic: past the end wraps to the column start
         return ok, s0, nc, k0
 
-    def _sweep_candidates(self, position, cap: Capacity):
-        """(j_candidates (N, C), i (N,), overflow) in original particle indices."""
+    def _sweep_windows(self, position, cap: Capacity):
+        """The five candidate windows of every particle, in sorted-array coordinates.
+
+        Returns (order, windows, over): ``windows`` is a list of (index_fn, valid_fn,
+        length) where ``index_fn(rows, t)`` gives the sorted-array index of candidate
+        ``t`` of particle ``rows`` and ``valid_fn(rows, t, j)`` whether that slot is a
+        real, once-counted candidate (before the distance test); ``over`` flags a
+        window too short to hold every particle within the cutoff."""
         p, cxy, col, span, order, skey = self._sweep_setup(position)
         N = p.shape[0]
         W = cap.window
         W1 = max(W // 2 + 2, 4)
         rank = jnp.zeros(N, jnp.int32).at[order].set(jnp.arange(N, dtype=jnp.int32))
-        cands, over = [], jnp.zeros((), bool)
         z = p[:, 2]
+        periodic = self.scene.periodic_z
+        L = self.scene.cylinder.L if periodic else None
         # overflow test distance: inside the cutoff's 1e-3 margin, so that a cyclic walk that comes
         # all the way round a column to a particle a hair beyond z - cutoff (left out of the window
         # start by the 1e-5 key quantisation) is not mistaken for a window that is too short
         rc = self.cutoff - 5e-4
 
-        def zgap(j):
-            dz = jnp.abs(p[j, 2] - z[:, None])
-            if self.scene.periodic_z:
-                L = self.scene.cylinder.L
-                dz = jnp.minimum(dz, L - dz)
-            return dz
+        def zgap(j, rows):
+            dz = jnp.abs(p[j, 2] - z[rows])
+            return jnp.minimum(dz, L - dz) if periodic else dz
 
+        windows = []
         # own column, forward window (the half shell along z)
-        ok, s0, nc, _ = self._window_starts(p, cxy, span, skey, 0, 0)
-        t = jnp.arange(1, W1 + 2, dtype=jnp.int32)
-        k = (rank - s0)[:, None] + t[None, :]
-        k = jnp.where(nc[:, None] > 0, jnp.mod(k, jnp.maximum(nc, 1)[:, None]), 0)
-        j = order[s0[:, None] + k]
-        valid = t[None, :] < nc[:, None]
-        if not self.scene.periodic_z:
-            valid = valid & ((rank - s0)[:, None] + t[None, :] < nc[:, None])
-            near = valid & (zgap(j) < rc)
-        else:
+        _, s0, nc, _ = self._window_starts(p, cxy, span, skey, 0, 0)
+
+        def own_index(rows, t, s0=s0, nc=nc):
+            k = rank[rows] - s0[rows] + t + 1
+            ncr = nc[rows]
+            return s0[rows] + jnp.where(ncr > 0, jnp.mod(k, jnp.maximum(ncr, 1)), 0)
+
+        def own_valid(rows, t, j, s0=s0, nc=nc):
+            ncr = nc[rows]
+            ok = t + 1 < ncr
+            if not periodic:
+                return ok & (rank[rows] - s0[rows] + t + 1 < ncr)
             # a cyclic walk may come round to particles *behind* i: count a pair from i only
             # when j lies less than half a period ahead, so each pair appears exactly once
-            L = self.scene.cylinder.L
-            fwd = jnp.mod(p[j, 2] - z[:, None], L)
-            ahead = (fwd < 0.5 * L) | ((fwd == 0.5 * L) & (jnp.arange(N)[:, None] > j))
-            valid = valid & ahead
-            near = valid & (fwd < rc)
-        over = over | jnp.any(near[:, -1])
-        cands.append(jnp.where(valid[:, :-1], j[:, :-1], N))
-        # four neighbouring columns: full windows in z
-        t = jnp.arange(W + 1, dtype=jnp.int32)
+            fwd = jnp.mod(p[j, 2] - z[rows], L)
+            return ok & ((fwd < 0.5 * L) | ((fwd == 0.5 * L) & (rows > j)))
+
+        windows.append((own_index, own_valid, W1))
         for dx, dy in ((1, -1), (1, 0), (1, 1), (0, 1)):
             ok, s0, nc, k0 = self._window_starts(p, cxy, span, skey, dx, dy)
-            k = k0[:, None] + t[None, :]
-            if self.scene.periodic_z:
-                k = jnp.mod(k, jnp.maximum(nc, 1)[:, None])
-                valid = t[None, :] < nc[:, None]
+
+            def nb_index(rows, t, s0=s0, nc=nc, k0=k0):
+                k = k0[rows] + t
+                if periodic:
+                    k = jnp.mod(k, jnp.maximum(nc[rows], 1))
+                return jnp.clip(s0[rows] + k, 0, N - 1)
+
+            def nb_valid(rows, t, j, ok=ok, nc=nc, k0=k0):
+                v = (t < nc[rows]) if periodic else (k0[rows] + t < nc[rows])
+                return v & ok[rows]
+
+            windows.append((nb_index, nb_valid, W))
+        over = jnp.zeros((), bool)
+        rows = jnp.arange(N, dtype=jnp.int32)
+        for index_fn, valid_fn, length in windows:
+            t = jnp.full((N,), length, jnp.int32)      # the slot one past the window
+            j = order[index_fn(rows, t)]
+            near = valid_fn(rows, t, j)
+            if periodic and index_fn is windows[0][0]:
+                near = near & (jnp.mod(p[j, 2] - z, L) < rc)
             else:
-                valid = k < nc[:, None]
-            j = order[jnp.clip(s0[:, None] + k, 0, N - 1)]
-            valid = valid & ok[:, None]
-            near = valid & (zgap(j) < rc)
-            over = over | jnp.any(near[:, -1])
-            cands.append(jnp.where(valid[:, :-1], j[:, :-1], N))
-        return jnp.concatenate(cands, 1), over
+                near = near & (zgap(j, rows) < rc)
+            over = over | jnp.any(near)
+        return order, windows, over
+
+    def _sweep_pairs(self, position, diameter, cap: Capacity):
+        """Pairs within ``d_ij + skin``, found in the column windows and compacted.
+
+        Compaction without a scatter over the ~10^6 candidates (XLA's CPU scatter
+        and cumsum cost ~5-10 ns per element): each run of up to 64 candidates of a
+        window becomes one 64-bit mask; slot ``s`` of the pair array finds its mask by
+        a binary search over the masks' running popcounts, and its bit by a binary
+        search with popcounts inside the mask.  Work over the candidates is one fused
+        distance test; the rest is O(P log) gathers."""
+        N = position.shape[0]
+        P = cap.pairs
+        order, windows, over = self._sweep_windows(position, cap)
+        # component arrays: a trailing axis of 3 would keep XLA's CPU loops from vectorising
+        comp = [position[:, k] for k in range(3)]
+        comp_s = [c[order] for c in comp]
+        diam_s = diameter[order]
+        skin = self.scene.skin
+        rows = jnp.arange(N, dtype=jnp.int32)
+        words, seg_w, seg_c = [], [], []
+        for w, (index_fn, valid_fn, length) in enumerate(windows):
+            nch = -(-length // 64)
+            t = jnp.arange(length, dtype=jnp.int32)[None, :]
+            r2 = rows[:, None]
+            si = index_fn(r2, t)
+            d = [comp[k][:, None] - comp_s[k][si] for k in range(3)]
+            if self.scene.periodic_z:   # the minimum image, as in make_displacement
+                L = self.scene.cylinder.L
+                d[2] = d[2] - L * jnp.round(d[2] / L)
+            reach = 0.5 * (diameter[:, None] + diam_s[si]) + skin
+            keep = valid_fn(r2, t, None if not self.scene.periodic_z else order[si])
+            keep = keep & (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < reach * reach)
+            keep = jnp.pad(keep, ((0, 0), (0, nch * 64 - length)))
+            bits = keep.reshape(N, nch, 64).astype(jnp.uint64) << jnp.arange(64, dtype=jnp.uint64)
+            words.append(jnp.sum(bits, -1, dtype=jnp.uint64))           # distinct bits: sum == or
+            seg_w += [w] * nch
+            seg_c += list(range(nch))
+        words = jnp.concatenate(words, 1).reshape(-1)                  # (N * G,), row-major
+        G = len(seg_w)
+        cnt = lax.population_count(words).astype(jnp.int32)
+        incl = jnp.cumsum(cnt)
+        n = incl[-1]
+        s = jnp.arange(P, dtype=jnp.int32)
+        seg = jnp.minimum(jnp.searchsorted(incl, s, side="right"), N * G - 1).astype(jnp.int32)
+        q = s - (incl[seg] - cnt[seg])                                 # rank inside the mask
+        word = words[seg]
+        # position of the q-th set bit: binary search on popcounts of low masks
+        lo = jnp.zeros(P, jnp.uint64)
+        one = jnp.uint64(1)
+        for b in (32, 16, 8, 4, 2, 1):
+            cand = lo + jnp.uint64(b)
+            low = jnp.where(cand >= 64, ~jnp.uint64(0), (one << jnp.minimum(cand, 63)) - one)
+            m = lax.population_count(word & low).astype(jnp.int32)
+            lo = jnp.where(m <= q, cand, lo)
+        bit = lo.astype(jnp.int32)
+        row = seg // G
+        g = seg % G
+        w_of = jnp.asarray(np.asarray(seg_w, np.int32))[g]
+        t = jnp.asarray(np.asarray(seg_c, np.int32))[g] * 64 + bit
+        si = windows[0][0](row, t)
+        for w in range(1, len(windows)):
+            si = jnp.where(w_of == w, windows[w][0](row, t), si)
+        j = order[si]
+        used = s < n
+        pi = jnp.where(used, jnp.maximum(row, j), N).astype(jnp.int32)
+        pj = jnp.where(used, jnp.minimum(row, j), N).astype(jnp.int32)
+        return (pi, pj), n, over
 
     def _max_window(self, position):
         """Largest number of particles in a z-window of length 2 rc of one column."""
@@ -285,16 +368,14 @@ class NeighbourBuilder:
         position = lax.stop_gradient(position)
         N = position.shape[0]
         if self.method == "sweep":
-            cand, over = self._sweep_candidates(position, cap)
-            i = jnp.broadcast_to(jnp.arange(N, dtype=jnp.int32)[:, None], cand.shape).reshape(-1)
-            j = cand.reshape(-1)
+            (pi, pj), n, over = self._sweep_pairs(position, diameter, cap)
             err = jnp.where(over, ERR_NEIGHBOUR_OVERFLOW, 0)
         else:
             nb = self.fns.update(self._boxed(position), template)
             err = jnp.where(nb.error.code & partition.PEC.NEIGHBOR_LIST_OVERFLOW, ERR_NEIGHBOUR_OVERFLOW, 0)
             err = err | jnp.where(nb.error.code & partition.PEC.CELL_LIST_OVERFLOW, ERR_CELL_OVERFLOW, 0)
             j, i = nb.idx[0], nb.idx[1]
-        (pi, pj), n = self._prune(position, diameter, i, j, cap.pairs)
+            (pi, pj), n = self._prune(position, diameter, i, j, cap.pairs)
         err = err | jnp.where(n > cap.pairs, ERR_PAIR_OVERFLOW, 0)
         u = None
         if old is not None and old.u is not None:
