@@ -158,18 +158,21 @@ class NeighbourBuilder:
 
     def _sweep_setup(self, position):
         p = self._boxed(position).astype(jnp.float64)
-        N = p.shape[0]
         cxy = self._columns(p)
         ny = int(self.ncol[1])
         col = cxy[:, 0] * ny + cxy[:, 1]
-        span = float(self.box[2]) + 4 * self.cutoff
         # z quantised to 1e-5 so that (column, z) packs into an int64 sort key with the index;
         # windows are searched with a 1e-3 margin, so the quantisation cannot drop a pair
         q = 1e5
+        S = int((float(self.box[2]) + 4 * self.cutoff) * q)
+        # the column stride used in searches must be the one in the keys (S / q, not the
+        # unrounded span: col x the rounding reached 1.7e-3, beyond the margin, and shifted
+        # window starts past particles within the cutoff)
+        span = S / q
         ncols = int(self.ncol[0] * self.ncol[1])
         zq = jnp.floor(p[:, 2] * q).astype(jnp.int64)
-        ikey = col.astype(jnp.int64) * int(span * q) + zq
-        sk, order = sort_with_index(ikey, ncols * int(span * q) + 1)
+        ikey = col.astype(jnp.int64) * S + zq
+        sk, order = sort_with_index(ikey, ncols * S + 1)
         skey = sk.astype(jnp.float64) / q
         return p, cxy, col, span, order, skey
 

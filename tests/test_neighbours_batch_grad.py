@@ -48,6 +48,34 @@ def test_sweep_and_jaxmd_builders_find_the_same_pairs(ends):
     assert got["jaxmd"] == ref
 
 
+@pytest.mark.parametrize("ends", ["caps", "periodic"])
+def test_pairs_at_the_reach_across_column_boundaries_in_every_column(ends):
+    """Big-big pairs just inside their reach, split across a column boundary and as far
+    apart in z as possible, in every column of a wide drum: window starts are searched
+    with the column stride of the sort keys (a rounded stride once shifted the starts
+    of high-numbered columns by up to 1.7e-3 and lost such pairs)."""
+    sc = scenes.drum(D=40, L=37.3, ends=ends, dtype="float64")
+    nb = jg.neighbours.NeighbourBuilder(sc)
+    reach = sc.d_max + sc.skin
+    lo = nb.lo
+    pos = []
+    for cx in range(int(nb.ncol[0]) - 1):
+        for cy in range(int(nb.ncol[1])):
+            x = lo[0] + (cx + 1) * nb.colw[0]
+            y = lo[1] + (cy + 0.5) * nb.colw[1]
+            if np.hypot(x, y) > sc.cylinder.R - 2.5:
+                continue
+            z = 5.0 + 0.37 * ((cx * 7 + cy * 3) % 11)
+            pos += [(x - 0.01, y, z), (x + 0.01, y, z - (reach - 2e-4))]
+    pos = np.array(pos)
+    n = len(pos)
+    sim = jg.Simulation(sc)
+    st = sim.init_state(pos, diameter=np.full(n, sc.d_max), species=np.ones(n, int))
+    ref = _brute(st, sc)
+    assert len(ref) >= n // 2
+    assert _pairs(st) == ref
+
+
 def test_overflow_is_detected_grown_and_replayed():
     sc = scenes.drum(D=10, L=10, dtype="float64")
     ini = initial.drum_initial(sc, 120, seed=1)
