@@ -61,13 +61,13 @@ def settled_bed(D=30.0, L=60.0, fill=0.3, seed=0, ends="caps", quick=True):
 
 
 def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=0.3, ends="caps",
-             steps=1000, warmup=500, batch=1, chunk=250, omega=0.2, seed=0):
+             steps=1000, warmup=500, batch=1, chunk=250, omega=0.2, seed=0, skin=0.3):
     pos, diam, spec = settled_bed(D, L, fill, seed, ends)
     over = EFFECT_SETS[effects]
-    sc = scenes.drum(D=D, L=L, ends=ends, dtype=dtype, omega=omega, **over)
+    sc = scenes.drum(D=D, L=L, ends=ends, dtype=dtype, omega=omega, skin=skin, **over)
     sim = Simulation(sc, chunk=chunk)
     parts = make_particles(sc, diam, spec)
-    st = sim.init_state(pos, particles=parts)
+    st = sim.fit(sim.init_state(pos, particles=parts))     # as a run does after settling
     if batch > 1:
         st = sim.stack([st] * batch)
     t0 = time.perf_counter()
@@ -87,7 +87,7 @@ def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=
     state_bytes = sum(np.asarray(x).nbytes for x in jax.tree_util.tree_leaves(st))
     return dict(case=name, particles=n, batch=batch, steps=steps, seconds=round(sec, 3),
                 particle_steps_per_s=round(n * batch * steps / sec),
-                dtype=dtype, device=device_name(), effects=",".join(sc.effects),
+                dtype=dtype, device=device_name(), effects=",".join(sc.effects), skin=skin,
                 peak_rss_mb=round(peak_rss_mb(), 1), compile_s=round(compile_s, 2),
                 state_bytes_per_particle=round(state_bytes / (n * batch), 1),
                 pair_capacity=int(sim.capacity.pairs), rebuilds_per_1000_steps=round(1000 * rebuilds / steps, 1),

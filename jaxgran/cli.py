@@ -89,6 +89,8 @@ def cmd_bench(a):
         common["D"] = a.D
     if a.L:
         common["L"] = a.L
+    if a.skin is not None:
+        common["skin"] = a.skin
     bench.main(cases, **common)
 
 
@@ -141,6 +143,7 @@ def build_parser():
     r.add_argument("--batch", type=int, help="vmapped ensemble size")
     r.add_argument("--D", type=float)
     r.add_argument("--L", type=float)
+    r.add_argument("--skin", type=float, help="neighbour skin (default 0.3): fewer rebuilds vs more pairs")
     r.set_defaults(fn=cmd_bench)
 
     r = sub.add_parser("sweep", help="an ensemble of seeds and/or a parameter grid as one vmapped program")

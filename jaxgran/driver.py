@@ -137,6 +137,30 @@ class Simulation:
         f = jax.jit(jax.vmap(build) if batched else build)
         return f(state)
 
+    def fit(self, state: State, margin: float = 1.1) -> State:
+        """Resize the pair array to ``margin`` x the pairs the state needs now.
+
+        Pair slots cost force-kernel time whether used or not; capacities grown
+        while a loose lattice compacted (x1.5 per overflow) would otherwise stay
+        for the whole run.  Called after settling; history is carried exactly."""
+        if margin < 1.0:
+            raise ConfigError(f"margin = {margin}: expected >= 1")
+        batched = state.position.ndim == 3
+        if self.capacity is None:
+            self.adopt(state)
+        nb, cap = self.engine.nb, self.capacity
+        tmpl = self._lists.template
+
+        def need(s):
+            return nb._build(tmpl, s.position, s.particles.diameter, None, cap)[2]
+
+        n = int(jnp.max(jax.jit(jax.vmap(need) if batched else need)(state)))
+        target = int(math.ceil(n * margin)) + 16
+        have = state.pairs.i.shape[-1]
+        if n <= have <= 1.05 * target:
+            return state
+        return self._rebuild_until_fits(state, batched, dataclasses.replace(cap, pairs=target))
+
     def _rebuild_until_fits(self, state, batched, cap=None) -> State:
         cap = self.capacity if cap is None else cap
         for _ in range(30):

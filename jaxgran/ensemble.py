@@ -157,6 +157,7 @@ class Ensemble:
             st = st.replace(particles=self._place(jax.tree_util.tree_map(lambda *a: jnp.stack(a), *parts)))
             st = sim.run(st, 200, params=params, params_batched=True)
         st = sim.run(st, 500, params=params, params_batched=True)
+        st = self._place(sim.fit(st))
         st = st.replace(step=st.step * 0, velocity=st.velocity * 0.0,
                         omega=None if st.omega is None else st.omega * 0.0)
         self.log(f"jaxgran: {self.B} members x {n} particles settled in {time.perf_counter() - t0:.1f} s "

@@ -128,6 +128,7 @@ def settle(sim, init: Initial, stages: int = 10, steps_per_stage: int = 200, fin
         if callback:
             callback(k, stages)
     state = sim.run(state, final_steps, params=params)
+    state = sim.fit(state)
     # time zero: the bed at rest (translation and spin), the drum about to start
     return state.replace(step=state.step * 0, velocity=state.velocity * 0.0,
                          omega=None if state.omega is None else state.omega * 0.0)

@@ -271,3 +271,31 @@ def test_float32_scene_stays_float32():
     for leaf in jax.tree_util.tree_leaves(s):
         if jnp.issubdtype(leaf.dtype, jnp.floating):
             assert leaf.dtype == jnp.float32
+
+
+def test_fit_trims_the_pair_array_and_keeps_pairs_and_history():
+    sc = scenes.drum(D=10, L=8, dtype="float64")
+    ini = jg.initial.drum_initial(sc, 150, seed=2)
+    sim = jg.Simulation(sc, chunk=100)
+    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species,
+                        capacity=jg.neighbours.Capacity(pairs=5000, window=32))
+    st = sim.run(st, 300)
+    x = np.asarray(st.position)
+    d = np.asarray(st.particles.diameter)
+    r = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    n = int(np.sum(np.triu(r < 0.5 * (d[:, None] + d[None]) + sc.skin, 1)))   # pairs needed now
+    fitted = sim.fit(st, margin=1.1)
+    assert fitted.pairs.i.shape[0] == int(np.ceil(n * 1.1)) + 16 < 5000
+    assert sim.capacity.pairs == fitted.pairs.i.shape[0]
+    key = lambda s: {(int(a), int(b)): tuple(np.asarray(u)) for a, b, u in zip(s.pairs.i, s.pairs.j, s.pairs.u)
+                     if a < s.n}
+    before, after = key(st), key(fitted)
+    assert len(after) == n
+    held = {k: u for k, u in before.items() if any(u)}
+    assert len(held) > 20
+    assert all(after[k] == u for k, u in held.items())          # every contact keeps its u exactly
+    assert sim.fit(fitted) is fitted                    # already fitted: unchanged
+    out = sim.run(fitted, 100)
+    assert np.all(np.isfinite(np.asarray(out.position)))
+    with pytest.raises(jg.ConfigError, match="margin"):
+        sim.fit(st, margin=0.5)
