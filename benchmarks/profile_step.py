@@ -34,7 +34,7 @@ def main():
     pos, diam, spec = bench.settled_bed(30.0, a.L, 0.3, 0, "caps")
     sc = scenes.drum(D=30.0, L=a.L, dtype=a.dtype, omega=0.2)
     sim = Simulation(sc, chunk=250)
-    st = sim.init_state(pos, particles=make_particles(sc, diam, spec))
+    st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, spec)))   # as a run does after settling
     st = sim.run(st, 500)
     r0 = int(st.n_rebuilds)
     st = sim.run(st, 500)

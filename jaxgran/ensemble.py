@@ -33,8 +33,8 @@ from jax.sharding import NamedSharding, PartitionSpec as P
 
 from . import config as C
 from . import initial, io
-from .driver import Simulation, make_particles
-from .measures import PROFILES, SERIES, make_measure
+from .driver import Simulation
+from .measures import PROFILES, SERIES, append_record, make_measure
 from .scene import ConfigError
 
 SHAPE_KEYS = {"scene.D", "scene.L", "scene.b", "scene.ends", "scene.dtype", "scene.dt", "scene.omega",
@@ -143,23 +143,9 @@ class Ensemble:
                                       big_number_fraction=None if c["initial"]["big_fraction"] < 0
                                       else c["initial"]["big_fraction"])
                  for c in self._padded(self.cfgs)]
-        sim = self.sim
-        sc = self.scene
-        stages = self.cfg["run"]["settle_stages"]
-        states = [sim.init_state(i.position, i.velocity, particles=make_particles(sc, i.start_diameter, i.species))
-                  for i in inits]
-        st = self._place(sim.stack(states))
-        params = self._place(self.params.replace(omega=jnp.zeros_like(self.params.omega)))
         t0 = time.perf_counter()
-        for k in range(1, stages + 1):
-            parts = [make_particles(sc, i.start_diameter + (i.diameter - i.start_diameter) * k / stages, i.species)
-                     for i in inits]
-            st = st.replace(particles=self._place(jax.tree_util.tree_map(lambda *a: jnp.stack(a), *parts)))
-            st = sim.run(st, 200, params=params, params_batched=True)
-        st = sim.run(st, 500, params=params, params_batched=True)
-        st = self._place(sim.fit(st))
-        st = st.replace(step=st.step * 0, velocity=st.velocity * 0.0,
-                        omega=None if st.omega is None else st.omega * 0.0)
+        st = initial.settle(self.sim, inits, stages=self.cfg["run"]["settle_stages"], params=self._place(self.params),
+                            place=self._place)
         self.log(f"jaxgran: {self.B} members x {n} particles settled in {time.perf_counter() - t0:.1f} s "
                  f"on {jax.device_count()} device(s)")
         self.state = st
@@ -173,10 +159,7 @@ class Ensemble:
     def _record(self):
         m = jax.device_get(self.measure(self.state))
         self.series["revolutions"].append(self.revolutions)
-        for k in SERIES:
-            self.series[k].append(np.asarray(m[k])[: self.B])
-        for k in PROFILES:
-            self.spacetime[k].append(np.asarray(m[k], np.float32)[: self.B])
+        append_record(self.series, self.spacetime, m, pick=lambda a: a[: self.B])
         return m
 
     def run(self, revolutions: float = None, progress: bool = True, callback=None):

@@ -109,26 +109,41 @@ def drum_initial(scene, n: int, seed: int = 0, big_number_fraction: float | None
     return Initial(pos, vel, diameter, species, start)
 
 
-def settle(sim, init: Initial, stages: int = 10, steps_per_stage: int = 200, final_steps: int = 500,
-           callback=None):
+def settle(sim, init, stages: int = 10, steps_per_stage: int = 200, final_steps: int = 500,
+           callback=None, params=None, place=None):
     """Inflate the big particles to their drawn size while the bed settles (drum at rest).
 
-    Returns the settled state.  The drum's Omega is set to zero during settling."""
+    ``init`` is one :class:`Initial` or a list of them (an ensemble, settled as one
+    batch; ``params`` may then carry a leading member axis, ``place`` puts arrays on
+    the devices).  Returns the settled state at time zero, velocities and spins zeroed,
+    the pair array fitted to the settled bed.  The drum's Omega is zero while settling."""
+    import jax
+    import jax.numpy as jnp
     from .driver import make_particles
     sc = sim.scene
-    params = sc.params.replace(omega=np.float64(0.0))
-    d0, d1 = init.start_diameter, init.diameter
-    parts = make_particles(sc, d0, init.species)
-    state = sim.init_state(init.position, init.velocity, particles=parts)
-    grow = np.any(d1 > d0)
+    batched = isinstance(init, (list, tuple))
+    inits = list(init) if batched else [init]
+    place = place or (lambda tree: tree)
+    params = sc.params if params is None else params
+    params = params.replace(omega=jnp.zeros_like(jnp.asarray(params.omega)))
+    per_member = batched and jnp.ndim(params.omega) > 0
+
+    def particles_at(frac):
+        ps = [make_particles(sc, i.start_diameter + (i.diameter - i.start_diameter) * frac, i.species)
+              for i in inits]
+        return place(jax.tree_util.tree_map(lambda *a: jnp.stack(a), *ps)) if batched else ps[0]
+
+    states = [sim.init_state(i.position, i.velocity, particles=make_particles(sc, i.start_diameter, i.species))
+              for i in inits]
+    state = place(sim.stack(states)) if batched else states[0]
+    grow = any(np.any(i.diameter > i.start_diameter) for i in inits)
     for k in range(1, stages + 1 if grow else 1):
-        d = d0 + (d1 - d0) * k / stages
-        state = state.replace(particles=make_particles(sc, d, init.species))
-        state = sim.run(state, steps_per_stage, params=params)
+        state = state.replace(particles=particles_at(k / stages))
+        state = sim.run(state, steps_per_stage, params=params, params_batched=per_member)
         if callback:
             callback(k, stages)
-    state = sim.run(state, final_steps, params=params)
-    state = sim.fit(state)
+    state = sim.run(state, final_steps, params=params, params_batched=per_member)
+    state = place(sim.fit(state))
     # time zero: the bed at rest (translation and spin), the drum about to start
     return state.replace(step=state.step * 0, velocity=state.velocity * 0.0,
                          omega=None if state.omega is None else state.omega * 0.0)

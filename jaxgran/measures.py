@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import jax
 import jax.numpy as jnp
 
@@ -222,3 +223,12 @@ def make_measure(scene, b=None):
 
 SERIES = ("S_a", "S_r", "bands", "kinetic", "kinetic_rot", "repose_deg", "surface_speed")
 PROFILES = ("axial", "radial", "surface_big", "surface_small")
+
+
+def append_record(series: dict, spacetime: dict, m: dict, pick=lambda a: a):
+    """Append one evaluation ``m`` of :func:`make_measure` to a run's series and
+    space-time lists (``pick`` selects, e.g. the real members of a padded batch)."""
+    for k in SERIES:
+        series[k].append(pick(np.asarray(m[k])))
+    for k in PROFILES:
+        spacetime[k].append(pick(np.asarray(m[k], np.float32)))

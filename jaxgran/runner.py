@@ -30,7 +30,7 @@ import jax
 from . import config as C
 from . import initial, io
 from .driver import Simulation, SimulationError
-from .measures import PROFILES, SERIES, make_measure
+from .measures import PROFILES, SERIES, append_record, make_measure
 from .neighbours import Capacity
 from .scene import ConfigError
 
@@ -130,10 +130,7 @@ class Run:
         s["revolutions"].append(self.revolutions)
         s["step"].append(self.step)
         s["wall_s"].append(self.wall_s)
-        for k in SERIES:
-            s[k].append(np.asarray(m[k]).item())
-        for k in PROFILES:
-            self.spacetime[k].append(np.asarray(m[k], np.float32))
+        append_record(s, self.spacetime, m, pick=lambda a: a.item() if a.ndim == 0 else a)
         if snapshot:
             sn = self.snapshots
             sn["revolutions"].append(self.revolutions)
