@@ -134,7 +134,8 @@ class Simulation:
                 pairs = pairs.replace(u=None)
             return s.replace(pairs=pairs, ref_position=s.position, error=err)
 
-        f = jax.jit(jax.vmap(build) if batched else build)
+        # one compiled build per (capacity, batched), not one per call
+        f = self.engine.nb._jit(("with_capacity", cap, batched), jax.vmap(build) if batched else build)
         return f(state)
 
     def fit(self, state: State, margin: float = 1.1) -> State:
@@ -152,9 +153,9 @@ class Simulation:
         tmpl = self._lists.template
 
         def need(s):
-            return nb._build(tmpl, s.position, s.particles.diameter, None, cap)[2]
+            return nb.count(s.position, s.particles.diameter, cap, tmpl)
 
-        n = int(jnp.max(jax.jit(jax.vmap(need) if batched else need)(state)))
+        n = int(jnp.max(nb._jit(("fit", cap, batched), jax.vmap(need) if batched else need)(state)))
         target = int(math.ceil(n * margin)) + 16
         have = state.pairs.i.shape[-1]
         if n <= have <= 1.05 * target:

@@ -125,15 +125,14 @@ class NeighbourBuilder:
         position = jnp.asarray(position)
         N = position.shape[0]
         if self.method == "sweep":
-            w = int(self._max_window(position))
+            w = int(self._jit("max_window", self._max_window)(position))
             window = max(int(math.ceil(w * grow)) + 4, 8)
             cap = Capacity(pairs=4 * N, window=window)
         else:
             nb = self.fns.allocate(self._boxed(position))
             cap = Capacity(pairs=4 * N, neighbours=max(nb.max_occupancy, 8 * N), cells=nb.cell_list_capacity or 0)
         tmpl = self.template(position, cap)
-        _, _, n = self._build(tmpl, position, jnp.asarray(diameter), None, cap)
-        need = int(n)
+        need = int(self._jit(("count", cap), lambda p, d: self.count(p, d, cap, tmpl))(position, jnp.asarray(diameter)))
         return dataclasses.replace(cap, pairs=max(int(math.ceil(need * grow)) + 16, 4 * N))
 
     def grown(self, cap: Capacity, error: int, factor: float = 1.5) -> Capacity:
@@ -266,17 +265,9 @@ class NeighbourBuilder:
             over = over | jnp.any(near)
         return order, windows, over
 
-    def _sweep_pairs(self, position, diameter, cap: Capacity):
-        """Pairs within ``d_ij + skin``, found in the column windows and compacted.
-
-        Compaction without a scatter over the ~10^6 candidates (XLA's CPU scatter
-        and cumsum cost ~5-10 ns per element): each run of up to 64 candidates of a
-        window becomes one 64-bit mask; slot ``s`` of the pair array finds its mask by
-        a binary search over the masks' running popcounts, and its bit by a binary
-        search with popcounts inside the mask.  Work over the candidates is one fused
-        distance test; the rest is O(P log) gathers."""
+    def _sweep_words(self, position, diameter, cap: Capacity):
+        """Candidate windows and, per run of <= 64 candidates, the bit mask of those within reach."""
         N = position.shape[0]
-        P = cap.pairs
         order, windows, over = self._sweep_windows(position, cap)
         # component arrays: a trailing axis of 3 would keep XLA's CPU loops from vectorising
         comp = [position[:, k] for k in range(3)]
@@ -303,6 +294,35 @@ class NeighbourBuilder:
             seg_w += [w] * nch
             seg_c += list(range(nch))
         words = jnp.concatenate(words, 1).reshape(-1)                  # (N * G,), row-major
+        return order, windows, over, words, seg_w, seg_c
+
+    def count(self, position, diameter, cap: Capacity, template=None):
+        """Number of pairs within ``d_ij + skin`` (traced; no compaction)."""
+        if self.method == "sweep":
+            words = self._sweep_words(position, diameter, cap)[3]
+            return jnp.sum(lax.population_count(words).astype(jnp.int32))
+        return self._build(template, position, diameter, None, cap)[2]
+
+    def _jit(self, key, fn):
+        """A jitted function kept per builder and key (eager op-by-op tracing of the
+        builder costs seconds per call; a cached jit compiles once)."""
+        cache = self.__dict__.setdefault("_jits", {})
+        if key not in cache:
+            cache[key] = jax.jit(fn)
+        return cache[key]
+
+    def _sweep_pairs(self, position, diameter, cap: Capacity):
+        """Pairs within ``d_ij + skin``, found in the column windows and compacted.
+
+        Compaction without a scatter over the ~10^6 candidates (XLA's CPU scatter
+        and cumsum cost ~5-10 ns per element): each run of up to 64 candidates of a
+        window becomes one 64-bit mask; slot ``s`` of the pair array finds its mask by
+        a binary search over the masks' running popcounts, and its bit by a binary
+        search with popcounts inside the mask.  Work over the candidates is one fused
+        distance test; the rest is O(P log) gathers."""
+        N = position.shape[0]
+        P = cap.pairs
+        order, windows, over, words, seg_w, seg_c = self._sweep_words(position, diameter, cap)
         G = len(seg_w)
         cnt = lax.population_count(words).astype(jnp.int32)
         incl = jnp.cumsum(cnt)
