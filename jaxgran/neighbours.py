@@ -2,15 +2,19 @@
 
 Two stages, each with its own capacity and its own overflow bit:
 
-1. a jax-md cell list + ``OrderedSparse`` neighbour list with the single cutoff
-   ``d_max + skin`` (candidates), rebuilt *only when we decide* (the jax-md list
-   is built with ``dr_threshold = 0``, i.e. "always rebuild when called", and we
-   call it under our own ``lax.cond``; under vmap the decision is taken once
-   for the whole batch instead of jax-md's per-member cond turning into a
-   select that rebuilds every step);
-2. the pruned pair array (:class:`jaxgran.state.Pairs`) that keeps candidates
-   within the pair-specific reach ``d_ij + skin``, one slot per pair, with the
-   tangential history ``u`` carried over exactly by pair identity.
+1. candidates within the single cutoff ``d_max + skin``: by default a column
+   sweep (particles binned into x-y columns, sorted by z, fixed-length z windows;
+   :class:`NeighbourBuilder`), or jax-md's cell list + ``OrderedSparse``
+   neighbour list as the cross-checked reference.  Either is rebuilt *only when
+   we decide* (the jax-md list is built with ``dr_threshold = 0``, i.e. "always
+   rebuild when called", and we call it under our own ``lax.cond``; under vmap
+   the decision is taken once for the whole batch instead of jax-md's per-member
+   cond turning into a select that rebuilds every step);
+2. the pair array (:class:`jaxgran.state.Pairs`) that keeps candidates within
+   the pair-specific reach ``d_ij + skin``, one slot per pair, with the
+   tangential history ``u`` carried over exactly by pair identity.  The sweep
+   tests the reach inside the window walk and compacts with 64-bit masks and
+   popcount searches (no scatter over the candidates).
 
 Rebuild criterion: some particle moved more than ``skin/2`` since the last
 rebuild (then no pair can have closed a gap of ``skin`` unseen).
