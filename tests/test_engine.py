@@ -1,5 +1,4 @@
 """Engine physics: rolling, conservation laws, Coulomb limits, history, drum wall, effects."""
-import math
 
 import numpy as np
 import pytest
@@ -8,7 +7,7 @@ import jax.numpy as jnp
 
 import jaxgran as jg
 from jaxgran import scenes
-from jaxgran.contact import ContactLaw, Coeffs, safe_norm
+from jaxgran.contact import ContactLaw, Coeffs
 
 
 def test_sphere_sliding_on_rough_plane_ends_rolling_at_5_7():
@@ -78,7 +77,6 @@ def test_newton_third_law_conserves_momentum_and_angular_momentum(rng):
 
 
 def test_coulomb_caps_and_reset_unit():
-    law = ContactLaw("linear", True, True, "spring")
     k = 200
     r = np.random.default_rng(0)
     c = Coeffs(*(jnp.asarray(x) for x in (np.full(k, 1000.), np.full(k, 5.), np.full(k, 10.),
