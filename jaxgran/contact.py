@@ -12,7 +12,6 @@ program can be checked for which effects it contains.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Tuple
 
 import jax
 import jax.numpy as jnp

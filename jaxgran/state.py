@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from typing import Optional
 
 import jax
-import jax.numpy as jnp
 
 # error bits carried through the scan (sticky, OR-ed)
 ERR_NEIGHBOUR_OVERFLOW = 1   # jax-md neighbour-list capacity
