@@ -135,7 +135,7 @@ class Simulation:
             return s.replace(pairs=pairs, ref_position=s.position, error=err)
 
         # one compiled build per (capacity, batched), not one per call
-        f = self.engine.nb._jit(("with_capacity", cap, batched), jax.vmap(build) if batched else build)
+        f = self.engine.nb.compiled(("with_capacity", cap, batched), jax.vmap(build) if batched else build)
         return f(state)
 
     def fit(self, state: State, margin: float = 1.1) -> State:
@@ -155,7 +155,7 @@ class Simulation:
         def need(s):
             return nb.count(s.position, s.particles.diameter, cap, tmpl)
 
-        n = int(jnp.max(nb._jit(("fit", cap, batched), jax.vmap(need) if batched else need)(state)))
+        n = int(jnp.max(nb.compiled(("fit", cap, batched), jax.vmap(need) if batched else need)(state)))
         target = int(math.ceil(n * margin)) + 16
         have = state.pairs.i.shape[-1]
         if n <= have <= 1.05 * target:

@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import jax
+import jax.numpy as jnp
 
 from .scene import ConfigError
 
@@ -117,8 +119,6 @@ def settle(sim, init, stages: int = 10, steps_per_stage: int = 200, final_steps:
     batch; ``params`` may then carry a leading member axis, ``place`` puts arrays on
     the devices).  Returns the settled state at time zero, velocities and spins zeroed,
     the pair array fitted to the settled bed.  The drum's Omega is zero while settling."""
-    import jax
-    import jax.numpy as jnp
     from .driver import make_particles
     sc = sim.scene
     batched = isinstance(init, (list, tuple))

@@ -44,12 +44,16 @@ def make_displacement(scene) -> Callable:
 
         def disp(ra, rb):
             d = ra - rb
-            dz = d[..., 2] - L * jnp.round(d[..., 2] / L)
-            return d.at[..., 2].set(dz)
+            return d.at[..., 2].set(min_image(d[..., 2], L))
     else:
         def disp(ra, rb):
             return ra - rb
     return disp
+
+
+def min_image(dz, L):
+    """The periodic image of an axial separation nearest to zero."""
+    return dz - L * jnp.round(dz / L)
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,7 @@ class NeighbourBuilder:
             raise ValueError(f"neighbour method = {method!r}: expected 'sweep' or 'jaxmd'")
         self.scene = scene
         self.method = method
+        self._compiled = {}
         self.disp = make_displacement(scene)
         lo = np.asarray(scene.domain_lo, np.float64)
         hi = np.asarray(scene.domain_hi, np.float64)
@@ -129,14 +134,15 @@ class NeighbourBuilder:
         position = jnp.asarray(position)
         N = position.shape[0]
         if self.method == "sweep":
-            w = int(self._jit("max_window", self._max_window)(position))
+            w = int(self.compiled("max_window", self._max_window)(position))
             window = max(int(math.ceil(w * grow)) + 4, 8)
             cap = Capacity(pairs=4 * N, window=window)
         else:
             nb = self.fns.allocate(self._boxed(position))
             cap = Capacity(pairs=4 * N, neighbours=max(nb.max_occupancy, 8 * N), cells=nb.cell_list_capacity or 0)
         tmpl = self.template(position, cap)
-        need = int(self._jit(("count", cap), lambda p, d: self.count(p, d, cap, tmpl))(position, jnp.asarray(diameter)))
+        count = self.compiled(("count", cap), lambda p, d: self.count(p, d, cap, tmpl))
+        need = int(count(position, jnp.asarray(diameter)))
         return dataclasses.replace(cap, pairs=max(int(math.ceil(need * grow)) + 16, 4 * N))
 
     def grown(self, cap: Capacity, error: int, factor: float = 1.5) -> Capacity:
@@ -201,9 +207,10 @@ class NeighbourBuilder:
         """The five candidate windows of every particle, in sorted-array coordinates.
 
         Returns (order, windows, over): ``windows`` is a list of (index_fn, valid_fn,
-        length) where ``index_fn(rows, t)`` gives the sorted-array index of candidate
-        ``t`` of particle ``rows`` and ``valid_fn(rows, t, j)`` whether that slot is a
-        real, once-counted candidate (before the distance test); ``over`` flags a
+        gap_fn, length) where ``index_fn(rows, t)`` gives the sorted-array index of
+        candidate ``t`` of particle ``rows``, ``valid_fn(rows, t, j)`` whether that slot
+        is a real, once-counted candidate (before the distance test) and ``gap_fn(j, rows)``
+        the z distance that decides whether a window is long enough; ``over`` flags a
         window too short to hold every particle within the cutoff."""
         p, cxy, col, span, order, skey = self._sweep_setup(position)
         N = p.shape[0]
@@ -241,7 +248,11 @@ class NeighbourBuilder:
             fwd = jnp.mod(p[j, 2] - z[rows], L)
             return ok & ((fwd < 0.5 * L) | ((fwd == 0.5 * L) & (rows > j)))
 
-        windows.append((own_index, own_valid, W1))
+        def own_gap(j, rows):
+            # the forward walk only needs the particles ahead of i
+            return jnp.mod(p[j, 2] - z[rows], L) if periodic else zgap(j, rows)
+
+        windows.append((own_index, own_valid, own_gap, W1))
         for dx, dy in ((1, -1), (1, 0), (1, 1), (0, 1)):
             ok, s0, nc, k0 = self._window_starts(p, cxy, span, skey, dx, dy)
 
@@ -255,18 +266,13 @@ class NeighbourBuilder:
                 v = (t < nc[rows]) if periodic else (k0[rows] + t < nc[rows])
                 return v & ok[rows]
 
-            windows.append((nb_index, nb_valid, W))
+            windows.append((nb_index, nb_valid, zgap, W))
         over = jnp.zeros((), bool)
         rows = jnp.arange(N, dtype=jnp.int32)
-        for index_fn, valid_fn, length in windows:
+        for index_fn, valid_fn, gap_fn, length in windows:
             t = jnp.full((N,), length, jnp.int32)      # the slot one past the window
             j = order[index_fn(rows, t)]
-            near = valid_fn(rows, t, j)
-            if periodic and index_fn is windows[0][0]:
-                near = near & (jnp.mod(p[j, 2] - z, L) < rc)
-            else:
-                near = near & (zgap(j, rows) < rc)
-            over = over | jnp.any(near)
+            over = over | jnp.any(valid_fn(rows, t, j) & (gap_fn(j, rows) < rc))
         return order, windows, over
 
     def _sweep_words(self, position, diameter, cap: Capacity):
@@ -280,15 +286,14 @@ class NeighbourBuilder:
         skin = self.scene.skin
         rows = jnp.arange(N, dtype=jnp.int32)
         words, seg_w, seg_c = [], [], []
-        for w, (index_fn, valid_fn, length) in enumerate(windows):
+        for w, (index_fn, valid_fn, _, length) in enumerate(windows):
             nch = -(-length // 64)
             t = jnp.arange(length, dtype=jnp.int32)[None, :]
             r2 = rows[:, None]
             si = index_fn(r2, t)
             d = [comp[k][:, None] - comp_s[k][si] for k in range(3)]
-            if self.scene.periodic_z:   # the minimum image, as in make_displacement
-                L = self.scene.cylinder.L
-                d[2] = d[2] - L * jnp.round(d[2] / L)
+            if self.scene.periodic_z:
+                d[2] = min_image(d[2], self.scene.cylinder.L)
             reach = 0.5 * (diameter[:, None] + diam_s[si]) + skin
             keep = valid_fn(r2, t, None if not self.scene.periodic_z else order[si])
             keep = keep & (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < reach * reach)
@@ -307,13 +312,12 @@ class NeighbourBuilder:
             return jnp.sum(lax.population_count(words).astype(jnp.int32))
         return self._build(template, position, diameter, None, cap)[2]
 
-    def _jit(self, key, fn):
-        """A jitted function kept per builder and key (eager op-by-op tracing of the
-        builder costs seconds per call; a cached jit compiles once)."""
-        cache = self.__dict__.setdefault("_jits", {})
-        if key not in cache:
-            cache[key] = jax.jit(fn)
-        return cache[key]
+    def compiled(self, key, fn):
+        """``jax.jit(fn)`` kept per builder and ``key`` (eager op-by-op tracing of the
+        builder costs seconds per call; a kept jit compiles once per shape)."""
+        if key not in self._compiled:
+            self._compiled[key] = jax.jit(fn)
+        return self._compiled[key]
 
     def _sweep_pairs(self, position, diameter, cap: Capacity):
         """Pairs within ``d_ij + skin``, found in the column windows and compacted.
