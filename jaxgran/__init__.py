@@ -13,5 +13,5 @@ from .driver import Simulation, SimulationError, make_particles  # noqa: E402
 from .integrate import Engine  # noqa: E402
 __version__ = "0.1.0"
 
-from . import initial, scenes, neighbours, measures, config, io  # noqa: E402,F401
+from . import initial, scenes, neighbours, measures, config, io, native  # noqa: E402,F401
 from .runner import Run  # noqa: E402,F401

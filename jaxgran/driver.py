@@ -58,11 +58,11 @@ def make_particles(scene, diameter, species) -> Particles:
 class Simulation:
     """One scene, its engine, and the capacities it currently runs with."""
 
-    def __init__(self, scene, chunk: int = 500, neighbours: str = "sweep"):
+    def __init__(self, scene, chunk: int = 500, neighbours: str = "auto", kernel: str = "auto"):
         if int(chunk) < 1:
             raise ConfigError(f"chunk = {chunk!r}: expected an integer >= 1")
         self.scene = scene
-        self.engine = Engine(scene, neighbours)
+        self.engine = Engine(scene, neighbours, kernel)
         self.chunk = int(chunk)
         self.capacity: Optional[Capacity] = None
         self._lists = None

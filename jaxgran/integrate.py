@@ -22,7 +22,17 @@ from jax import lax
 from .contact import law_for, gather_coeffs, safe_norm
 from .neighbours import NeighbourBuilder, needs_rebuild
 from .state import State
-from . import walls
+from . import native, walls
+
+KERNELS = ("auto", "native", "jnp")
+
+
+class _PairView:
+    """The fields of a State that the pair kernel reads."""
+
+    def __init__(self, position, velocity, omega, particles, pairs):
+        self.position, self.velocity, self.omega = position, velocity, omega
+        self.particles, self.pairs = particles, pairs
 
 
 class Engine:
@@ -32,11 +42,19 @@ class Engine:
     vmapped and differentiated.  Only Python-level choices made from the
     (static) scene decide which code is traced."""
 
-    def __init__(self, scene, neighbours: str = "sweep"):
+    def __init__(self, scene, neighbours: str = "auto", kernel: str = "auto"):
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel = {kernel!r}: expected one of {KERNELS}")
         self.scene = scene
         self.law = law_for(scene)
         self.nb = NeighbourBuilder(scene, neighbours)
         self.disp = self.nb.disp
+        self._native = None
+        if kernel != "jnp" and native.supports(scene) and native.available():
+            self._native = native.make_pair_accumulate(self)
+        elif kernel == "native":
+            raise RuntimeError(f"native pair kernel requested but unavailable: {native.reason()}")
+        self.kernel = "native" if self._native is not None else "jnp"
 
     # ------------------------------------------------------------------ forces
     def pair_forces(self, params, state: State):
@@ -86,23 +104,34 @@ class Engine:
             out["f"] = f
         return out
 
-    def forces(self, params, state: State):
-        """Total force, torque (or None) and new histories."""
-        scene, law = self.scene, self.law
-        pos, vel, om, parts = state.position, state.velocity, state.omega, state.particles
+    def pair_accumulate_ref(self, params, pos, vel, om, parts, pairs):
+        """Pair forces summed onto particles with the jnp kernel: (F, T or None, u_new or None)."""
+        state = _PairView(pos, vel, om, parts, pairs)
         N = pos.shape[0]
         pf = self.pair_forces(params, state)
-        idx = jnp.concatenate([state.pairs.i, state.pairs.j])
+        idx = jnp.concatenate([pairs.i, pairs.j])
         with jax.named_scope("scatter"):
             if pf["t_i"] is not None and om is not None:
                 vals = jnp.concatenate([jnp.concatenate([pf["f"], pf["t_i"]], 1),
                                         jnp.concatenate([-pf["f"], pf["t_j"]], 1)])
                 acc = jnp.zeros((N, 6), pos.dtype).at[idx].add(vals, mode="drop")
-                F, T = acc[:, :3], acc[:, 3:]
-            else:
-                F = jnp.zeros((N, 3), pos.dtype).at[idx].add(
-                    jnp.concatenate([pf["f"], -pf["f"]]), mode="drop")
-                T = None
+                return acc[:, :3], acc[:, 3:], pf["u"]
+            F = jnp.zeros((N, 3), pos.dtype).at[idx].add(
+                jnp.concatenate([pf["f"], -pf["f"]]), mode="drop")
+            return F, None, pf["u"]
+
+    def pair_accumulate(self, params, state: State):
+        """Pair forces summed onto particles, by the engine's kernel (native or jnp)."""
+        if self._native is not None:
+            return self._native(params, state)
+        return self.pair_accumulate_ref(params, state.position, state.velocity, state.omega,
+                                        state.particles, state.pairs)
+
+    def forces(self, params, state: State):
+        """Total force, torque (or None) and new histories."""
+        scene, law = self.scene, self.law
+        pos, vel, om, parts = state.position, state.velocity, state.omega, state.particles
+        F, T, pair_u = self.pair_accumulate(params, state)
         wall_u = plane_u = None
         if scene.cylinder is not None:
             fw, tw, wall_u = walls.cylinder_forces(law, scene, params, pos, vel, om, parts,
@@ -121,7 +150,7 @@ class Engine:
         if "gravity" in scene.effects:
             with jax.named_scope("gravity"):
                 F = F + parts.mass[:, None] * params.gravity.astype(pos.dtype)
-        return F, T, pf["u"], wall_u, plane_u
+        return F, T, pair_u, wall_u, plane_u
 
     # -------------------------------------------------------------- integrate
     def integrate(self, params, state: State) -> State:

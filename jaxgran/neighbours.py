@@ -32,9 +32,13 @@ import jax.numpy as jnp
 from jax import lax
 from jax_md import partition
 
+from . import native
 from .scene import ConfigError
 
 from .state import (Pairs, ERR_CELL_OVERFLOW, ERR_NEIGHBOUR_OVERFLOW, ERR_PAIR_OVERFLOW)
+
+
+METHODS = ("auto", "native", "sweep", "jaxmd")
 
 
 def make_displacement(scene) -> Callable:
@@ -80,11 +84,19 @@ class NeighbourBuilder:
     than a 27-cell stencil with per-cell capacity.
 
     ``method='jaxmd'``: jax-md's cell list and OrderedSparse neighbour list
-    (reference implementation; the tests check both give the same pairs)."""
+    (reference implementation; the tests check both give the same pairs).
 
-    def __init__(self, scene, method: str = "sweep"):
-        if method not in ("sweep", "jaxmd"):
-            raise ValueError(f"neighbour method = {method!r}: expected 'sweep' or 'jaxmd'")
+    ``method='native'``: the C++ cell-list builder of :mod:`jaxgran.native`
+    (CPU; about 10x faster than the sweep there).  ``'auto'`` (default) takes
+    it where it is available, else the sweep."""
+
+    def __init__(self, scene, method: str = "auto"):
+        if method not in METHODS:
+            raise ValueError(f"neighbour method = {method!r}: expected one of {METHODS}")
+        if method == "auto":
+            method = "native" if native.available() else "sweep"
+        elif method == "native" and not native.available():
+            raise RuntimeError(f"native neighbour builder requested but unavailable: {native.reason()}")
         self.scene = scene
         self.method = method
         self._compiled = {}
@@ -133,7 +145,9 @@ class NeighbourBuilder:
         a loose initial state compacts, so leave room for a dense one)."""
         position = jnp.asarray(position)
         N = position.shape[0]
-        if self.method == "sweep":
+        if self.method == "native":
+            cap = Capacity(pairs=4 * N)
+        elif self.method == "sweep":
             w = int(self.compiled("max_window", self._max_window)(position))
             window = max(int(math.ceil(w * grow)) + 4, 8)
             cap = Capacity(pairs=4 * N, window=window)
@@ -307,6 +321,9 @@ class NeighbourBuilder:
 
     def count(self, position, diameter, cap: Capacity, template=None):
         """Number of pairs within ``d_ij + skin`` (traced; no compaction)."""
+        if self.method == "native":
+            no = jnp.full((1,), position.shape[0], jnp.int32)
+            return native.build_pairs(self, position, diameter, no, no, 1)[3]
         if self.method == "sweep":
             words = self._sweep_words(position, diameter, cap)[3]
             return jnp.sum(lax.population_count(words).astype(jnp.int32))
@@ -398,6 +415,16 @@ class NeighbourBuilder:
     def _build(self, template, position, diameter, old, cap: Capacity):
         position = lax.stop_gradient(position)
         N = position.shape[0]
+        if self.method == "native":
+            no = jnp.full((1,), N, jnp.int32)
+            oi, oj = (old.i, old.j) if old is not None else (no, no)
+            pi, pj, src, n = native.build_pairs(self, position, diameter, oi, oj, cap.pairs)
+            err = jnp.where(n > cap.pairs, ERR_PAIR_OVERFLOW, 0)
+            u = None
+            if old is not None and old.u is not None:
+                # exact copy of the old slot's u (a gather, so gradients flow through the carry)
+                u = jnp.where((src >= 0)[:, None], old.u[jnp.maximum(src, 0)], 0.0)
+            return Pairs(pi, pj, u), err.astype(jnp.int32), n
         if self.method == "sweep":
             (pi, pj), n, over = self._sweep_pairs(position, diameter, cap)
             err = jnp.where(over, ERR_NEIGHBOUR_OVERFLOW, 0)

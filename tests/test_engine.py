@@ -1,5 +1,6 @@
 """Engine physics: rolling, conservation laws, Coulomb limits, history, drum wall, effects."""
 
+import re
 import numpy as np
 import pytest
 import jax
@@ -254,6 +255,13 @@ def test_effects_absent_from_traced_step():
         assert f'"{scope}' in txt_full or f"/{scope}" in txt_full, scope
     assert "friction" not in txt_nf and "history" not in txt_nf
     assert "caps" not in txt_p and "caps" in txt_full
+    if jg.native.available():
+        # the native pair kernel: the template instance is picked by the flags attribute
+        flags = lambda t: {int(m) for m in re.findall(r"flags = (\d+) : i64", t)}
+        N = jg.native
+        assert flags(txt_full) == {N.FLAG_DAMPING | N.FLAG_FRICTION | N.FLAG_SPRING | N.FLAG_SPIN}
+        assert flags(txt_nf) == {N.FLAG_DAMPING}
+        assert flags(txt_p) == {N.FLAG_DAMPING | N.FLAG_FRICTION | N.FLAG_SPRING | N.FLAG_SPIN | N.FLAG_PERIODIC}
     # no spin and no history arrays at all
     assert st_nf.omega is None and st_nf.pairs.u is None and st_nf.wall_u is None
     assert st_full.omega is not None and st_full.pairs.u is not None and st_full.wall_u is not None

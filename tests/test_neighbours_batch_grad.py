@@ -31,21 +31,22 @@ def _brute(s, sc):
 
 
 @pytest.mark.parametrize("ends", ["caps", "periodic"])
-def test_sweep_and_jaxmd_builders_find_the_same_pairs(ends):
+def test_sweep_jaxmd_and_native_builders_find_the_same_pairs(ends):
     sc = scenes.drum(D=12, L=12, ends=ends, dtype="float64")
     ini = initial.drum_initial(sc, 300, seed=3)
     pos = ini.position.copy()
     if ends == "periodic":  # particles straddling the periodic boundary
         pos[:, 2] = np.mod(pos[:, 2] + 5.3, 12.0)
     got = {}
-    for method in ("sweep", "jaxmd"):
+    methods = ("sweep", "jaxmd") + (("native",) if jg.native.available() else ())
+    for method in methods:
         sim = jg.Simulation(sc, neighbours=method)
         st = sim.init_state(pos, ini.velocity, diameter=ini.start_diameter, species=ini.species)
         got[method] = _pairs(st)
     ref = _brute(st, sc)
     assert len(ref) > 300
-    assert got["sweep"] == ref
-    assert got["jaxmd"] == ref
+    for method in methods:
+        assert got[method] == ref, method
 
 
 @pytest.mark.parametrize("ends", ["caps", "periodic"])
@@ -69,11 +70,12 @@ def test_pairs_at_the_reach_across_column_boundaries_in_every_column(ends):
             pos += [(x - 0.01, y, z), (x + 0.01, y, z - (reach - 2e-4))]
     pos = np.array(pos)
     n = len(pos)
-    sim = jg.Simulation(sc)
-    st = sim.init_state(pos, diameter=np.full(n, sc.d_max), species=np.ones(n, int))
-    ref = _brute(st, sc)
-    assert len(ref) >= n // 2
-    assert _pairs(st) == ref
+    for method in ("sweep",) + (("native",) if jg.native.available() else ()):
+        sim = jg.Simulation(sc, neighbours=method)
+        st = sim.init_state(pos, diameter=np.full(n, sc.d_max), species=np.ones(n, int))
+        ref = _brute(st, sc)
+        assert len(ref) >= n // 2
+        assert _pairs(st) == ref, method
 
 
 def test_overflow_is_detected_grown_and_replayed():

@@ -1,0 +1,214 @@
+"""Native (C++) CPU kernels for the pair forces and the pair-array rebuild (XLA FFI).
+
+The pure-jnp pair kernel (:meth:`jaxgran.integrate.Engine.pair_forces` plus a
+scatter) is the reference: it runs on every backend and is what ``jax.grad``
+differentiates.  On the CPU, XLA splits it into ~25 loops over the pair array
+(no multi-output fusion on CPU), so jaxgran also carries ``pairs.cc``: the same
+law and the scatter in one loop, split over XLA's intra-op threads.  The jnp
+neighbour builders likewise cost ~13 ms per rebuild on the CPU (sorts and
+window masks); ``build.cc`` is a plain cell-list builder (~1 ms) with the
+same contract (:func:`build_pairs`).
+
+* The shared library is compiled on first use with the system C++ compiler
+  (about 40 s, once per machine, jaxlib and source version) into
+  ``$JAXGRAN_CACHE`` (default ``~/.cache/jaxgran``), written atomically.
+* ``JAXGRAN_NATIVE=0`` switches it off; without a compiler, or on a GPU, the
+  reference path runs (a warning says why, once).
+* Differentiation and forward-mode tangents go through the reference code
+  (a ``custom_jvp`` whose rule is the jnp kernel's own JVP), so gradients are
+  those of the reference law; the primal values come from the native kernel.
+  vmap runs the native call once per batch member.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from pathlib import Path
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+_SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "build.cc")]
+_lock = threading.Lock()
+_state = {"loaded": None, "why": None}
+NORMAL_CODES = {"linear": 0, "hertz": 1, "lj": 2}
+HISTORY_CODES = {"none": 0, "spring": 1, "spring_projected": 2}
+# bits of the pair kernel's ``flags`` attribute (pairs.cc); each picks a template instance
+FLAG_DAMPING, FLAG_FRICTION, FLAG_SPRING, FLAG_PROJECTED, FLAG_SPIN, FLAG_PERIODIC = 1, 2, 4, 8, 16, 32
+
+
+def effect_flags(scene) -> int:
+    """The ``flags`` attribute the pair kernel is called with for ``scene``."""
+    return ((FLAG_DAMPING if scene.damping else 0) | (FLAG_FRICTION if scene.friction else 0)
+            | (FLAG_SPRING if scene.history == "spring" else 0)
+            | (FLAG_PROJECTED if scene.history == "spring_projected" else 0)
+            | (FLAG_SPIN if scene.spin else 0) | (FLAG_PERIODIC if scene.periodic_z else 0))
+
+
+def scope_name(scene) -> str:
+    """Named scope of the native call: the pair sub-models compiled into it, by name."""
+    on = [scene.normal] + [n for n, f in (("damping", scene.damping), ("friction", scene.friction),
+                                          ("history", scene.history != "none")) if f]
+    return "native_pairs[" + ",".join(on) + "]"
+
+
+def _cpu_id() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags"))][:2]
+        return "".join(lines)
+    except OSError:
+        return platform.processor()
+
+
+def library_path() -> Path:
+    import jaxlib
+    src = b"".join(f.read_bytes() for f in _SRCS)
+    key = hashlib.sha256(src + jaxlib.__version__.encode() + platform.machine().encode()
+                         + _cpu_id().encode()).hexdigest()[:16]
+    cache = Path(os.environ.get("JAXGRAN_CACHE", Path.home() / ".cache" / "jaxgran"))
+    return cache / f"jaxgran_pairs_{key}.so"
+
+
+def build(verbose: bool = False) -> Path:
+    """Compile ``pairs.cc`` (if not cached) and return the library path."""
+    so = library_path()
+    if so.exists():
+        return so
+    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++") or shutil.which("clang++")
+    if cxx is None:
+        raise RuntimeError("no C++ compiler found (set CXX or install g++)")
+    so.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
+    os.close(fd)
+    march = ["-march=native"] if platform.machine() in ("x86_64", "AMD64", "aarch64", "arm64") else []
+    cmd = [cxx, "-O3", *march, "-shared", "-fPIC", "-std=c++17", "-w",
+           "-I", jax.ffi.include_dir(), *map(str, _SRCS), "-o", tmp]
+    if verbose:
+        print("jaxgran: compiling the native pair kernel:", " ".join(cmd), flush=True)
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+        os.replace(tmp, so)          # atomic: a concurrent or killed build never leaves half a library
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return so
+
+
+def available() -> bool:
+    """True when the native kernel is built, loaded and registered (CPU only)."""
+    with _lock:
+        if _state["loaded"] is not None:
+            return _state["loaded"]
+        why = None
+        if os.environ.get("JAXGRAN_NATIVE", "1") == "0":
+            why = "JAXGRAN_NATIVE=0"
+        elif jax.default_backend() != "cpu":
+            why = f"backend is {jax.default_backend()}"
+        if why is None:
+            try:
+                import ctypes
+                lib = ctypes.cdll.LoadLibrary(str(build(verbose=True)))
+                for kind in ("pair_forces", "build_pairs"):
+                    for suffix in ("f32", "f64"):
+                        name = f"jaxgran_{kind}_{suffix}"
+                        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
+            except Exception as e:   # no compiler, headers or loader: the reference path still works
+                why = f"{type(e).__name__}: {e}"
+                if os.environ.get("JAXGRAN_NATIVE") == "1":
+                    raise
+                warnings.warn(f"jaxgran: native pair kernel unavailable, using the jnp kernel ({why})")
+        _state["loaded"], _state["why"] = why is None, why
+        return why is None
+
+
+def reason() -> str | None:
+    """Why the native kernel is off (None when it is on)."""
+    available()
+    return _state["why"]
+
+
+def supports(scene) -> bool:
+    return scene.normal in NORMAL_CODES and scene.history in HISTORY_CODES
+
+
+def make_pair_accumulate(engine):
+    """fn(params, state) -> (F (N,3), T (N,3) or None, u_new (P,3) or None) via the native kernel.
+
+    The same contract as the reference path in :meth:`Engine.pair_accumulate_ref`."""
+    scene, law = engine.scene, engine.law
+    spin = scene.spin
+    hist = law.history != "none"
+    periodic = bool(scene.periodic_z)
+    L = float(scene.cylinder.L) if periodic else 0.0
+    attrs = dict(normal=np.int64(NORMAL_CODES[law.normal]), flags=np.int64(effect_flags(scene)),
+                 threads=np.int64(int(os.environ.get("JAXGRAN_NATIVE_THREADS", "0"))))
+
+    def native(params, pos, vel, om, parts, pairs):
+        dt_ = pos.dtype
+        N, P = pos.shape[0], pairs.i.shape[0]
+        W = 6 if spin else 3
+        tab = jnp.stack([jnp.asarray(getattr(params, k), dt_).reshape(-1)
+                         for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")], 1)
+        scal = jnp.stack([jnp.asarray(scene.dt, dt_), jnp.asarray(params.u_reset, dt_),
+                          jnp.asarray(params.epsilon, dt_), jnp.asarray(L, dt_)])
+        dummy = jnp.zeros((1, 3), dt_)
+        name = "jaxgran_pair_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
+        call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, W), dt_),
+                                       jax.ShapeDtypeStruct((P if hist else 1, 3), dt_)),
+                                vmap_method="sequential")
+        acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
+                      pairs.i.astype(jnp.int32), pairs.j.astype(jnp.int32),
+                      pairs.u if hist else dummy, tab, scal, **attrs)
+        return acc, (u if hist else None)
+
+    def ref(params, pos, vel, om, parts, pairs):
+        F, T, u = engine.pair_accumulate_ref(params, pos, vel, om, parts, pairs)
+        return (jnp.concatenate([F, T], 1) if spin else F), u
+
+    f = jax.custom_jvp(native)
+
+    @f.defjvp
+    def _jvp(primals, tangents):
+        # tangents (and so reverse-mode gradients) of the reference law; recomputing
+        # its primal as well keeps the rule self-consistent for jvp-of-jvp
+        return jax.jvp(ref, primals, tangents)
+
+    def pair_accumulate(params, state):
+        with jax.named_scope(scope_name(scene)):
+            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, state.pairs)
+        if spin:
+            return acc[:, :3], acc[:, 3:], u
+        return acc, None, u
+
+    return pair_accumulate
+
+
+def build_pairs(builder, position, diameter, old_i, old_j, capacity: int):
+    """Pairs within d_ij + skin with the native cell list: (i, j, src, count).
+
+    ``src[s]`` is the slot of pair s in the old array (or -1); ``count`` the
+    number of pairs found (> capacity means overflow).  No gradient flows
+    through positions here (pair membership is discrete)."""
+    position = jax.lax.stop_gradient(position)
+    diameter = jax.lax.stop_gradient(diameter)
+    dt_ = position.dtype
+    sc = builder.scene
+    geo = np.concatenate([builder.lo, builder.box, np.full(3, builder.cutoff), [sc.skin]]).astype(np.float64)
+    name = "jaxgran_build_pairs_" + ("f64" if dt_ == jnp.float64 else "f32")
+    i32 = jnp.int32
+    call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((capacity,), i32),
+                                   jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((1,), i32)),
+                            vmap_method="sequential")
+    pi, pj, src, n = call(position, diameter.astype(dt_), old_i.astype(i32), old_j.astype(i32),
+                          jnp.asarray(geo), periodic=np.int64(bool(sc.periodic_z)))
+    return pi, pj, src, n[0]

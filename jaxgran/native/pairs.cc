@@ -1,0 +1,254 @@
+// jaxgran native pair kernel: the pair contact law of jaxgran/contact.py (Eqs. 1-5)
+// and its scatter onto particles, as one XLA FFI custom call for the CPU.
+//
+// Why: XLA:CPU has no multi-output loop fusion, so the pure-jnp pair kernel is
+// split into ~25 loops that each recompute or re-read per-pair intermediates, and
+// the scatter of forces back onto particles is a separate serial pass.  Here one
+// loop over the padded pair array does the law and the accumulation.
+//
+// The law must stay *bit-for-bit in intent* the same as jaxgran/contact.py and
+// jaxgran/integrate.py:Engine.pair_forces (tests/test_native.py compares the two
+// paths on a flowing drum bed, every sub-model combination).  Sub-model choices are
+// template parameters: a sub-model that is off is absent from the compiled loop.
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <type_traits>
+#include <vector>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
+enum History { NONE = 0, SPRING = 1, PROJECTED = 2 };
+
+template <typename T>
+struct Args {
+  int64_t N, P, S;
+  const T *pos, *vel, *om, *diam, *tab, *u;
+  const int32_t *spec, *pi, *pj;
+  T dt, u_reset, eps, L;
+  T *unew;
+};
+
+template <typename T>
+inline T capscale(T f_abs, T limit) {
+  // Coulomb cap of Eq. 3 (contact.coulomb_cap): scale = limit/|f| where |f| > limit
+  return f_abs > limit ? limit / f_abs : T(1);
+}
+
+template <typename T>
+inline T snorm(T x, T y, T z) {
+  T s = x * x + y * y + z * z;
+  return s > 0 ? std::sqrt(s) : T(0);
+}
+
+// Pairs [p0, p1) into acc (N x W, W = 6 with spin, 3 without), zeroed by the caller.
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
+void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
+  constexpr bool TANG = FRIC || HIST != NONE;
+  constexpr int W = SPIN ? 6 : 3;
+  const int64_t N = a.N, S = a.S;
+  const T LJ_RC = std::pow(T(2), T(1) / T(6));
+  for (int64_t p = p0; p < p1; ++p) {
+    const int32_t i = a.pi[p], j = a.pj[p];
+    if (i >= N || j >= N) {  // padding slot: no contact, history forgotten
+      if (HIST != NONE) a.unew[3 * p] = a.unew[3 * p + 1] = a.unew[3 * p + 2] = T(0);
+      continue;
+    }
+    const T* xi = a.pos + 3 * i;
+    const T* xj = a.pos + 3 * j;
+    T rx = xi[0] - xj[0], ry = xi[1] - xj[1], rz = xi[2] - xj[2];
+    if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
+    const T di = a.diam[i], dj = a.diam[j];
+    const T dij = T(0.5) * (di + dj);
+    const T r2 = rx * rx + ry * ry + rz * rz;
+    const T r = r2 > 0 ? std::sqrt(r2) : T(0);
+    T nx = 1, ny = 0, nz = 0;  // coincident centres: push along x
+    if (r > 0) { nx = rx / r; ny = ry / r; nz = rz / r; }
+    const T overlap = dij - r;
+    const bool contact = overlap > 0;
+    if (!contact) {
+      if (HIST != NONE) a.unew[3 * p] = a.unew[3 * p + 1] = a.unew[3 * p + 2] = T(0);
+      continue;
+    }
+    const T* c = a.tab + 5 * (int64_t(a.spec[i]) * S + a.spec[j]);
+    const T k_n = c[0], gamma_n = c[1], gamma_s = c[2], mu = c[3], k_s = c[4];
+    const T* vi = a.vel + 3 * i;
+    const T* vj = a.vel + 3 * j;
+    const T vx = vi[0] - vj[0], vy = vi[1] - vj[1], vz = vi[2] - vj[2];
+    const T v_n = vx * nx + vy * ny + vz * nz;
+    T fn;
+    if (NORMAL == LINEAR) {
+      fn = k_n * overlap;                                 // Eq. 1
+    } else if (NORMAL == HERTZ) {
+      fn = k_n * overlap * std::sqrt(overlap);
+    } else {
+      const T sigma = dij / LJ_RC;
+      T s = r / sigma;
+      s = s > T(0.7) ? s : T(0.7);
+      const T s2 = s * s, s6 = T(1) / (s2 * s2 * s2);
+      fn = T(48) * a.eps / sigma * s6 * (s6 - T(0.5)) / s;
+    }
+    if (DAMP) fn = fn - gamma_n * v_n;                    // Eq. 2
+    T fx = fn * nx, fy = fn * ny, fz = fn * nz;
+    T* ai = acc + W * int64_t(i);
+    T* aj = acc + W * int64_t(j);
+    if (TANG) {
+      T sx = vx - v_n * nx, sy = vy - v_n * ny, sz = vz - v_n * nz;
+      const T wi = di / (di + dj), wj = T(1) - wi;
+      if (SPIN) {                                         // Eq. 4
+        const T* oi = a.om + 3 * i;
+        const T* oj = a.om + 3 * j;
+        const T ox = wi * oi[0] + wj * oj[0], oy = wi * oi[1] + wj * oj[1], oz = wi * oi[2] + wj * oj[2];
+        sx -= oy * rz - oz * ry;
+        sy -= oz * rx - ox * rz;
+        sz -= ox * ry - oy * rx;
+      }
+      const T limit = mu * std::fabs(fn);
+      T tx = 0, ty = 0, tz = 0;
+      if (FRIC) {                                         // Eq. 3
+        const T sc = capscale(gamma_s * snorm(sx, sy, sz), limit);
+        tx = -gamma_s * sx * sc; ty = -gamma_s * sy * sc; tz = -gamma_s * sz * sc;
+      }
+      if (HIST != NONE) {                                 // Eq. 5
+        T ux = a.u[3 * p], uy = a.u[3 * p + 1], uz = a.u[3 * p + 2];
+        if (HIST == PROJECTED) {
+          const T u0 = snorm(ux, uy, uz);
+          const T un = ux * nx + uy * ny + uz * nz;
+          const T px = ux - un * nx, py = uy - un * ny, pz = uz - un * nz;
+          const T u1 = snorm(px, py, pz);
+          const T k = u1 > 0 ? u0 / u1 : T(0);
+          ux = px * k; uy = py * k; uz = pz * k;
+        }
+        ux = ux + sx * a.dt; uy = uy + sy * a.dt; uz = uz + sz * a.dt;
+        if (!(snorm(ux, uy, uz) <= a.u_reset)) { ux = uy = uz = T(0); }
+        a.unew[3 * p] = ux; a.unew[3 * p + 1] = uy; a.unew[3 * p + 2] = uz;
+        const T sc = capscale(k_s * snorm(ux, uy, uz), limit);
+        tx += -k_s * ux * sc; ty += -k_s * uy * sc; tz += -k_s * uz * sc;
+      }
+      fx += tx; fy += ty; fz += tz;
+      if (SPIN) {
+        const T ax = ry * tz - rz * ty, ay = rz * tx - rx * tz, az = rx * ty - ry * tx;
+        ai[3] -= wi * ax; ai[4] -= wi * ay; ai[5] -= wi * az;
+        aj[3] -= wj * ax; aj[4] -= wj * ay; aj[5] -= wj * az;
+      }
+    }
+    ai[0] += fx; ai[1] += fy; ai[2] += fz;
+    aj[0] -= fx; aj[1] -= fy; aj[2] -= fz;
+  }
+}
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
+void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
+  constexpr int W = SPIN ? 6 : 3;
+  const int64_t NW = a.N * W;
+  std::memset(out, 0, sizeof(T) * NW);
+  // Small pair arrays are not worth a second thread; each extra thread sums into
+  // its own buffer (no atomics), added to `out` at the end.
+  int64_t nt = std::min<int64_t>(std::max<int64_t>(nthreads, 1), 8);
+  if (a.P < 4096) nt = 1;
+  if (nt == 1) {
+    pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, 0, a.P, out);
+    return;
+  }
+  std::vector<std::vector<T>> bufs(nt - 1, std::vector<T>(NW, T(0)));
+  std::atomic<int64_t> done{0};
+  const int64_t chunk = (a.P + nt - 1) / nt;
+  for (int64_t t = 1; t < nt; ++t) {
+    T* buf = bufs[t - 1].data();
+    const int64_t p0 = std::min(a.P, t * chunk), p1 = std::min(a.P, (t + 1) * chunk);
+    pool.Schedule([&a, buf, p0, p1, &done] {
+      pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, buf);
+      done.fetch_add(1, std::memory_order_release);
+    });
+  }
+  pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, 0, std::min(a.P, chunk), out);
+  while (done.load(std::memory_order_acquire) < nt - 1) {
+  }
+  for (auto& b : bufs)
+    for (int64_t k = 0; k < NW; ++k) out[k] += b[k];
+}
+
+// Dispatch the runtime flags onto the template instantiations.
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
+void d5(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool periodic) {
+  if (periodic) run<T, NORMAL, DAMP, FRIC, HIST, SPIN, true>(a, out, pool, nt);
+  else run<T, NORMAL, DAMP, FRIC, HIST, SPIN, false>(a, out, pool, nt);
+}
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST>
+void d4(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool spin, bool periodic) {
+  if (spin) d5<T, NORMAL, DAMP, FRIC, HIST, true>(a, out, pool, nt, periodic);
+  else d5<T, NORMAL, DAMP, FRIC, HIST, false>(a, out, pool, nt, periodic);
+}
+template <typename T, int NORMAL, bool DAMP, bool FRIC>
+void d3(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, int64_t hist, bool spin, bool periodic) {
+  if (hist == SPRING) d4<T, NORMAL, DAMP, FRIC, SPRING>(a, out, pool, nt, spin, periodic);
+  else if (hist == PROJECTED) d4<T, NORMAL, DAMP, FRIC, PROJECTED>(a, out, pool, nt, spin, periodic);
+  else d4<T, NORMAL, DAMP, FRIC, NONE>(a, out, pool, nt, spin, periodic);
+}
+template <typename T, int NORMAL>
+void d2(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool damp, bool fric, int64_t hist,
+        bool spin, bool periodic) {
+  if (damp && fric) d3<T, NORMAL, true, true>(a, out, pool, nt, hist, spin, periodic);
+  else if (damp) d3<T, NORMAL, true, false>(a, out, pool, nt, hist, spin, periodic);
+  else if (fric) d3<T, NORMAL, false, true>(a, out, pool, nt, hist, spin, periodic);
+  else d3<T, NORMAL, false, false>(a, out, pool, nt, hist, spin, periodic);
+}
+
+template <ffi::DataType DT>
+ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om,
+                      ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<ffi::S32> pi,
+                      ffi::Buffer<ffi::S32> pj, ffi::Buffer<DT> u, ffi::Buffer<DT> tab, ffi::Buffer<DT> scal,
+                      ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew, int64_t normal, int64_t flags,
+                      int64_t threads) {
+  // flags: the sub-models switched on (jaxgran.native.FLAG_*); attribute names carry no
+  // effect names, so the lowered text of a scene names only the effects it has
+  const int64_t damping = flags & 1, friction = flags & 2, spin = flags & 16, periodic = flags & 32;
+  const int64_t history = (flags & 8) ? PROJECTED : ((flags & 4) ? SPRING : NONE);
+  using T = ffi::NativeType<DT>;
+  Args<T> a;
+  a.N = diam.element_count();
+  a.P = pi.element_count();
+  a.S = 1;
+  while (a.S * a.S < int64_t(tab.element_count() / 5)) ++a.S;
+  if (a.S * a.S * 5 != int64_t(tab.element_count()))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
+  if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
+  if (spin && om.element_count() != size_t(3 * a.N))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "omega must be (N, 3)");
+  if (history && u.element_count() != size_t(3 * a.P))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "u must be (P, 3)");
+  a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data();
+  a.diam = diam.typed_data(); a.tab = tab.typed_data(); a.u = u.typed_data();
+  a.spec = spec.typed_data(); a.pi = pi.typed_data(); a.pj = pj.typed_data();
+  const T* s = scal.typed_data();
+  a.dt = s[0]; a.u_reset = s[1]; a.eps = s[2]; a.L = s[3];
+  a.unew = unew->typed_data();
+  T* out = acc->typed_data();
+  const int64_t nt = threads > 0 ? threads : pool.num_threads();
+  const bool d = damping, f = friction, sp = spin, per = periodic;
+  if (normal == HERTZ) d2<T, HERTZ>(a, out, pool, nt, d, f, history, sp, per);
+  else if (normal == LJ) d2<T, LJ>(a, out, pool, nt, d, f, history, sp, per);
+  else d2<T, LINEAR>(a, out, pool, nt, d, f, history, sp, per);
+  return ffi::Error::Success();
+}
+
+}  // namespace
+
+#define JAXGRAN_BIND(DT)                                                                        \
+  ffi::Ffi::Bind()                                                                              \
+      .Ctx<ffi::ThreadPool>()                                                                   \
+      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
+      .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>()   \
+      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                     \
+      .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
+      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("threads")
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_pair_forces_f32, PairForces<ffi::F32>, JAXGRAN_BIND(ffi::F32));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_pair_forces_f64, PairForces<ffi::F64>, JAXGRAN_BIND(ffi::F64));

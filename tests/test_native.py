@@ -1,0 +1,132 @@
+"""The native (C++) pair kernel and builder against the jnp reference paths.
+
+The native kernel re-implements contact.py's law in C++; these cross-checks are
+what keeps the two code paths one model: every sub-model combination, periodic
+z, the threaded split, dtype, a whole trajectory, and the fallback switch."""
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+
+import jaxgran as jg
+from jaxgran import scenes
+from jaxgran.integrate import Engine
+from jaxgran.scene import ContactModel
+
+pytestmark = pytest.mark.skipif(not jg.native.available(),
+                                reason="native kernel not built on this machine (no C++ compiler)")
+
+
+def _dense_state(sc, n, side, seed, ends=None):
+    """A random, heavily overlapping packing with random velocities, spins and histories."""
+    rng = np.random.default_rng(seed)
+    if sc.cylinder is not None:
+        R = sc.cylinder.R - 1.0
+        rho, phi = R * np.sqrt(rng.random(n)), 2 * np.pi * rng.random(n)
+        pos = np.stack([rho * np.cos(phi), rho * np.sin(phi), sc.cylinder.L * rng.random(n)], 1)
+    else:
+        pos = (rng.random((n, 3)) - 0.5) * side
+    pos[1] = pos[0]                                           # coincident centres
+    species = rng.integers(0, 2, n)
+    diam = np.where(species == 1, sc.d_max, 1.0) - 0.2 * rng.random(n)
+    sim = jg.Simulation(sc, neighbours="sweep")
+    om = rng.normal(size=(n, 3)) if sc.spin else None
+    st = sim.init_state(pos, rng.normal(size=(n, 3)), omega=om, diameter=diam, species=species)
+    if st.pairs.u is not None:
+        u = 0.06 * rng.normal(size=st.pairs.u.shape)          # some beyond the reset threshold
+        st = st.replace(pairs=st.pairs.replace(u=jnp.asarray(u, sc.jdtype)))
+    return st
+
+
+CASES = [(nm, d, f, h) for nm in ("linear",) for d in ("viscous", "none") for f in ("viscous_coulomb", "none")
+         for h in ("spring", "spring_projected", "none")] + [("hertz", "viscous", "viscous_coulomb", "spring"),
+                                                             ("lj", "viscous", "viscous_coulomb", "spring")]
+
+
+@pytest.mark.parametrize("normal,damping,friction,history", CASES)
+def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, history):
+    cm = ContactModel(normal=normal, damping=damping, friction=friction, history=history)
+    sc = scenes.box_scene(half=9.0, dtype="float64", contact=cm)
+    st = _dense_state(sc, 1500, 12.0, seed=hash((normal, damping, friction, history)) % 1000)
+    assert int(jnp.sum(st.pairs.i < st.n)) > 4096                # the threaded split is used
+    nat, ref = Engine(sc, kernel="native"), Engine(sc, kernel="jnp")
+    assert (nat.kernel, ref.kernel) == ("native", "jnp")
+    p = sc.params.astype(sc.jdtype)
+    got = jax.jit(lambda s: nat.pair_accumulate(p, s))(st)
+    want = jax.jit(lambda s: ref.pair_accumulate(p, s))(st)
+    assert (got[1] is None) == (want[1] is None) == (not sc.spin)
+    assert (got[2] is None) == (want[2] is None) == (history == "none")
+    for g, w in zip(got, want):
+        if w is not None:
+            scale = float(jnp.max(jnp.abs(w)))
+            assert scale > 0
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-9, atol=1e-11 * scale)
+    if history != "none":   # resets happened and contacts ended: both paths zeroed the same slots
+        assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
+
+
+def test_native_kernel_periodic_float32_and_thread_count(monkeypatch):
+    sc = scenes.drum(D=16, L=12, ends="periodic", dtype="float32")
+    st = _dense_state(sc, 1500, None, seed=5)
+    assert float(jnp.max(st.position[:, 2])) > 11.0 and int(jnp.sum(st.pairs.i < st.n)) > 4096
+    p = sc.params.astype(sc.jdtype)
+    want = jax.jit(lambda s: Engine(sc, kernel="jnp").forces(p, s))(st)
+    outs = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("JAXGRAN_NATIVE_THREADS", threads)
+        eng = Engine(sc, kernel="native")
+        outs.append(jax.jit(lambda s: eng.forces(p, s))(st))
+    for got in outs:
+        for g, w in zip(got[:3], want[:3]):
+            scale = float(jnp.max(jnp.abs(w)))
+            assert g.dtype == jnp.float32
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=2e-4, atol=2e-5 * scale)
+
+
+def test_native_and_jnp_trajectories_agree():
+    """A settling drum bed, 400 steps, float64: native kernel + native builder vs the
+    jnp kernel + sweep builder (different pair orders, so agreement is to rounding growth)."""
+    sc = scenes.drum(D=10, L=8, dtype="float64")
+    ini = jg.initial.drum_initial(sc, 150, seed=4)
+    out = {}
+    for kern, nb in (("native", "native"), ("jnp", "sweep")):
+        sim = jg.Simulation(sc, chunk=200, neighbours=nb, kernel=kern)
+        assert sim.engine.kernel == kern
+        st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+        out[kern] = sim.run(st, 400)
+        assert int(out[kern].n_rebuilds) > 3
+    a, b = out["native"], out["jnp"]
+    np.testing.assert_allclose(np.asarray(a.position), np.asarray(b.position), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(np.asarray(a.omega), np.asarray(b.omega), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(a.wall_u), np.asarray(b.wall_u), rtol=0, atol=1e-9)
+
+
+def test_native_builder_counts_beyond_capacity_and_carries_history_exactly():
+    sc = scenes.box_scene(half=9.0, dtype="float64")
+    st = _dense_state(sc, 600, 9.0, seed=2)
+    nb = jg.neighbours.NeighbourBuilder(sc, "native")
+    n_need = int(nb.count(st.position, st.particles.diameter, None))
+    assert n_need == int(jnp.sum(st.pairs.i < st.n))
+    small = jg.neighbours.Capacity(pairs=n_need - 7)
+    pairs, err = jax.jit(lambda s: nb.build(jg.neighbours.Lists(small), s.position, s.particles.diameter,
+                                            s.pairs))(st)
+    assert int(err) & jg.state.ERR_PAIR_OVERFLOW
+    full = jg.neighbours.Capacity(pairs=n_need + 9)
+    pairs, err = jax.jit(lambda s: nb.build(jg.neighbours.Lists(full), s.position, s.particles.diameter,
+                                            s.pairs))(st)
+    assert int(err) == 0
+    old = {(int(a), int(b)): tuple(u) for a, b, u in zip(st.pairs.i, st.pairs.j, np.asarray(st.pairs.u))
+           if a < st.n}
+    new = {(int(a), int(b)): tuple(u) for a, b, u in zip(pairs.i, pairs.j, np.asarray(pairs.u)) if a < st.n}
+    assert new == old                                     # same pairs, every u bit for bit
+    assert np.all(np.asarray(pairs.i)[n_need:] == st.n)   # padding
+
+
+def test_kernel_choice_is_validated_and_jnp_can_be_forced():
+    sc = scenes.box_scene(dtype="float64")
+    with pytest.raises(ValueError, match="kernel"):
+        Engine(sc, kernel="fortran")
+    with pytest.raises(ValueError, match="neighbour method"):
+        jg.neighbours.NeighbourBuilder(sc, "octree")
+    assert Engine(sc, kernel="jnp").kernel == "jnp"
+    assert Engine(sc).kernel == "native"
