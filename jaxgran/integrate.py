@@ -49,9 +49,11 @@ class Engine:
         self.law = law_for(scene)
         self.nb = NeighbourBuilder(scene, neighbours)
         self.disp = self.nb.disp
-        self._native = None
+        self._native = self._native_walls = None
         if kernel != "jnp" and native.supports(scene) and native.available():
             self._native = native.make_pair_accumulate(self)
+            if scene.cylinder is not None:
+                self._native_walls = native.make_wall_accumulate(self)
         elif kernel == "native":
             raise RuntimeError(f"native pair kernel requested but unavailable: {native.reason()}")
         self.kernel = "native" if self._native is not None else "jnp"
@@ -133,7 +135,12 @@ class Engine:
         pos, vel, om, parts = state.position, state.velocity, state.omega, state.particles
         F, T, pair_u = self.pair_accumulate(params, state)
         wall_u = plane_u = None
-        if scene.cylinder is not None:
+        if self._native_walls is not None:
+            fw, tw, wall_u = self._native_walls(params, state)
+            F = F + fw
+            if tw is not None and T is not None:
+                T = T + tw
+        elif scene.cylinder is not None:
             fw, tw, wall_u = walls.cylinder_forces(law, scene, params, pos, vel, om, parts,
                                                    state.wall_u, scene.dt)
             F = F + fw

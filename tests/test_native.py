@@ -3,6 +3,8 @@
 The native kernel re-implements contact.py's law in C++; these cross-checks are
 what keeps the two code paths one model: every sub-model combination, periodic
 z, the threaded split, dtype, a whole trajectory, and the fallback switch."""
+import dataclasses
+
 import numpy as np
 import pytest
 import jax
@@ -21,9 +23,10 @@ def _dense_state(sc, n, side, seed, ends=None):
     """A random, heavily overlapping packing with random velocities, spins and histories."""
     rng = np.random.default_rng(seed)
     if sc.cylinder is not None:
-        R = sc.cylinder.R - 1.0
+        R = sc.cylinder.R - 0.1                               # many touch the curved wall
         rho, phi = R * np.sqrt(rng.random(n)), 2 * np.pi * rng.random(n)
         pos = np.stack([rho * np.cos(phi), rho * np.sin(phi), sc.cylinder.L * rng.random(n)], 1)
+        pos[2, :2] = 0.0                                      # a particle on the axis
     else:
         pos = (rng.random((n, 3)) - 0.5) * side
     pos[1] = pos[0]                                           # coincident centres
@@ -63,6 +66,42 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-9, atol=1e-11 * scale)
     if history != "none":   # resets happened and contacts ended: both paths zeroed the same slots
         assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
+
+
+WALL_CASES = [(ends, rough, fric, hist) for ends in ("caps", "periodic") for rough in (True, False)
+              for fric, hist in (("viscous_coulomb", "spring"), ("viscous_coulomb", "none"), ("none", "spring"),
+                                 ("viscous_coulomb", "spring_projected"), ("none", "none"))]
+
+
+@pytest.mark.parametrize("ends,rough,friction,history", WALL_CASES)
+def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history):
+    from jaxgran import walls
+    cm = ContactModel(friction=friction, history=history)
+    sc0 = scenes.drum(D=12, L=10, ends=ends, dtype="float64", contact=cm)
+    sc = dataclasses.replace(sc0, cylinder=jg.Cylinder(12.0, 10.0, ends=ends, rough=rough))
+    st = _dense_state(sc, 900, None, seed=11)
+    p = sc.params.astype(sc.jdtype)
+    eng = Engine(sc, kernel="native")
+    got = jax.jit(lambda s: eng._native_walls(p, s))(st)
+
+    def ref(s):
+        F, T, u = walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity, s.omega, s.particles, s.wall_u,
+                                        sc.dt)
+        if sc.caps:
+            F = F + walls.cap_forces(eng.law, sc, p, s.position, s.velocity, s.particles, sc.dt)
+        return F, T, u
+    want = jax.jit(ref)(st)
+    touching = np.asarray(jnp.linalg.norm(want[0], axis=-1) > 0)
+    assert touching.sum() > 50                                # the wall acts
+    assert np.all(np.isfinite(np.asarray(got[0])))            # also for the particle on the axis
+    for g, w in zip(got, want):
+        if w is None:
+            assert g is None or not np.any(np.asarray(g))
+            continue
+        scale = float(jnp.max(jnp.abs(w)))
+        assert scale > 0
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12 * scale)
+    assert (got[2] is None) == (not (rough and history != "none"))
 
 
 def test_native_kernel_periodic_float32_and_thread_count(monkeypatch):

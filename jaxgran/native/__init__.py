@@ -21,6 +21,7 @@ same contract (:func:`build_pairs`).
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import platform
@@ -35,13 +36,15 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-_SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "build.cc")]
+_SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc")]
+_HEADERS = [Path(__file__).with_name("law.h")]
 _lock = threading.Lock()
 _state = {"loaded": None, "why": None}
 NORMAL_CODES = {"linear": 0, "hertz": 1, "lj": 2}
 HISTORY_CODES = {"none": 0, "spring": 1, "spring_projected": 2}
 # bits of the pair kernel's ``flags`` attribute (pairs.cc); each picks a template instance
 FLAG_DAMPING, FLAG_FRICTION, FLAG_SPRING, FLAG_PROJECTED, FLAG_SPIN, FLAG_PERIODIC = 1, 2, 4, 8, 16, 32
+FLAG_ROUGH, FLAG_CAPS = 64, 128     # wall kernel only (walls.cc)
 
 
 def effect_flags(scene) -> int:
@@ -52,11 +55,20 @@ def effect_flags(scene) -> int:
             | (FLAG_SPIN if scene.spin else 0) | (FLAG_PERIODIC if scene.periodic_z else 0))
 
 
-def scope_name(scene) -> str:
-    """Named scope of the native call: the pair sub-models compiled into it, by name."""
-    on = [scene.normal] + [n for n, f in (("damping", scene.damping), ("friction", scene.friction),
-                                          ("history", scene.history != "none")) if f]
-    return "native_pairs[" + ",".join(on) + "]"
+def pair_scopes(scene):
+    """Nested named scopes of the native pair call: the sub-models compiled into it, by name
+    (so the lowered program names the effects it has, as on the jnp path)."""
+    return ["native_pairs", f"normal_{scene.normal}"] + [
+        n for n, f in (("damping", scene.damping), ("friction", scene.friction),
+                       ("history", scene.history != "none")) if f]
+
+
+@contextlib.contextmanager
+def _scopes(names):
+    with contextlib.ExitStack() as stack:
+        for n in names:
+            stack.enter_context(jax.named_scope(n))
+        yield
 
 
 def _cpu_id() -> str:
@@ -70,7 +82,7 @@ def _cpu_id() -> str:
 
 def library_path() -> Path:
     import jaxlib
-    src = b"".join(f.read_bytes() for f in _SRCS)
+    src = b"".join(f.read_bytes() for f in _SRCS + _HEADERS)
     key = hashlib.sha256(src + jaxlib.__version__.encode() + platform.machine().encode()
                          + _cpu_id().encode()).hexdigest()[:16]
     cache = Path(os.environ.get("JAXGRAN_CACHE", Path.home() / ".cache" / "jaxgran"))
@@ -118,7 +130,7 @@ def available() -> bool:
             try:
                 import ctypes
                 lib = ctypes.cdll.LoadLibrary(str(build(verbose=True)))
-                for kind in ("pair_forces", "build_pairs"):
+                for kind in ("pair_forces", "cylinder_forces", "build_pairs"):
                     for suffix in ("f32", "f64"):
                         name = f"jaxgran_{kind}_{suffix}"
                         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
@@ -141,6 +153,65 @@ def supports(scene) -> bool:
     return scene.normal in NORMAL_CODES and scene.history in HISTORY_CODES
 
 
+def _tables(params, dt_):
+    return jnp.stack([jnp.asarray(getattr(params, k), dt_).reshape(-1)
+                      for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")], 1)
+
+
+def make_wall_accumulate(engine):
+    """fn(params, state) -> (F, T or None, wall_u or None) of the cylinder and its caps.
+
+    The native version of :func:`jaxgran.walls.cylinder_forces` + :func:`~jaxgran.walls.cap_forces`
+    (same law, law.h); derivatives through the jnp walls (custom_jvp)."""
+    from .. import walls
+    scene, law = engine.scene, engine.law
+    cyl = scene.cylinder
+    spin = scene.spin
+    hist = scene.history != "none" and cyl.rough
+    flags = effect_flags(scene) | (FLAG_ROUGH if cyl.rough else 0) | (FLAG_CAPS if scene.caps else 0)
+    attrs = dict(normal=np.int64(NORMAL_CODES[law.normal]), flags=np.int64(flags))
+
+    def native(params, pos, vel, om, parts, wall_u):
+        dt_ = pos.dtype
+        N = pos.shape[0]
+        scal = jnp.stack([jnp.asarray(v, dt_) for v in (scene.dt, params.u_reset, params.epsilon, cyl.L, cyl.R,
+                                                        params.omega)])
+        dummy = jnp.zeros((1, 3), dt_)
+        name = "jaxgran_cylinder_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
+        call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, 6 if spin else 3), dt_),
+                                       jax.ShapeDtypeStruct((N if hist else 1, 3), dt_)),
+                                vmap_method="sequential")
+        acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
+                      wall_u if hist else dummy, _tables(params, dt_), scal, **attrs)
+        return acc, (u if hist else None)
+
+    def ref(params, pos, vel, om, parts, wall_u):
+        F, T, u = walls.cylinder_forces(law, scene, params, pos, vel, om, parts, wall_u, scene.dt)
+        if scene.caps:
+            F = F + walls.cap_forces(law, scene, params, pos, vel, parts, scene.dt)
+        if spin:
+            T = jnp.zeros_like(F) if T is None else T
+            return jnp.concatenate([F, T], 1), u
+        return F, u
+
+    f = jax.custom_jvp(native)
+
+    @f.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(ref, primals, tangents)
+
+    def wall_accumulate(params, state):
+        names = ["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["caps"] if scene.caps else [])
+        tang = [n for n, on in (("friction", scene.friction), ("history", scene.history != "none")) if on and cyl.rough]
+        with _scopes(names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang):
+            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, state.wall_u)
+        if spin:
+            return acc[:, :3], acc[:, 3:], u
+        return acc, None, u
+
+    return wall_accumulate
+
+
 def make_pair_accumulate(engine):
     """fn(params, state) -> (F (N,3), T (N,3) or None, u_new (P,3) or None) via the native kernel.
 
@@ -157,8 +228,7 @@ def make_pair_accumulate(engine):
         dt_ = pos.dtype
         N, P = pos.shape[0], pairs.i.shape[0]
         W = 6 if spin else 3
-        tab = jnp.stack([jnp.asarray(getattr(params, k), dt_).reshape(-1)
-                         for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")], 1)
+        tab = _tables(params, dt_)
         scal = jnp.stack([jnp.asarray(scene.dt, dt_), jnp.asarray(params.u_reset, dt_),
                           jnp.asarray(params.epsilon, dt_), jnp.asarray(L, dt_)])
         dummy = jnp.zeros((1, 3), dt_)
@@ -184,7 +254,7 @@ def make_pair_accumulate(engine):
         return jax.jvp(ref, primals, tangents)
 
     def pair_accumulate(params, state):
-        with jax.named_scope(scope_name(scene)):
+        with _scopes(pair_scopes(scene)):
             acc, u = f(params, state.position, state.velocity, state.omega, state.particles, state.pairs)
         if spin:
             return acc[:, :3], acc[:, 3:], u

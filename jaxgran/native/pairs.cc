@@ -17,14 +17,14 @@
 #include <type_traits>
 #include <vector>
 
+#include "law.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
 
 namespace {
 
-enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
-enum History { NONE = 0, SPRING = 1, PROJECTED = 2 };
+using namespace jaxgran;
 
 template <typename T>
 struct Args {
@@ -35,25 +35,12 @@ struct Args {
   T *unew;
 };
 
-template <typename T>
-inline T capscale(T f_abs, T limit) {
-  // Coulomb cap of Eq. 3 (contact.coulomb_cap): scale = limit/|f| where |f| > limit
-  return f_abs > limit ? limit / f_abs : T(1);
-}
-
-template <typename T>
-inline T snorm(T x, T y, T z) {
-  T s = x * x + y * y + z * z;
-  return s > 0 ? std::sqrt(s) : T(0);
-}
-
 // Pairs [p0, p1) into acc (N x W, W = 6 with spin, 3 without), zeroed by the caller.
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
 void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool TANG = FRIC || HIST != NONE;
   constexpr int W = SPIN ? 6 : 3;
   const int64_t N = a.N, S = a.S;
-  const T LJ_RC = std::pow(T(2), T(1) / T(6));
   for (int64_t p = p0; p < p1; ++p) {
     const int32_t i = a.pi[p], j = a.pj[p];
     if (i >= N || j >= N) {  // padding slot: no contact, history forgotten
@@ -80,57 +67,30 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     const T k_n = c[0], gamma_n = c[1], gamma_s = c[2], mu = c[3], k_s = c[4];
     const T* vi = a.vel + 3 * i;
     const T* vj = a.vel + 3 * j;
-    const T vx = vi[0] - vj[0], vy = vi[1] - vj[1], vz = vi[2] - vj[2];
-    const T v_n = vx * nx + vy * ny + vz * nz;
-    T fn;
-    if (NORMAL == LINEAR) {
-      fn = k_n * overlap;                                 // Eq. 1
-    } else if (NORMAL == HERTZ) {
-      fn = k_n * overlap * std::sqrt(overlap);
-    } else {
-      const T sigma = dij / LJ_RC;
-      T s = r / sigma;
-      s = s > T(0.7) ? s : T(0.7);
-      const T s2 = s * s, s6 = T(1) / (s2 * s2 * s2);
-      fn = T(48) * a.eps / sigma * s6 * (s6 - T(0.5)) / s;
-    }
-    if (DAMP) fn = fn - gamma_n * v_n;                    // Eq. 2
+    const T v[3] = {vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]};
+    const T n[3] = {nx, ny, nz};
+    const T v_n = v[0] * nx + v[1] * ny + v[2] * nz;
+    const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, r, dij, v_n, a.eps);
     T fx = fn * nx, fy = fn * ny, fz = fn * nz;
     T* ai = acc + W * int64_t(i);
     T* aj = acc + W * int64_t(j);
     if (TANG) {
-      T sx = vx - v_n * nx, sy = vy - v_n * ny, sz = vz - v_n * nz;
+      T sv[3] = {v[0] - v_n * nx, v[1] - v_n * ny, v[2] - v_n * nz};
       const T wi = di / (di + dj), wj = T(1) - wi;
       if (SPIN) {                                         // Eq. 4
         const T* oi = a.om + 3 * i;
         const T* oj = a.om + 3 * j;
         const T ox = wi * oi[0] + wj * oj[0], oy = wi * oi[1] + wj * oj[1], oz = wi * oi[2] + wj * oj[2];
-        sx -= oy * rz - oz * ry;
-        sy -= oz * rx - ox * rz;
-        sz -= ox * ry - oy * rx;
+        sv[0] -= oy * rz - oz * ry;
+        sv[1] -= oz * rx - ox * rz;
+        sv[2] -= ox * ry - oy * rx;
       }
-      const T limit = mu * std::fabs(fn);
-      T tx = 0, ty = 0, tz = 0;
-      if (FRIC) {                                         // Eq. 3
-        const T sc = capscale(gamma_s * snorm(sx, sy, sz), limit);
-        tx = -gamma_s * sx * sc; ty = -gamma_s * sy * sc; tz = -gamma_s * sz * sc;
-      }
-      if (HIST != NONE) {                                 // Eq. 5
-        T ux = a.u[3 * p], uy = a.u[3 * p + 1], uz = a.u[3 * p + 2];
-        if (HIST == PROJECTED) {
-          const T u0 = snorm(ux, uy, uz);
-          const T un = ux * nx + uy * ny + uz * nz;
-          const T px = ux - un * nx, py = uy - un * ny, pz = uz - un * nz;
-          const T u1 = snorm(px, py, pz);
-          const T k = u1 > 0 ? u0 / u1 : T(0);
-          ux = px * k; uy = py * k; uz = pz * k;
-        }
-        ux = ux + sx * a.dt; uy = uy + sy * a.dt; uz = uz + sz * a.dt;
-        if (!(snorm(ux, uy, uz) <= a.u_reset)) { ux = uy = uz = T(0); }
-        a.unew[3 * p] = ux; a.unew[3 * p + 1] = uy; a.unew[3 * p + 2] = uz;
-        const T sc = capscale(k_s * snorm(ux, uy, uz), limit);
-        tx += -k_s * ux * sc; ty += -k_s * uy * sc; tz += -k_s * uz * sc;
-      }
+      T t[3];
+      T u[3] = {0, 0, 0};
+      if (HIST != NONE) { u[0] = a.u[3 * p]; u[1] = a.u[3 * p + 1]; u[2] = a.u[3 * p + 2]; }
+      tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), sv, n, u, a.dt, a.u_reset, t);
+      if (HIST != NONE) { a.unew[3 * p] = u[0]; a.unew[3 * p + 1] = u[1]; a.unew[3 * p + 2] = u[2]; }
+      const T tx = t[0], ty = t[1], tz = t[2];
       fx += tx; fy += ty; fz += tz;
       if (SPIN) {
         const T ax = ry * tz - rz * ty, ay = rz * tx - rx * tz, az = rx * ty - ry * tx;

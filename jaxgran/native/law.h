@@ -1,0 +1,71 @@
+// The contact law of jaxgran/contact.py (Eqs. 1-5), shared by the native pair and
+// wall kernels, as the Python ContactLaw is shared by pairs and walls.  Sub-model
+// choices are template parameters: one that is off is absent from the compiled loop.
+#pragma once
+#include <cmath>
+#include <cstdint>
+
+namespace jaxgran {
+
+enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
+enum History { NONE = 0, SPRING = 1, PROJECTED = 2 };
+
+template <typename T>
+inline T capscale(T f_abs, T limit) {
+  // Coulomb cap of Eq. 3 (contact.coulomb_cap): scale = limit/|f| where |f| > limit
+  return f_abs > limit ? limit / f_abs : T(1);
+}
+
+template <typename T>
+inline T snorm(T x, T y, T z) {
+  T s = x * x + y * y + z * z;
+  return s > 0 ? std::sqrt(s) : T(0);
+}
+
+// Signed normal force (positive = repulsive) of a contact with overlap > 0 (ContactLaw.normal_force).
+template <typename T, int NORMAL, bool DAMP>
+inline T normal_force(T k_n, T gamma_n, T overlap, T dist, T reach, T v_n, T eps) {
+  T fn;
+  if (NORMAL == LINEAR) {
+    fn = k_n * overlap;                                      // Eq. 1
+  } else if (NORMAL == HERTZ) {
+    fn = k_n * overlap * std::sqrt(overlap);
+  } else {                                                   // repulsive LJ, cut at reach
+    const T sigma = reach / std::pow(T(2), T(1) / T(6));
+    T s = dist / sigma;
+    s = s > T(0.7) ? s : T(0.7);
+    const T s2 = s * s, s6 = T(1) / (s2 * s2 * s2);
+    fn = T(48) * eps / sigma * s6 * (s6 - T(0.5)) / s;
+  }
+  if (DAMP) fn = fn - gamma_n * v_n;                         // Eq. 2
+  return fn;
+}
+
+// Transverse force t of a contact (ContactLaw.tangential_force) with sliding velocity s
+// and unit normal n; u (history, HIST != NONE) is advanced in place, zeroed on reset.
+template <typename T, bool FRIC, int HIST>
+inline void tangential_force(T gamma_s, T mu, T k_s, T fn_abs, const T* s, const T* n, T* u, T dt,
+                             T u_reset, T* t) {
+  const T limit = mu * fn_abs;
+  t[0] = t[1] = t[2] = T(0);
+  if (FRIC) {                                                // Eq. 3
+    const T sc = capscale(gamma_s * snorm(s[0], s[1], s[2]), limit);
+    for (int k = 0; k < 3; ++k) t[k] = -gamma_s * s[k] * sc;
+  }
+  if (HIST != NONE) {                                        // Eq. 5
+    if (HIST == PROJECTED) {                                 // rotate u into the tangent plane, keep |u|
+      const T u0 = snorm(u[0], u[1], u[2]);
+      const T un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
+      T p[3] = {u[0] - un * n[0], u[1] - un * n[1], u[2] - un * n[2]};
+      const T u1 = snorm(p[0], p[1], p[2]);
+      const T k = u1 > 0 ? u0 / u1 : T(0);
+      for (int q = 0; q < 3; ++q) u[q] = p[q] * k;
+    }
+    for (int k = 0; k < 3; ++k) u[k] = u[k] + s[k] * dt;
+    if (!(snorm(u[0], u[1], u[2]) <= u_reset)) u[0] = u[1] = u[2] = T(0);
+    const T sc = capscale(k_s * snorm(u[0], u[1], u[2]), limit);
+    for (int k = 0; k < 3; ++k) t[k] += -k_s * u[k] * sc;
+  }
+}
+
+}  // namespace jaxgran

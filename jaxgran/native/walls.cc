@@ -1,0 +1,180 @@
+// jaxgran native wall kernel: the rotating rough cylinder and its smooth end caps
+// (jaxgran/walls.py), with the shared contact law of law.h.  A wall contact is a
+// pair contact whose partner has infinite mass and a prescribed surface velocity;
+// the contact point lies on the wall, at distance h from the centre, which is also
+// the torque arm.  Particle-wall coefficients are the species' diagonal entries.
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+
+#include "law.h"
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+using namespace jaxgran;
+
+template <typename T>
+struct WallArgs {
+  int64_t N, S;
+  const T *pos, *vel, *om, *diam, *tab, *u;
+  const int32_t* spec;
+  T dt, u_reset, eps, L, R, omega;
+  T* unew;
+};
+
+// Particles [i0, i1): cylinder (rough: the scene's tangential law) and caps (normal only).
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS>
+void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
+  constexpr bool TANG = ROUGH && (FRIC || HIST != NONE);
+  constexpr int W = SPIN ? 6 : 3;
+  for (int64_t i = i0; i < i1; ++i) {
+    const T* x = a.pos + 3 * i;
+    const T* v = a.vel + 3 * i;
+    const T* c = a.tab + 5 * (int64_t(a.spec[i]) * (a.S + 1));
+    const T k_n = c[0], gamma_n = c[1], gamma_s = c[2], mu = c[3], k_s = c[4];
+    const T reach = T(0.5) * a.diam[i];
+    T* out = acc + W * i;
+    T F[3] = {0, 0, 0};
+    // curved wall (walls.cylinder_geometry): inward normal, (-1, 0, 0) on the axis
+    const T rho = snorm(x[0], x[1], T(0));
+    T n[3] = {T(-1), T(0), T(0)};
+    if (rho > 0) { n[0] = -x[0] / rho; n[1] = -x[1] / rho; }
+    const T h = a.R - rho;
+    const T overlap = reach - h;
+    bool touching = overlap > 0;
+    if (HIST != NONE && ROUGH) {
+      if (!touching) a.unew[3 * i] = a.unew[3 * i + 1] = a.unew[3 * i + 2] = T(0);
+    }
+    if (touching) {
+      // wall surface velocity at the contact point c = -R n: omega z x c
+      const T cx = -a.R * n[0], cy = -a.R * n[1];
+      const T vr[3] = {v[0] - a.omega * (-cy), v[1] - a.omega * cx, v[2]};
+      const T v_n = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
+      const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, h, reach, v_n, a.eps);
+      for (int k = 0; k < 3; ++k) F[k] = fn * n[k];
+      if (TANG) {
+        T s[3] = {vr[0] - v_n * n[0], vr[1] - v_n * n[1], vr[2] - v_n * n[2]};
+        if (SPIN) {  // particle surface velocity at the contact: omega x (-h n)
+          const T* o = a.om + 3 * i;
+          s[0] -= h * (o[1] * n[2] - o[2] * n[1]);
+          s[1] -= h * (o[2] * n[0] - o[0] * n[2]);
+          s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
+        }
+        T u[3] = {0, 0, 0};
+        if (HIST != NONE) { u[0] = a.u[3 * i]; u[1] = a.u[3 * i + 1]; u[2] = a.u[3 * i + 2]; }
+        T t[3];
+        tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), s, n, u, a.dt, a.u_reset, t);
+        if (HIST != NONE) { a.unew[3 * i] = u[0]; a.unew[3 * i + 1] = u[1]; a.unew[3 * i + 2] = u[2]; }
+        for (int k = 0; k < 3; ++k) F[k] += t[k];
+        if (SPIN) {  // torque = -h n x f_t
+          out[3] = -h * (n[1] * t[2] - n[2] * t[1]);
+          out[4] = -h * (n[2] * t[0] - n[0] * t[2]);
+          out[5] = -h * (n[0] * t[1] - n[1] * t[0]);
+        }
+      }
+    }
+    if (CAPS) {  // smooth flat caps at z = 0 (normal +z) and z = L (normal -z)
+      const T hs[2] = {x[2], a.L - x[2]};
+      const T nz[2] = {T(1), T(-1)};
+      for (int q = 0; q < 2; ++q) {
+        const T ov = reach - hs[q];
+        if (ov > 0) F[2] += nz[q] * normal_force<T, NORMAL, DAMP>(k_n, gamma_n, ov, hs[q], reach, v[2] * nz[q], a.eps);
+      }
+    }
+    out[0] = F[0]; out[1] = F[1]; out[2] = F[2];
+  }
+}
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS>
+void wall_run(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool) {
+  constexpr int W = SPIN ? 6 : 3;
+  std::memset(out, 0, sizeof(T) * a.N * W);
+  // rows are disjoint per particle: two halves write straight into the output
+  if (a.N < 4096 || pool.num_threads() < 2) {
+    wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, 0, a.N, out);
+    return;
+  }
+  std::atomic<int> done{0};
+  const int64_t mid = a.N / 2;
+  pool.Schedule([&] {
+    wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, mid, a.N, out);
+    done.store(1, std::memory_order_release);
+  });
+  wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, 0, mid, out);
+  while (!done.load(std::memory_order_acquire)) {
+  }
+}
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH>
+void w6(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool caps) {
+  if (caps) wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, true>(a, out, pool);
+  else wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, false>(a, out, pool);
+}
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST>
+void w4(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool spin, bool rough, bool caps) {
+  if (spin && rough) w6<T, NORMAL, DAMP, FRIC, HIST, true, true>(a, out, pool, caps);
+  else if (spin) w6<T, NORMAL, DAMP, FRIC, HIST, true, false>(a, out, pool, caps);
+  else w6<T, NORMAL, DAMP, FRIC, HIST, false, false>(a, out, pool, caps);  // no spin: no tangential at all
+}
+template <typename T, int NORMAL, bool DAMP>
+void w2(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool fric, int64_t hist, bool spin, bool rough,
+        bool caps) {
+  if (fric && hist == SPRING) w4<T, NORMAL, DAMP, true, SPRING>(a, out, pool, spin, rough, caps);
+  else if (fric && hist == PROJECTED) w4<T, NORMAL, DAMP, true, PROJECTED>(a, out, pool, spin, rough, caps);
+  else if (fric) w4<T, NORMAL, DAMP, true, NONE>(a, out, pool, spin, rough, caps);
+  else if (hist == SPRING) w4<T, NORMAL, DAMP, false, SPRING>(a, out, pool, spin, rough, caps);
+  else if (hist == PROJECTED) w4<T, NORMAL, DAMP, false, PROJECTED>(a, out, pool, spin, rough, caps);
+  else w4<T, NORMAL, DAMP, false, NONE>(a, out, pool, spin, rough, caps);
+}
+template <typename T, int NORMAL>
+void w1(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool damp, bool fric, int64_t hist, bool spin,
+        bool rough, bool caps) {
+  if (damp) w2<T, NORMAL, true>(a, out, pool, fric, hist, spin, rough, caps);
+  else w2<T, NORMAL, false>(a, out, pool, fric, hist, spin, rough, caps);
+}
+
+template <ffi::DataType DT>
+ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om,
+                          ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<DT> u, ffi::Buffer<DT> tab,
+                          ffi::Buffer<DT> scal, ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew,
+                          int64_t normal, int64_t flags) {
+  using T = ffi::NativeType<DT>;
+  const bool damp = flags & 1, fric = flags & 2, spin = flags & 16, rough = flags & 64, caps = flags & 128;
+  const int64_t hist = (flags & 8) ? PROJECTED : ((flags & 4) ? SPRING : NONE);
+  WallArgs<T> a;
+  a.N = diam.element_count();
+  a.S = 1;
+  while (a.S * a.S < int64_t(tab.element_count() / 5)) ++a.S;
+  if (a.S * a.S * 5 != int64_t(tab.element_count()))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
+  if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
+  if (hist && rough && (u.element_count() != size_t(3 * a.N) || unew->element_count() != size_t(3 * a.N)))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "wall_u must be (N, 3)");
+  a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data(); a.diam = diam.typed_data();
+  a.tab = tab.typed_data(); a.u = u.typed_data(); a.spec = spec.typed_data(); a.unew = unew->typed_data();
+  const T* s = scal.typed_data();
+  a.dt = s[0]; a.u_reset = s[1]; a.eps = s[2]; a.L = s[3]; a.R = s[4]; a.omega = s[5];
+  T* out = acc->typed_data();
+  if (normal == HERTZ) w1<T, HERTZ>(a, out, pool, damp, fric, hist, spin, rough, caps);
+  else if (normal == LJ) w1<T, LJ>(a, out, pool, damp, fric, hist, spin, rough, caps);
+  else w1<T, LINEAR>(a, out, pool, damp, fric, hist, spin, rough, caps);
+  return ffi::Error::Success();
+}
+
+}  // namespace
+
+#define JAXGRAN_BIND_WALLS(DT)                                                                  \
+  ffi::Ffi::Bind()                                                                              \
+      .Ctx<ffi::ThreadPool>()                                                                   \
+      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
+      .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
+      .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
+      .Attr<int64_t>("normal").Attr<int64_t>("flags")
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f32, CylinderForces<ffi::F32>, JAXGRAN_BIND_WALLS(ffi::F32));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f64, CylinderForces<ffi::F64>, JAXGRAN_BIND_WALLS(ffi::F64));
