@@ -1,5 +1,5 @@
 // jaxgran native neighbour builder: the pair array within d_ij + skin, from a 3-D
-// cell list (half-shell stencil), and the history carry by pair identity.
+// column sweep (x-y columns, z-sorted, half shell), and the history carry by pair identity.
 //
 // Contract (the same as jaxgran/neighbours.py NeighbourBuilder.build, checked
 // against brute force and the jnp builders in tests/test_native.py):
@@ -44,31 +44,56 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
   if (pos_b.element_count() != size_t(3 * N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3)");
 
-  int64_t nc[3];
-  for (int k = 0; k < 3; ++k) nc[k] = std::max<int64_t>(1, int64_t(std::floor(g[3 + k] / g[6 + k])));
-  if (periodic && nc[2] < 3) nc[2] = 1;  // wrapped neighbours must be distinct cells
+  // x-y columns of width >= cutoff; inside a column particles are sorted by z, so the
+  // candidates of particle a in a column are one contiguous z-window (two when it wraps)
+  const double cut = g[6];
   const double L = g[5];
-  // boxed coordinates (as NeighbourBuilder._boxed: shift, wrap z if periodic, clamp)
-  std::vector<double> x(3 * N);
-  std::vector<int64_t> cell(N);
+  int64_t ncx = std::max<int64_t>(1, int64_t(std::floor(g[3] / cut)));
+  int64_t ncy = std::max<int64_t>(1, int64_t(std::floor(g[4] / cut)));
+  const double wx = g[3] / ncx, wy = g[4] / ncy;
+  const double zb_w = 0.25 * cut;                        // fine z bins: the counting sort is nearly a z sort
+  const int64_t nzb = std::max<int64_t>(1, int64_t(std::ceil(g[5] / zb_w)));
+  const int64_t NCOL = ncx * ncy;
+  std::vector<double> bx(3 * N);
+  std::vector<int64_t> key(N);
+  double rmax = 0;
   for (int64_t i = 0; i < N; ++i) {
-    int64_t c[3];
+    // boxed coordinates (as NeighbourBuilder._boxed: shift, wrap z if periodic, clamp)
     for (int k = 0; k < 3; ++k) {
       double v = double(pos[3 * i + k]) - g[k];
       if (k == 2 && periodic) v = v - L * std::floor(v / L);
-      v = std::min(std::max(v, 0.0), g[3 + k] * (1 - 1e-6));
-      x[3 * i + k] = v;
-      c[k] = std::min<int64_t>(nc[k] - 1, int64_t(v / (g[3 + k] / nc[k])));
+      bx[3 * i + k] = std::min(std::max(v, 0.0), g[3 + k] * (1 - 1e-6));
     }
-    cell[i] = (c[0] * nc[1] + c[1]) * nc[2] + c[2];
+    const int64_t cx = std::min<int64_t>(ncx - 1, int64_t(bx[3 * i] / wx));
+    const int64_t cy = std::min<int64_t>(ncy - 1, int64_t(bx[3 * i + 1] / wy));
+    const int64_t zb = std::min<int64_t>(nzb - 1, int64_t(bx[3 * i + 2] / zb_w));
+    key[i] = (cx * ncy + cy) * nzb + zb;
+    rmax = std::max(rmax, 0.5 * double(diam[i]));
   }
-  const int64_t NC = nc[0] * nc[1] * nc[2];
-  std::vector<int32_t> start(NC + 1, 0), members(N);
-  for (int64_t i = 0; i < N; ++i) start[cell[i] + 1]++;
-  for (int64_t c = 0; c < NC; ++c) start[c + 1] += start[c];
+  std::vector<int32_t> kstart(NCOL * nzb + 1, 0), members(N);
+  for (int64_t i = 0; i < N; ++i) kstart[key[i] + 1]++;
+  for (int64_t k = 0; k < NCOL * nzb; ++k) kstart[k + 1] += kstart[k];
   {
-    std::vector<int32_t> fill(start.begin(), start.end() - 1);
-    for (int64_t i = 0; i < N; ++i) members[fill[cell[i]]++] = int32_t(i);
+    std::vector<int32_t> fill(kstart.begin(), kstart.end() - 1);
+    for (int64_t i = 0; i < N; ++i) members[fill[key[i]]++] = int32_t(i);
+  }
+  std::vector<int32_t> cstart(NCOL + 1);
+  for (int64_t c = 0; c <= NCOL; ++c) cstart[c] = kstart[c * nzb];
+  std::vector<double> xs(N), ys(N), zs(N), rs(N);
+  for (int64_t m = 0; m < N; ++m) {
+    const int32_t i = members[m];
+    xs[m] = bx[3 * i]; ys[m] = bx[3 * i + 1]; zs[m] = bx[3 * i + 2]; rs[m] = 0.5 * double(diam[i]);
+  }
+  // insertion sort by z inside each column (only within-bin disorder is left)
+  for (int64_t c = 0; c < NCOL; ++c) {
+    for (int32_t m = cstart[c] + 1; m < cstart[c + 1]; ++m) {
+      int32_t q = m;
+      while (q > cstart[c] && zs[q - 1] > zs[q]) {
+        std::swap(zs[q - 1], zs[q]); std::swap(xs[q - 1], xs[q]); std::swap(ys[q - 1], ys[q]);
+        std::swap(rs[q - 1], rs[q]); std::swap(members[q - 1], members[q]);
+        --q;
+      }
+    }
   }
   // old pairs grouped by i (CSR) for the history lookup
   std::vector<int32_t> ostart(N + 2, 0), oslot;
@@ -82,73 +107,94 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
       if (oi[s] >= 0 && oi[s] < N) oslot[fill[oi[s]]++] = int32_t(s);
   }
 
-  // particles in cell order, coordinates contiguous: the candidate loops stream memory
-  std::vector<double> xs(N), ys(N), zs(N), rs(N);
-  for (int64_t m = 0; m < N; ++m) {
-    const int32_t i = members[m];
-    xs[m] = x[3 * i]; ys[m] = x[3 * i + 1]; zs[m] = x[3 * i + 2]; rs[m] = 0.5 * double(diam[i]);
-  }
-  // half shell: the own cell (later members only) and the 13 cells lexicographically after it
-  int offs[13][3];
-  int no = 0;
-  for (int dx = -1; dx <= 1; ++dx)
-    for (int dy = -1; dy <= 1; ++dy)
-      for (int dz = -1; dz <= 1; ++dz)
-        if (dx > 0 || (dx == 0 && dy > 0) || (dx == 0 && dy == 0 && dz > 0)) {
-          offs[no][0] = dx; offs[no][1] = dy; offs[no][2] = dz; ++no;
-        }
   struct Found { int32_t i, j; };
-  auto sweep = [&](int64_t c0, int64_t c1, std::vector<Found>& out) {
-    for (int64_t c = c0; c < c1; ++c) {
-      const int32_t a0 = start[c], a1 = start[c + 1];
-      if (a0 == a1) continue;
-      const int64_t cx = c / (nc[1] * nc[2]), cy = (c / nc[2]) % nc[1], cz = c % nc[2];
-      int32_t nb0[14], nb1[14];
-      int nn = 0;
-      for (int k = 0; k < no; ++k) {
-        const int64_t ax = cx + offs[k][0], ay = cy + offs[k][1];
-        int64_t az = cz + offs[k][2];
-        if (ax < 0 || ax >= nc[0] || ay < 0 || ay >= nc[1]) continue;
-        if (periodic) {
-          if (nc[2] == 1 && offs[k][2] != 0) continue;   // one cell holds all of z
-          az = (az + nc[2]) % nc[2];
-        } else if (az < 0 || az >= nc[2]) {
-          continue;
-        }
-        const int64_t cc = (ax * nc[1] + ay) * nc[2] + az;
-        if (start[cc] < start[cc + 1]) { nb0[nn] = start[cc]; nb1[nn] = start[cc + 1]; ++nn; }
+  // half shell of columns: the own column (later in z only) and 4 of the 8 neighbours
+  const int nbo[4][2] = {{1, -1}, {1, 0}, {1, 1}, {0, 1}};
+  const double* X = xs.data();
+  const double* Y = ys.data();
+  const double* Z = zs.data();
+  const double* RS = rs.data();
+  const int32_t* M = members.data();
+  auto sweep = [=, &cstart](int64_t c0, int64_t c1, std::vector<Found>& out) {
+    size_t n = 0;
+    out.resize(size_t(4 * N + 1024));
+    // candidates b in [b0, b1) of particle a, partner images at z_b + zsh; hits are appended
+    // without a branch
+    auto window = [&](int32_t a, int32_t b0, int32_t b1, double zsh) {
+      if (b1 <= b0) return;
+      if (n + size_t(b1 - b0) > out.size()) out.resize(2 * out.size() + size_t(b1 - b0));
+      Found* o = out.data();
+      const double xa = X[a], ya = Y[a], za = Z[a] - zsh, ra = RS[a] + skin;
+      const int32_t ia = M[a];
+      for (int32_t b = b0; b < b1; ++b) {
+        const double ex = xa - X[b], ey = ya - Y[b], ez = za - Z[b];
+        const double reach = ra + RS[b];
+        const int32_t ib = M[b];
+        o[n] = ia > ib ? Found{ia, ib} : Found{ib, ia};
+        n += (ex * ex + ey * ey + ez * ez < reach * reach);
       }
+    };
+    // Windows use the largest reach Rm for every particle, so each bound only moves
+    // forward as z grows along the own column: pointers, no binary searches (their
+    // mispredicted branches cost more than the extra candidates).
+    const double Rm = 2 * rmax + skin;
+    for (int64_t c = c0; c < c1; ++c) {
+      const int32_t a0 = cstart[c], a1 = cstart[c + 1];
+      if (a0 == a1) continue;
+      const int64_t cx = c / ncy, cy = c % ncy;
+      int32_t nb0[4], nb1[4];
+      int nn = 0;
+      for (int k = 0; k < 4; ++k) {
+        const int64_t ax = cx + nbo[k][0], ay = cy + nbo[k][1];
+        if (ax < 0 || ax >= ncx || ay < 0 || ay >= ncy) continue;
+        const int64_t cc = ax * ncy + ay;
+        if (cstart[cc] < cstart[cc + 1]) { nb0[nn] = cstart[cc]; nb1[nn] = cstart[cc + 1]; ++nn; }
+      }
+      int32_t lo[4], hi[4], tl[4], hd[4];
+      for (int k = 0; k < nn; ++k) { lo[k] = hi[k] = tl[k] = nb0[k]; hd[k] = nb0[k]; }
+      int32_t own = a0, ownw = a0;
       for (int32_t a = a0; a < a1; ++a) {
-        const double xa = xs[a], ya = ys[a], za = zs[a], ra = rs[a] + skin;
-        auto scan = [&](int32_t b0, int32_t b1) {
-          for (int32_t b = b0; b < b1; ++b) {
-            const double ex = xa - xs[b], ey = ya - ys[b];
-            double ez = za - zs[b];
-            if (periodic) ez = ez - L * std::nearbyint(ez / L);
-            const double reach = ra + rs[b];
-            if (ex * ex + ey * ey + ez * ez < reach * reach) {
-              const int32_t i = members[a], j = members[b];
-              out.push_back(i > j ? Found{i, j} : Found{j, i});
+        const double za = Z[a];
+        // own column, forward in z (cyclically when periodic)
+        if (own < a + 1) own = a + 1;
+        while (own < a1 && Z[own] < za + Rm) ++own;
+        window(a, a + 1, own, 0.0);
+        if (periodic) {
+          while (ownw < a && Z[ownw] + L < za + Rm) ++ownw;
+          window(a, a0, std::min(ownw, a), L);        // images one period above
+        }
+        // neighbour columns: the window |dz| < Rm, wrapped at the ends when periodic
+        for (int k = 0; k < nn; ++k) {
+          while (lo[k] < nb1[k] && Z[lo[k]] < za - Rm) ++lo[k];
+          if (hi[k] < lo[k]) hi[k] = lo[k];
+          while (hi[k] < nb1[k] && Z[hi[k]] < za + Rm) ++hi[k];
+          window(a, lo[k], hi[k], 0.0);
+          if (periodic) {
+            if (za - Rm < 0) {
+              while (tl[k] < nb1[k] && Z[tl[k]] < za - Rm + L) ++tl[k];
+              window(a, std::max(tl[k], hi[k]), nb1[k], -L);   // images one period below
+            }
+            if (za + Rm > L) {
+              while (hd[k] < nb1[k] && Z[hd[k]] < za + Rm - L) ++hd[k];
+              window(a, nb0[k], std::min(hd[k], lo[k]), L);    // images one period above
             }
           }
-        };
-        scan(a + 1, a1);
-        for (int k = 0; k < nn; ++k) scan(nb0[k], nb1[k]);
+        }
       }
     }
+    out.resize(n);
   };
-  // split the cells over two threads with about equal particle counts; outputs are
-  // concatenated in cell order, so the pair array does not depend on thread timing
+  // split the columns over two threads with about equal particle counts; outputs are
+  // concatenated in column order, so the pair array does not depend on thread timing
   const int64_t nt = (N >= 2048 && pool.num_threads() > 1) ? 2 : 1;
   std::vector<std::vector<Found>> found(nt);
-  for (auto& f : found) f.reserve(size_t(8 * N / nt + 64));
   if (nt == 1) {
-    sweep(0, NC, found[0]);
+    sweep(0, NCOL, found[0]);
   } else {
     const int32_t half = int32_t(N / 2);
-    const int64_t cmid = std::upper_bound(start.begin(), start.end(), half) - start.begin() - 1;
+    const int64_t cmid = std::upper_bound(cstart.begin(), cstart.end(), half) - cstart.begin() - 1;
     std::atomic<int> done{0};
-    pool.Schedule([&] { sweep(cmid, NC, found[1]); done.store(1, std::memory_order_release); });
+    pool.Schedule([&] { sweep(cmid, NCOL, found[1]); done.store(1, std::memory_order_release); });
     sweep(0, cmid, found[0]);
     while (!done.load(std::memory_order_acquire)) {
     }
