@@ -1,6 +1,6 @@
 """Where the time of one step goes: neighbour rebuild, pair forces, walls, integration.
 
-    python benchmarks/profile_step.py [--dtype float32] [--L 60]
+    python benchmarks/profile_step.py [--dtype float32] [--L 60] [--kernel auto|jnp] [--neighbours auto|sweep]
 
 Each part is jitted on its own on a settled, turning drum bed and timed over repeats
 (best of 5 after warm-up); the rebuild is amortised with the measured rebuild rate."""
@@ -30,10 +30,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--dtype", default="float32")
     ap.add_argument("--L", type=float, default=60.0)
+    ap.add_argument("--kernel", default="auto", help="pair/wall kernel: auto (native where built) or jnp")
+    ap.add_argument("--neighbours", default="auto", help="builder: auto (native where built), sweep, jaxmd")
     a = ap.parse_args()
     pos, diam, spec = bench.settled_bed(30.0, a.L, 0.3, 0, "caps")
     sc = scenes.drum(D=30.0, L=a.L, dtype=a.dtype, omega=0.2)
-    sim = Simulation(sc, chunk=250)
+    sim = Simulation(sc, chunk=250, neighbours=a.neighbours, kernel=a.kernel)
     st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, spec)))   # as a run does after settling
     st = sim.run(st, 500)
     r0 = int(st.n_rebuilds)
@@ -41,21 +43,23 @@ def main():
     rate = (int(st.n_rebuilds) - r0) / 500
     eng, lists, p = sim.engine, sim._lists, sc.params.astype(sc.jdtype)
     parts = {
-        "rebuild (neighbour sweep + prune + history carry)": jax.jit(lambda s: eng.rebuild(lists, s)),
-        "pair forces (Eqs. 1-5, gathers)": jax.jit(lambda s: eng.pair_forces(p, s)),
-        "cylinder wall + caps": jax.jit(lambda s: (walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity,
-                                                                           s.omega, s.particles, s.wall_u, sc.dt),
-                                                    walls.cap_forces(eng.law, sc, p, s.position, s.velocity,
-                                                                     s.particles, sc.dt))),
+        "rebuild (pair search + history carry)": jax.jit(lambda s: eng.rebuild(lists, s)),
+        "pair forces summed onto particles (Eqs. 1-5)": jax.jit(lambda s: eng.pair_accumulate(p, s)),
+        "cylinder wall + caps": jax.jit(
+            (lambda s: eng._native_walls(p, s)) if eng._native_walls is not None else
+            (lambda s: (walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity, s.omega, s.particles,
+                                              s.wall_u, sc.dt),
+                        walls.cap_forces(eng.law, sc, p, s.position, s.velocity, s.particles, sc.dt)))),
         "all forces (pairs + scatter + walls + gravity)": jax.jit(lambda s: eng.forces(p, s)),
         "integrate (forces + leapfrog + NaN check)": jax.jit(lambda s: eng.integrate(p, s)),
         "full step (integrate + rebuild test, no rebuild)": jax.jit(lambda s: eng.advance(lists, p, s)),
     }
-    out = {"particles": int(st.n), "dtype": a.dtype, "device": bench.device_name(), "rebuilds_per_step": rate,
+    out = {"particles": int(st.n), "dtype": a.dtype, "device": bench.device_name(), "kernel": eng.kernel,
+           "neighbours": eng.nb.method, "rebuilds_per_step": rate,
            "pair_capacity": int(sim.capacity.pairs)}
     for name, f in parts.items():
         out[name] = round(best(f, st), 3)
-    reb = out["rebuild (neighbour sweep + prune + history carry)"]
+    reb = out["rebuild (pair search + history carry)"]
     out["amortised ms/step = integrate + rate x rebuild"] = round(
         out["integrate (forces + leapfrog + NaN check)"] + rate * reb, 3)
     print(json.dumps(out, indent=1))

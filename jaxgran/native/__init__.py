@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 _SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc")]
-_HEADERS = [Path(__file__).with_name("law.h")]
+_HEADERS = [Path(__file__).with_name(n) for n in ("law.h", "parallel.h")]
 _lock = threading.Lock()
 _state = {"loaded": None, "why": None}
 NORMAL_CODES = {"linear": 0, "hertz": 1, "lj": 2}

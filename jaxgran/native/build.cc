@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "parallel.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -29,6 +30,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
                  ffi::ResultBuffer<ffi::S32> nj_b, ffi::ResultBuffer<ffi::S32> src_b,
                  ffi::ResultBuffer<ffi::S32> count_b, int64_t periodic) {
   using R = ffi::NativeType<T>;
+  using jaxgran::parallel_chunks;
   const int64_t N = diam_b.element_count();
   const int64_t P = ni_b->element_count();
   const int64_t Po = oi_b.element_count();
@@ -188,17 +190,12 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
   // concatenated in column order, so the pair array does not depend on thread timing
   const int64_t nt = (N >= 2048 && pool.num_threads() > 1) ? 2 : 1;
   std::vector<std::vector<Found>> found(nt);
-  if (nt == 1) {
-    sweep(0, NCOL, found[0]);
-  } else {
-    const int32_t half = int32_t(N / 2);
-    const int64_t cmid = std::upper_bound(cstart.begin(), cstart.end(), half) - cstart.begin() - 1;
-    std::atomic<int> done{0};
-    pool.Schedule([&] { sweep(cmid, NCOL, found[1]); done.store(1, std::memory_order_release); });
-    sweep(0, cmid, found[0]);
-    while (!done.load(std::memory_order_acquire)) {
-    }
-  }
+  const int64_t cmid = nt == 1 ? NCOL
+                     : std::upper_bound(cstart.begin(), cstart.end(), int32_t(N / 2)) - cstart.begin() - 1;
+  parallel_chunks(pool, int(nt), int(nt - 1), [&](int k) {
+    if (k == 0) sweep(0, cmid, found[0]);
+    else sweep(cmid, NCOL, found[1]);
+  });
   int64_t n = 0;
   for (auto& f : found) {
     for (const Found& q : f) {

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "law.h"
+#include "parallel.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -108,28 +109,18 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   constexpr int W = SPIN ? 6 : 3;
   const int64_t NW = a.N * W;
   std::memset(out, 0, sizeof(T) * NW);
-  // Small pair arrays are not worth a second thread; each extra thread sums into
-  // its own buffer (no atomics), added to `out` at the end.
+  // Small pair arrays are not worth a second thread.  Chunk k sums into its own
+  // buffer (chunk 0 into `out`), added in chunk order: bit-reproducible whichever
+  // thread ran which chunk.
   int64_t nt = std::min<int64_t>(std::max<int64_t>(nthreads, 1), 8);
   if (a.P < 4096) nt = 1;
-  if (nt == 1) {
-    pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, 0, a.P, out);
-    return;
-  }
-  std::vector<std::vector<T>> bufs(nt - 1, std::vector<T>(NW, T(0)));
-  std::atomic<int64_t> done{0};
-  const int64_t chunk = (a.P + nt - 1) / nt;
-  for (int64_t t = 1; t < nt; ++t) {
-    T* buf = bufs[t - 1].data();
-    const int64_t p0 = std::min(a.P, t * chunk), p1 = std::min(a.P, (t + 1) * chunk);
-    pool.Schedule([&a, buf, p0, p1, &done] {
-      pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, buf);
-      done.fetch_add(1, std::memory_order_release);
-    });
-  }
-  pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, 0, std::min(a.P, chunk), out);
-  while (done.load(std::memory_order_acquire) < nt - 1) {
-  }
+  const int64_t nch = nt;
+  std::vector<std::vector<T>> bufs(nch - 1, std::vector<T>(NW, T(0)));
+  const int64_t chunk = (a.P + nch - 1) / nch;
+  parallel_chunks(pool, int(nch), int(nt - 1), [&](int k) {
+    const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
+    pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, k == 0 ? out : bufs[k - 1].data());
+  });
   for (auto& b : bufs)
     for (int64_t k = 0; k < NW; ++k) out[k] += b[k];
 }

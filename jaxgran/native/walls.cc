@@ -3,7 +3,6 @@
 // pair contact whose partner has infinite mass and a prescribed surface velocity;
 // the contact point lies on the wall, at distance h from the centre, which is also
 // the torque arm.  Particle-wall coefficients are the species' diagonal entries.
-#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -93,20 +92,10 @@ template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, boo
 void wall_run(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool) {
   constexpr int W = SPIN ? 6 : 3;
   std::memset(out, 0, sizeof(T) * a.N * W);
-  // rows are disjoint per particle: two halves write straight into the output
-  if (a.N < 4096 || pool.num_threads() < 2) {
-    wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, 0, a.N, out);
-    return;
-  }
-  std::atomic<int> done{0};
-  const int64_t mid = a.N / 2;
-  pool.Schedule([&] {
-    wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, mid, a.N, out);
-    done.store(1, std::memory_order_release);
-  });
-  wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, 0, mid, out);
-  while (!done.load(std::memory_order_acquire)) {
-  }
+  // One thread: ~0.1 ms for 10^4 particles, and the wall kernel usually runs beside the
+  // pair kernel, whose helper should get the pool's other thread.
+  (void)pool;
+  wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, 0, a.N, out);
 }
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH>
