@@ -61,11 +61,14 @@ def settled_bed(D=30.0, L=60.0, fill=0.3, seed=0, ends="caps", quick=True):
 
 
 def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=0.3, ends="caps",
-             steps=1000, warmup=500, batch=1, chunk=250, omega=0.2, seed=0, skin=0.3):
+             steps=1000, warmup=500, batch=1, chunk=250, omega=0.2, seed=0, skin=0.3, repeat=3,
+             kernel="auto", neighbours="auto"):
+    """One case; the ``steps`` are timed ``repeat`` times in a row and the median is reported
+    (this shared 2-core machine varies by +-30 % between runs), the single runs alongside."""
     pos, diam, spec = settled_bed(D, L, fill, seed, ends)
     over = EFFECT_SETS[effects]
     sc = scenes.drum(D=D, L=L, ends=ends, dtype=dtype, omega=omega, skin=skin, **over)
-    sim = Simulation(sc, chunk=chunk)
+    sim = Simulation(sc, chunk=chunk, neighbours=neighbours, kernel=kernel)
     parts = make_particles(sc, diam, spec)
     st = sim.fit(sim.init_state(pos, particles=parts))     # as a run does after settling
     if batch > 1:
@@ -77,17 +80,22 @@ def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=
     st = sim.run(st, max(warmup - chunk, 0))
     jax.block_until_ready(st.position)
     r0 = int(np.max(np.asarray(st.n_rebuilds)))
-    t0 = time.perf_counter()
-    st = sim.run(st, steps)
-    jax.block_until_ready(st.position)
-    sec = time.perf_counter() - t0
+    secs = []
+    for _ in range(max(int(repeat), 1)):
+        t0 = time.perf_counter()
+        st = sim.run(st, steps)
+        jax.block_until_ready(st.position)
+        secs.append(time.perf_counter() - t0)
+    sec = float(np.median(secs))
     n = pos.shape[0]
-    rebuilds = int(np.max(np.asarray(st.n_rebuilds))) - r0
+    rebuilds = (int(np.max(np.asarray(st.n_rebuilds))) - r0) / len(secs)
     itemsize = 4 if dtype == "float32" else 8
     state_bytes = sum(np.asarray(x).nbytes for x in jax.tree_util.tree_leaves(st))
     return dict(case=name, particles=n, batch=batch, steps=steps, seconds=round(sec, 3),
                 particle_steps_per_s=round(n * batch * steps / sec),
+                runs_particle_steps_per_s=[round(n * batch * steps / t) for t in secs],
                 dtype=dtype, device=device_name(), effects=",".join(sc.effects), skin=skin,
+                kernel=sim.engine.kernel, neighbours=sim.engine.nb.method,
                 peak_rss_mb=round(peak_rss_mb(), 1), compile_s=round(compile_s, 2),
                 state_bytes_per_particle=round(state_bytes / (n * batch), 1),
                 pair_capacity=int(sim.capacity.pairs), rebuilds_per_1000_steps=round(1000 * rebuilds / steps, 1),
@@ -96,7 +104,7 @@ def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=
 
 def default_cases(quick=False):
     """The cases of ``jaxgran bench`` (``quick``: fewer steps, for smoke tests)."""
-    s = dict(steps=200, warmup=250, chunk=100) if quick else {}
+    s = dict(steps=200, warmup=250, chunk=100, repeat=1) if quick else {}
     cases = [dict(name="drum", effects=e, dtype="float32", **s) for e in EFFECT_SETS]
     cases += [dict(name="drum", effects="full", dtype="float64", **s),
               dict(name="drum_periodic", effects="full", dtype="float32", ends="periodic", **s)]

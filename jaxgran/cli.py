@@ -91,6 +91,9 @@ def cmd_bench(a):
         common["L"] = a.L
     if a.skin is not None:
         common["skin"] = a.skin
+    if a.repeat:
+        common["repeat"] = a.repeat
+    common["kernel"], common["neighbours"] = a.kernel, a.neighbours
     bench.main(cases, **common)
 
 
@@ -144,6 +147,11 @@ def build_parser():
     r.add_argument("--D", type=float)
     r.add_argument("--L", type=float)
     r.add_argument("--skin", type=float, help="neighbour skin (default 0.3): fewer rebuilds vs more pairs")
+    r.add_argument("--repeat", type=int, help="timed repeats per case, median reported (default 3)")
+    r.add_argument("--kernel", default="auto", choices=["auto", "native", "jnp"],
+                   help="pair/wall kernel: native C++ on the CPU where built (auto) or the jnp reference")
+    r.add_argument("--neighbours", default="auto", choices=["auto", "native", "sweep", "jaxmd"],
+                   help="pair-array builder (auto: native where built)")
     r.set_defaults(fn=cmd_bench)
 
     r = sub.add_parser("sweep", help="an ensemble of seeds and/or a parameter grid as one vmapped program")
