@@ -104,7 +104,7 @@ def build(verbose: bool = False) -> Path:
     cmd = [cxx, "-O3", *march, "-shared", "-fPIC", "-std=c++17", "-w",
            "-I", jax.ffi.include_dir(), *map(str, _SRCS), "-o", tmp]
     if verbose:
-        print("jaxgran: compiling the native pair kernel:", " ".join(cmd), flush=True)
+        print("jaxgran: compiling the native CPU kernels once (about a minute):", " ".join(cmd), flush=True)
     try:
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:

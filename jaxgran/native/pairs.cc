@@ -157,18 +157,17 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
                       ffi::Buffer<ffi::S32> pj, ffi::Buffer<DT> u, ffi::Buffer<DT> tab, ffi::Buffer<DT> scal,
                       ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew, int64_t normal, int64_t flags,
                       int64_t threads) {
-  // flags: the sub-models switched on (jaxgran.native.FLAG_*); attribute names carry no
-  // effect names, so the lowered text of a scene names only the effects it has
-  const int64_t damping = flags & 1, friction = flags & 2, spin = flags & 16, periodic = flags & 32;
-  const int64_t history = (flags & 8) ? PROJECTED : ((flags & 4) ? SPRING : NONE);
   using T = ffi::NativeType<DT>;
+  // flags: the sub-models switched on; attribute names carry no effect names, so the
+  // lowered text of a scene names only the effects it has (through its named scopes)
+  const Flags fl(flags);
+  const int64_t damping = fl.damping, friction = fl.friction, spin = fl.spin, periodic = fl.periodic;
+  const int64_t history = fl.history;
   Args<T> a;
   a.N = diam.element_count();
   a.P = pi.element_count();
-  a.S = 1;
-  while (a.S * a.S < int64_t(tab.element_count() / 5)) ++a.S;
-  if (a.S * a.S * 5 != int64_t(tab.element_count()))
-    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
+  a.S = species_count(tab.element_count());
+  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
   if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
   if (spin && om.element_count() != size_t(3 * a.N))

@@ -132,14 +132,13 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
                           ffi::Buffer<DT> scal, ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew,
                           int64_t normal, int64_t flags) {
   using T = ffi::NativeType<DT>;
-  const bool damp = flags & 1, fric = flags & 2, spin = flags & 16, rough = flags & 64, caps = flags & 128;
-  const int64_t hist = (flags & 8) ? PROJECTED : ((flags & 4) ? SPRING : NONE);
+  const Flags fl(flags);
+  const bool damp = fl.damping, fric = fl.friction, spin = fl.spin, rough = fl.rough, caps = fl.caps;
+  const int64_t hist = fl.history;
   WallArgs<T> a;
   a.N = diam.element_count();
-  a.S = 1;
-  while (a.S * a.S < int64_t(tab.element_count() / 5)) ++a.S;
-  if (a.S * a.S * 5 != int64_t(tab.element_count()))
-    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
+  a.S = species_count(tab.element_count());
+  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
   if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
   if (hist && rough && (u.element_count() != size_t(3 * a.N) || unew->element_count() != size_t(3 * a.N)))
