@@ -138,7 +138,7 @@ def available() -> bool:
                 why = f"{type(e).__name__}: {e}"
                 if os.environ.get("JAXGRAN_NATIVE") == "1":
                     raise
-                warnings.warn(f"jaxgran: native pair kernel unavailable, using the jnp kernel ({why})")
+                warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
         _state["loaded"], _state["why"] = why is None, why
         return why is None
 
