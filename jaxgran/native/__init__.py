@@ -1,19 +1,20 @@
-"""Native (C++) CPU kernels for the pair forces and the pair-array rebuild (XLA FFI).
+"""Native (C++) CPU kernels for pair forces, walls and the pair-array rebuild (XLA FFI).
 
-The pure-jnp pair kernel (:meth:`jaxgran.integrate.Engine.pair_forces` plus a
-scatter) is the reference: it runs on every backend and is what ``jax.grad``
-differentiates.  On the CPU, XLA splits it into ~25 loops over the pair array
-(no multi-output fusion on CPU), so jaxgran also carries ``pairs.cc``: the same
-law and the scatter in one loop, split over XLA's intra-op threads.  The jnp
-neighbour builders likewise cost ~13 ms per rebuild on the CPU (sorts and
-window masks); ``build.cc`` is a plain cell-list builder (~1 ms) with the
-same contract (:func:`build_pairs`).
+The pure-jnp code (:meth:`jaxgran.integrate.Engine.pair_forces` plus a scatter,
+:mod:`jaxgran.walls`, the sweep builder) is the reference: it runs on every
+backend and is what ``jax.grad`` differentiates.  On the CPU, XLA splits the pair
+law into ~25 loops over the pair array (no multi-output fusion on CPU), so
+jaxgran also carries ``pairs.cc`` (the same law and the scatter in one loop, split
+over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
+``law.h``) and ``build.cc`` (a column-sweep builder, ~2 ms per rebuild of a
+9,415-particle bed instead of ~14 ms, same contract: :func:`build_pairs`).
 
 * The shared library is compiled on first use with the system C++ compiler
-  (about 40 s, once per machine, jaxlib and source version) into
+  (about a minute, once per machine, jaxlib and source version) into
   ``$JAXGRAN_CACHE`` (default ``~/.cache/jaxgran``), written atomically.
 * ``JAXGRAN_NATIVE=0`` switches it off; without a compiler, or on a GPU, the
-  reference path runs (a warning says why, once).
+  reference path runs (a warning says why, once); ``JAXGRAN_NATIVE=1`` makes a
+  failed build an error.
 * Differentiation and forward-mode tangents go through the reference code
   (a ``custom_jvp`` whose rule is the jnp kernel's own JVP), so gradients are
   those of the reference law; the primal values come from the native kernel.
@@ -117,7 +118,7 @@ def build(verbose: bool = False) -> Path:
 
 
 def available() -> bool:
-    """True when the native kernel is built, loaded and registered (CPU only)."""
+    """True when the native kernels are built, loaded and registered (CPU only)."""
     with _lock:
         if _state["loaded"] is not None:
             return _state["loaded"]
@@ -144,7 +145,7 @@ def available() -> bool:
 
 
 def reason() -> str | None:
-    """Why the native kernel is off (None when it is on)."""
+    """Why the native kernels are off (None when they are on)."""
     available()
     return _state["why"]
 
