@@ -122,6 +122,14 @@ class Engine:
                 jnp.concatenate([pf["f"], -pf["f"]]), mode="drop")
             return F, None, pf["u"]
 
+    def cylinder_accumulate_ref(self, params, pos, vel, om, parts, wall_u):
+        """Cylinder and caps with the jnp walls: (F, T or None, wall_u or None)."""
+        scene = self.scene
+        F, T, u = walls.cylinder_forces(self.law, scene, params, pos, vel, om, parts, wall_u, scene.dt)
+        if scene.caps:
+            F = F + walls.cap_forces(self.law, scene, params, pos, vel, parts, scene.dt)
+        return F, T, u
+
     def pair_accumulate(self, params, state: State):
         """Pair forces summed onto particles, by the engine's kernel (native or jnp)."""
         if self._native is not None:
@@ -135,19 +143,14 @@ class Engine:
         pos, vel, om, parts = state.position, state.velocity, state.omega, state.particles
         F, T, pair_u = self.pair_accumulate(params, state)
         wall_u = plane_u = None
-        if self._native_walls is not None:
-            fw, tw, wall_u = self._native_walls(params, state)
+        if scene.cylinder is not None:
+            if self._native_walls is not None:
+                fw, tw, wall_u = self._native_walls(params, state)
+            else:
+                fw, tw, wall_u = self.cylinder_accumulate_ref(params, pos, vel, om, parts, state.wall_u)
             F = F + fw
             if tw is not None and T is not None:
                 T = T + tw
-        elif scene.cylinder is not None:
-            fw, tw, wall_u = walls.cylinder_forces(law, scene, params, pos, vel, om, parts,
-                                                   state.wall_u, scene.dt)
-            F = F + fw
-            if tw is not None and T is not None:
-                T = T + tw
-            if scene.caps:
-                F = F + walls.cap_forces(law, scene, params, pos, vel, parts, scene.dt)
         if scene.planes:
             fp, tp, plane_u = walls.plane_forces(law, scene, params, pos, vel, om, parts,
                                                  state.plane_u, scene.dt)

@@ -86,8 +86,8 @@ class NeighbourBuilder:
     ``method='jaxmd'``: jax-md's cell list and OrderedSparse neighbour list
     (reference implementation; the tests check both give the same pairs).
 
-    ``method='native'``: the C++ cell-list builder of :mod:`jaxgran.native`
-    (CPU; about 10x faster than the sweep there).  ``'auto'`` (default) takes
+    ``method='native'``: the C++ column-sweep builder of :mod:`jaxgran.native`
+    (CPU; about 5x faster than this sweep there).  ``'auto'`` (default) takes
     it where it is available, else the sweep."""
 
     def __init__(self, scene, method: str = "auto"):

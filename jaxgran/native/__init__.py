@@ -159,12 +159,39 @@ def _tables(params, dt_):
                       for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")], 1)
 
 
+def _with_reference_jvp(native, ref, spin, scopes, field):
+    """``native`` as the primal, ``ref`` (the jnp law, same outputs) for every derivative.
+
+    Recomputing the reference primal inside the rule keeps it self-consistent for
+    jvp-of-jvp.  Returns fn(params, state) -> (F, T or None, new history or None)."""
+    f = jax.custom_jvp(native)
+
+    @f.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(ref, primals, tangents)
+
+    def accumulate(params, state):
+        with _scopes(scopes):
+            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, getattr(state, field))
+        if spin:
+            return acc[:, :3], acc[:, 3:], u
+        return acc, None, u
+
+    return accumulate
+
+
+def _packed(F, T, spin):
+    """(F, T) as the native kernels' accumulator layout: (N, 6) with spin, else (N, 3)."""
+    if not spin:
+        return F
+    return jnp.concatenate([F, jnp.zeros_like(F) if T is None else T], 1)
+
+
 def make_wall_accumulate(engine):
     """fn(params, state) -> (F, T or None, wall_u or None) of the cylinder and its caps.
 
     The native version of :func:`jaxgran.walls.cylinder_forces` + :func:`~jaxgran.walls.cap_forces`
     (same law, law.h); derivatives through the jnp walls (custom_jvp)."""
-    from .. import walls
     scene, law = engine.scene, engine.law
     cyl = scene.cylinder
     spin = scene.spin
@@ -187,30 +214,13 @@ def make_wall_accumulate(engine):
         return acc, (u if hist else None)
 
     def ref(params, pos, vel, om, parts, wall_u):
-        F, T, u = walls.cylinder_forces(law, scene, params, pos, vel, om, parts, wall_u, scene.dt)
-        if scene.caps:
-            F = F + walls.cap_forces(law, scene, params, pos, vel, parts, scene.dt)
-        if spin:
-            T = jnp.zeros_like(F) if T is None else T
-            return jnp.concatenate([F, T], 1), u
-        return F, u
+        F, T, u = engine.cylinder_accumulate_ref(params, pos, vel, om, parts, wall_u)
+        return _packed(F, T, spin), u
 
-    f = jax.custom_jvp(native)
-
-    @f.defjvp
-    def _jvp(primals, tangents):
-        return jax.jvp(ref, primals, tangents)
-
-    def wall_accumulate(params, state):
-        names = ["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["caps"] if scene.caps else [])
-        tang = [n for n, on in (("friction", scene.friction), ("history", scene.history != "none")) if on and cyl.rough]
-        with _scopes(names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang):
-            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, state.wall_u)
-        if spin:
-            return acc[:, :3], acc[:, 3:], u
-        return acc, None, u
-
-    return wall_accumulate
+    names = ["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["caps"] if scene.caps else [])
+    tang = [n for n, on in (("friction", scene.friction), ("history", scene.history != "none")) if on and cyl.rough]
+    scopes = names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang
+    return _with_reference_jvp(native, ref, spin, scopes, "wall_u")
 
 
 def make_pair_accumulate(engine):
@@ -244,28 +254,13 @@ def make_pair_accumulate(engine):
 
     def ref(params, pos, vel, om, parts, pairs):
         F, T, u = engine.pair_accumulate_ref(params, pos, vel, om, parts, pairs)
-        return (jnp.concatenate([F, T], 1) if spin else F), u
+        return _packed(F, T, spin), u
 
-    f = jax.custom_jvp(native)
-
-    @f.defjvp
-    def _jvp(primals, tangents):
-        # tangents (and so reverse-mode gradients) of the reference law; recomputing
-        # its primal as well keeps the rule self-consistent for jvp-of-jvp
-        return jax.jvp(ref, primals, tangents)
-
-    def pair_accumulate(params, state):
-        with _scopes(pair_scopes(scene)):
-            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, state.pairs)
-        if spin:
-            return acc[:, :3], acc[:, 3:], u
-        return acc, None, u
-
-    return pair_accumulate
+    return _with_reference_jvp(native, ref, spin, pair_scopes(scene), "pairs")
 
 
 def build_pairs(builder, position, diameter, old_i, old_j, capacity: int):
-    """Pairs within d_ij + skin with the native cell list: (i, j, src, count).
+    """Pairs within d_ij + skin with the native column sweep: (i, j, src, count).
 
     ``src[s]`` is the slot of pair s in the old array (or -1); ``count`` the
     number of pairs found (> capacity means overflow).  No gradient flows

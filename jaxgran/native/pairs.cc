@@ -114,10 +114,9 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   // thread ran which chunk.
   int64_t nt = std::min<int64_t>(std::max<int64_t>(nthreads, 1), 8);
   if (a.P < 4096) nt = 1;
-  const int64_t nch = nt;
-  std::vector<std::vector<T>> bufs(nch - 1, std::vector<T>(NW, T(0)));
-  const int64_t chunk = (a.P + nch - 1) / nch;
-  parallel_chunks(pool, int(nch), int(nt - 1), [&](int k) {
+  std::vector<std::vector<T>> bufs(nt - 1, std::vector<T>(NW, T(0)));
+  const int64_t chunk = (a.P + nt - 1) / nt;
+  parallel_chunks(pool, int(nt), int(nt - 1), [&](int k) {
     const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
     pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, k == 0 ? out : bufs[k - 1].data());
   });
