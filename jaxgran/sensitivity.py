@@ -177,24 +177,33 @@ def _time_mean(series, key, r0, r1):
 
 
 def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
-                   sharded: bool = True, log=print, progress=False):
+                   sharded: bool = True, log=print, progress=False, seed0: int = None):
     """d<measure>/d(key) of the ensemble mean by central differences with common random numbers.
 
     key: a config key such as "params.mu.bb" or "params.gamma_s.bb".  The time average of
     ``measure`` over ``window`` (revolutions) is taken per member.  Returns
-    dict(value (ensemble mean at theta, to O(h^2)), derivative, stderr, per_seed, theta, h)."""
+    dict(value (ensemble mean at theta, to O(h^2)), derivative, stderr, per_seed, lo, hi, seeds, theta, h).
+
+    Choosing the window and h: the window should cover the phase of the process the question
+    is about (segregation's early peak is revolutions 5-20, not the 0.5-1 revolution default,
+    which suits the quick tests); beyond the chaos horizon (a few hundred steps) the two
+    members of a pair decorrelate, so the error bar grows like 1/h, while the bias grows like
+    h^2.  Check a result by halving h: the two estimates should agree within their errors
+    (docs/sensitivity.md).  ``seed0`` picks the first seed (default: the config's), so
+    batches of seeds can be added to a study."""
     from .ensemble import Ensemble, members
     base = _get(cfg, key)
     if h <= 0 or base - h < 0:
         raise ConfigError(f"h = {h}: expected 0 < h <= {key} = {base}")
-    mem = members(cfg, seeds=seeds, grid={key: [base - h, base + h]})
+    mem = members(cfg, seeds=seeds, grid={key: [base - h, base + h]}, seed0=seed0)
     ens = Ensemble(cfg, mem, sharded=sharded, log=log)
     ens.run(revolutions=window[1], progress=progress)
     y = _time_mean(ens.series, measure, *window)
     lo, hi = y[:seeds], y[seeds:]
     per = (hi - lo) / (2 * h)
     return dict(value=float(np.r_[lo, hi].mean()), derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
-                else math.nan, per_seed=per, theta=base, h=h, wall_s=ens.wall_s)
+                else math.nan, per_seed=per, lo=lo, hi=hi, theta=base, h=h, wall_s=ens.wall_s,
+                seeds=[lab["initial.seed"] for _, lab in mem[:seeds]])
 
 
 def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
@@ -203,7 +212,7 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
     at every value (value k uses seeds seed0 + k*seeds ... seed0 + (k+1)*seeds - 1: no common
     random numbers, so the points are independent and the ordinary least-squares error of
     the slope, from the residual scatter of all members, is the right one).
-    Returns dict(slope, stderr, means, sems, seeds_per_value)."""
+    Returns dict(slope, stderr, means, sems, values, y (value x seed), seeds_per_value)."""
     from .ensemble import Ensemble, members
     mem = []
     for k, v in enumerate(values):
@@ -217,7 +226,7 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
     resid = y.ravel() - A @ coef
     s2 = resid @ resid / max(len(x) - 2, 1)
     cov = s2 * np.linalg.inv(A.T @ A)
-    return dict(slope=float(coef[0]), stderr=float(math.sqrt(cov[0, 0])), means=y.mean(1),
+    return dict(slope=float(coef[0]), stderr=float(math.sqrt(cov[0, 0])), means=y.mean(1), values=list(values), y=y,
                 sems=y.std(1, ddof=1) / math.sqrt(seeds), wall_s=ens.wall_s,
                 seeds_per_value=[sorted({lab["initial.seed"] for c, lab in mem[k * seeds:(k + 1) * seeds]})
                                  for k in range(len(values))])

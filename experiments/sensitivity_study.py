@@ -1,0 +1,203 @@
+"""Two segregation sensitivities at twin scale, with error bars and brute-force cross-checks.
+
+(a) d<S_r>/d gamma_s^bb, S_r averaged over revolutions 5-20 (the early radial peak), E twin
+    (experiments/E_small.toml: 2,350 particles, D = 15, L = 60, mixed start);
+(b) d S_a/d mu_bb at revolution 10 (mean over 9.5-10), T twin (experiments/T_small.toml:
+    2,100 particles, L = 90, presegregated start, so two bands exist from the start).
+
+Each estimate is built from *jobs* (batches of seeds) so that the study can be stopped,
+resumed and extended: a job is run once, its per-member numbers and its cost are written to
+the JSON file (atomically) and never recomputed.  Jobs, in the order they run:
+
+    crn      common-random-number central differences at theta +- h (sensitivity.crn_derivative)
+    crn_h2   the same with h/2 (is the estimate stable when h is halved?)
+    brute    independent seeds at theta - h, theta, theta + h (sensitivity.brute_force_slope)
+
+    python experiments/sensitivity_study.py --out docs/sensitivity/study.json          # run / resume
+    python experiments/sensitivity_study.py --out docs/sensitivity/study.json --report docs/sensitivity.md
+
+The report rewrites the table between ``<!-- sensitivity-table -->`` markers of the page.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+STUDIES = {
+    "a": dict(config="E_small.toml", key="params.gamma_s.bb", h=2.5, measure="S_r", window=(5.0, 20.0),
+              what="d<S_r>(rev 5-20)/d gamma_s^bb, E twin"),
+    "b": dict(config="T_small.toml", key="params.mu.bb", h=0.1, measure="S_a", window=(9.5, 10.0),
+              what="d S_a(rev 10)/d mu_bb, T twin (presegregated)"),
+}
+SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
+
+
+def job_list(max_rounds: int):
+    """Round-robin over studies and kinds so that every estimate has data early."""
+    order = []
+    for r in range(max_rounds):
+        for kind in ("crn", "brute") + (("crn_h2",) if r < 2 else ()):
+            for st in ("a", "b"):
+                order.append(f"{st}:{kind}:{r}")
+    return order
+
+
+def run_job(name, log):
+    from jaxgran import config as C, sensitivity as S
+    st, kind, r = name.split(":")
+    r = int(r)
+    spec = STUDIES[st]
+    cfg = C.load(str(HERE / spec["config"]))
+    n = SEEDS_PER_JOB[kind]
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    if kind in ("crn", "crn_h2"):
+        h = spec["h"] * (0.5 if kind == "crn_h2" else 1.0)
+        # crn_h2 reuses the crn seeds, so the two h are compared on the same members
+        out = S.crn_derivative(cfg, spec["key"], h=h, seeds=n, measure=spec["measure"], window=spec["window"],
+                               log=log, seed0=r * n)
+        rec = dict(h=h, seeds=out["seeds"], lo=np.asarray(out["lo"]).tolist(), hi=np.asarray(out["hi"]).tolist())
+        members = 2 * n
+    else:
+        base = S._get(cfg, spec["key"])
+        vals = [base - spec["h"], base, base + spec["h"]]
+        out = S.brute_force_slope(cfg, spec["key"], vals, seeds=n, measure=spec["measure"], window=spec["window"],
+                                  seed0=1000 + r * n * len(vals), log=log)
+        rec = dict(values=vals, seeds=out["seeds_per_value"], y=np.asarray(out["y"]).tolist())
+        members = n * len(vals)
+    rec.update(wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, members=members,
+               revolutions=spec["window"][1], particles=C.n_particles(cfg))
+    return rec
+
+
+def save(path, data):
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def summarise(data):
+    """Per study: CRN (h and h/2) and brute-force estimates with standard errors."""
+    out = {}
+    for st, spec in STUDIES.items():
+        res = dict(what=spec["what"], key=spec["key"], window=spec["window"])
+        for kind in ("crn", "crn_h2"):
+            jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:{kind}:")]
+            if not jobs:
+                continue
+            h = jobs[0]["h"]
+            lo = np.concatenate([j["lo"] for j in jobs])
+            hi = np.concatenate([j["hi"] for j in jobs])
+            per = (hi - lo) / (2 * h)
+            n = len(per)
+            res[kind] = dict(h=h, seeds=n, derivative=float(per.mean()),
+                             stderr=float(per.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+                             value=float(np.r_[lo, hi].mean()), seed_spread=float(np.r_[lo, hi].std(ddof=1)),
+                             cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
+                             member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
+        jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:brute:")]
+        if jobs:
+            x = np.concatenate([np.repeat(j["values"], len(j["y"][0])) for j in jobs])
+            y = np.concatenate([np.ravel(j["y"]) for j in jobs])
+            A = np.c_[x, np.ones_like(x)]
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+            resid = y - A @ coef
+            dof = max(len(x) - 2, 1)
+            cov = (resid @ resid / dof) * np.linalg.inv(A.T @ A)
+            res["brute"] = dict(values=jobs[0]["values"], members=len(y), slope=float(coef[0]),
+                                stderr=float(math.sqrt(cov[0, 0])),
+                                cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
+                                member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
+        c, b = res.get("crn"), res.get("brute")
+        if c and b and math.isfinite(c["stderr"]):
+            res["crn_vs_brute_sigma"] = (c["derivative"] - b["slope"]) / math.hypot(c["stderr"], b["stderr"])
+        if c and res.get("crn_h2") and math.isfinite(res["crn_h2"]["stderr"]):
+            c2 = res["crn_h2"]
+            res["h_vs_h2_sigma"] = (c["derivative"] - c2["derivative"]) / math.hypot(c["stderr"], c2["stderr"])
+        for k in ("crn", "crn_h2", "brute"):
+            e = res.get(k)
+            if e:
+                d = e.get("derivative", e.get("slope"))
+                e["relative_error"] = abs(e["stderr"] / d) if d else math.inf
+                # cost to reach a 20 % error bar, from stderr ~ cost^-1/2
+                e["cpu_s_for_20pct"] = e["cpu_s"] * (e["relative_error"] / 0.2) ** 2
+        out[st] = res
+    return out
+
+
+def markdown(summary):
+    rows = ["| quantity | estimator | h | members | derivative ± s.e. | rel. error | CPU s | CPU s for 20 % |",
+            "|---|---|---|---|---|---|---|---|"]
+    for st, r in summary.items():
+        for k, lab in (("crn", "CRN"), ("crn_h2", "CRN, h/2"), ("brute", "brute force (independent seeds)")):
+            e = r.get(k)
+            if not e:
+                continue
+            d = e.get("derivative", e.get("slope"))
+            h = e.get("h", "")
+            m = 2 * e["seeds"] if "seeds" in e else e["members"]
+            rows.append(f"| ({st}) {r['what']} | {lab} | {h} | {m} | {d:.4g} ± {e['stderr']:.2g} | "
+                        f"{100 * e['relative_error']:.0f} % | {e['cpu_s']:.0f} | {e['cpu_s_for_20pct']:.0f} |")
+    lines = ["\n".join(rows), ""]
+    for st, r in summary.items():
+        bits = []
+        if "crn_vs_brute_sigma" in r:
+            bits.append(f"CRN − brute force = {r['crn_vs_brute_sigma']:+.1f} combined standard errors")
+        if "h_vs_h2_sigma" in r:
+            bits.append(f"h − h/2 = {r['h_vs_h2_sigma']:+.1f} combined standard errors")
+        if "crn" in r:
+            bits.append(f"ensemble mean of the measure {r['crn']['value']:.4f} (member spread {r['crn']['seed_spread']:.4f})")
+        if bits:
+            lines.append(f"- ({st}): " + "; ".join(bits) + ".")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="docs/sensitivity/study.json", help="results file (resumed if present)")
+    ap.add_argument("--rounds", type=int, default=4, help="rounds of jobs (each adds seeds to every estimate)")
+    ap.add_argument("--only", default=None, help="comma-separated job names to run (e.g. a:crn:0)")
+    ap.add_argument("--report", default=None, help="rewrite the table in this markdown page and exit")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    data = json.loads(out.read_text()) if out.exists() else {"jobs": {}}
+    if a.report:
+        summ = summarise(data)
+        page = Path(a.report)
+        text = page.read_text()
+        m0, m1 = "<!-- sensitivity-table -->", "<!-- /sensitivity-table -->"
+        if m0 not in text:
+            raise SystemExit(f"{page}: no {m0} marker")
+        head, rest = text.split(m0, 1)
+        tail = rest.split(m1, 1)[1]
+        page.write_text(head + m0 + "\n" + markdown(summ) + "\n" + m1 + tail)
+        (out.parent / "summary.json").write_text(json.dumps(summ, indent=1))
+        print(markdown(summ))
+        return 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    todo = a.only.split(",") if a.only else job_list(a.rounds)
+    log = lambda *x: print(*x, file=sys.stderr, flush=True)
+    for name in todo:
+        if name in data["jobs"]:
+            continue
+        log(f"sensitivity study: job {name} ({time.strftime('%H:%M:%S')})")
+        data["jobs"][name] = run_job(name, log)
+        data["jax"] = __import__("jax").__version__
+        save(out, data)
+        log(f"  done in {data['jobs'][name]['wall_s']:.0f} s; " + json.dumps(
+            {k: {kk: vv for kk, vv in v.items() if kk in ('derivative', 'slope', 'stderr')}
+             for k, v in summarise(data)[name[0]].items() if isinstance(v, dict)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
