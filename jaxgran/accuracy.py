@@ -29,6 +29,7 @@ import jax
 from . import scenes
 from .driver import Simulation
 from .scene import Cylinder, D_SMALL, Species, default_params, make_scene
+from .precision import x64
 
 DT_LIST = (0.0005, 0.001, 0.0025, 0.005, 0.0075)
 
@@ -299,6 +300,7 @@ def plot_report(res, path):
     fig.savefig(path, dpi=110)
 
 
+@x64
 def main(quick=False, out="runs/accuracy", parts=("collisions", "energy", "drum")):
     """Recompute ``parts`` and merge them into ``out/accuracy.json`` (others are kept)."""
     out = Path(out)

@@ -19,6 +19,7 @@ import jax
 
 from . import initial, scenes
 from .driver import Simulation, make_particles
+from .precision import x64
 
 # effect sets: name -> parameter overrides that switch sub-models off (trace-time absent)
 EFFECT_SETS = {
@@ -111,6 +112,7 @@ def default_cases(quick=False):
     return cases
 
 
+@x64
 def main(cases=None, out=sys.stdout, **common):
     for c in (cases or default_cases()):
         c = {**c, **common}

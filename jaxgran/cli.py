@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import argparse
+
+import jax
 import sys
 import time
 from pathlib import Path
@@ -191,7 +193,8 @@ def build_parser():
 def main(argv=None):
     a = build_parser().parse_args(argv)
     try:
-        a.fn(a)
+        with jax.enable_x64(True):   # scoped: main() may be called in a user's process
+            a.fn(a)
     except ConfigError as e:
         print(f"jaxgran: error: {e}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ from .integrate import Engine
 from .neighbours import Capacity
 from .scene import ConfigError, Params
 from .state import (BAD_QUANTITIES, ERR_NAMES, Pairs, Particles, State)
+from .precision import x64, x64_class
 
 
 class SimulationError(RuntimeError):
@@ -34,6 +35,7 @@ class SimulationError(RuntimeError):
         self.step, self.particle, self.quantity, self.member = step, particle, quantity, member
 
 
+@x64
 def make_particles(scene, diameter, species, frozen_spin=None) -> Particles:
     """Masses from one density (m = rho pi d^3/6) and I = m d^2/10.
 
@@ -73,6 +75,7 @@ def make_particles(scene, diameter, species, frozen_spin=None) -> Particles:
                      free)
 
 
+@x64_class
 class Simulation:
     """One scene, its engine, and the capacities it currently runs with."""
 

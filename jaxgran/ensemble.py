@@ -36,6 +36,7 @@ from . import initial, io
 from .driver import Simulation
 from .measures import PROFILES, SERIES, append_record, make_measure
 from .scene import ConfigError
+from .precision import x64, x64_class
 
 SHAPE_KEYS = {"scene.D", "scene.L", "scene.b", "scene.ends", "scene.dtype", "scene.dt", "scene.omega",
               "scene.skin", "scene.normal", "initial.fill", "initial.N", "initial.arrangement",
@@ -107,6 +108,7 @@ def stack_params(params_list):
     return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(x) for x in a]), *params_list)
 
 
+@x64_class
 class Ensemble:
     """Members of one group (same shapes), run as one vmapped program."""
 
@@ -212,7 +214,7 @@ class Ensemble:
                                members=self.B, member_labels=json.dumps(self.labels),
                                effects=",".join(self.scene.effects), devices=jax.device_count(),
                                wall_s=self.wall_s, steps_per_revolution=self.spr),
-                    particles={}, series=series, spacetime=spacetime, snapshots=members_tbl, checkpoint=st)
+                    particles={}, series=series, spacetime=spacetime, members=members_tbl, checkpoint=st)
         io.write_atomic(path, data)
         return path
 
@@ -282,6 +284,7 @@ def plot(path, out_dir=None):
     return files
 
 
+@x64
 def run_groups(cfg, mem, out_dir, revolutions=None, progress=True, log=print):
     out_dir = Path(out_dir)
     paths = []

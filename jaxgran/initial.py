@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from .scene import ConfigError
+from .precision import x64
 
 TABLE1_DENSITY = 0.74   # N / (fill * pi (D/2)^2 L) of the paper's Table I at fill 0.3
 
@@ -77,6 +78,7 @@ class Initial:
     start_diameter: np.ndarray  # diameters at placement (big ones shrunk to fit a site)
 
 
+@x64
 def drum_initial(scene, n: int, seed: int = 0, big_number_fraction: float | None = None,
                  arrangement: str = "mixed", v_scale: float = 0.1) -> Initial:
     """Lattice placement of ``n`` particles of the scene's two species (0 small, 1 big)."""
@@ -135,6 +137,7 @@ def drum_initial(scene, n: int, seed: int = 0, big_number_fraction: float | None
     return Initial(pos, vel, diameter, species, start)
 
 
+@x64
 def settle(sim, init, stages: int = 10, steps_per_stage: int = 200, final_steps: int = 500,
            callback=None, params=None, place=None):
     """Inflate the big particles to their drawn size while the bed settles (drum at rest).

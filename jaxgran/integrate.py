@@ -23,6 +23,7 @@ from .contact import law_for, gather_coeffs, safe_norm
 from .neighbours import NeighbourBuilder, needs_rebuild
 from .state import State
 from . import native, walls
+from .precision import x64_class
 
 KERNELS = ("auto", "native", "jnp")
 
@@ -35,6 +36,7 @@ class _PairView:
         self.particles, self.pairs = particles, pairs
 
 
+@x64_class
 class Engine:
     """The compiled physics of one scene: ``forces``, ``step``, ``rollout``.
 
@@ -46,7 +48,7 @@ class Engine:
         if kernel not in KERNELS:
             raise ValueError(f"kernel = {kernel!r}: expected one of {KERNELS}")
         self.scene = scene
-        self.law = law_for(scene)
+        self._law = law_for(scene)
         self.nb = NeighbourBuilder(scene, neighbours)
         self.disp = self.nb.disp
         self._native = self._native_walls = None
@@ -57,6 +59,13 @@ class Engine:
         elif kernel == "native":
             raise RuntimeError(f"native pair kernel requested but unavailable: {native.reason()}")
         self.kernel = "native" if self._native is not None else "jnp"
+
+    @property
+    def law(self):
+        """The contact law, fixed by the scene: the jnp and native kernels read the same
+        sub-model choice, so it cannot be swapped on a built engine (build an engine on a
+        scene with another ``ContactModel`` instead)."""
+        return self._law
 
     # ------------------------------------------------------------------ forces
     def pair_forces(self, params, state: State):

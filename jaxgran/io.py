@@ -30,6 +30,7 @@ import jax.numpy as jnp
 
 from .scene import ConfigError
 from .state import Pairs, Particles, State
+from .precision import x64
 
 FORMAT, VERSION = "jaxgran-run", 1
 
@@ -66,6 +67,10 @@ def _unflat_state(d: dict) -> State:
     return State(**kw)
 
 
+# "members": an ensemble file's table of member labels (one entry per member and grid key)
+GROUPS = ("particles", "series", "spacetime", "snapshots", "members")
+
+
 def write_atomic(path, data: dict):
     """Write a run dict (see :func:`read_run`) to ``path`` atomically: to ``path.tmp``,
     synced, then renamed.  If writing fails (a full disk, a file-size limit), the
@@ -98,7 +103,9 @@ def _write(tmp, data):
     with h5py.File(tmp, "w") as f:
         for k, v in data["attrs"].items():
             f.attrs[k] = v
-        for grp in ("particles", "series", "spacetime", "snapshots"):
+        for grp in GROUPS:
+            if grp == "members" and grp not in data:
+                continue
             g = f.create_group(grp)
             for k, v in data.get(grp, {}).items():
                 g.create_dataset(k, data=np.asarray(v), compression=None if np.asarray(v).size < 4096 else "gzip",
@@ -122,6 +129,7 @@ class RunFileError(ConfigError):
     """A run file that cannot be read or written (damaged, not a run, disk full).  One line."""
 
 
+@x64
 def read_run(path, checkpoint=True) -> dict:
     """Read ``run.h5`` into a dict with keys attrs, particles, series, spacetime,
     snapshots, checkpoint (a :class:`State`) and checkpoint_attrs.
@@ -149,7 +157,7 @@ def _read_run(path, checkpoint):
         if f.attrs.get("format") != FORMAT:
             raise RunFileError(f"{path}: not a jaxgran run file (format = {f.attrs.get('format')!r}); it was not changed")
         out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
-        for grp in ("particles", "series", "spacetime", "snapshots"):
+        for grp in GROUPS:
             out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}
         out["checkpoint"] = None
         if checkpoint and "checkpoint" in f:

@@ -44,6 +44,8 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from .precision import x64
+
 SLICE = 2.5
 BAND_DELTA = 0.15
 
@@ -274,7 +276,7 @@ def make_measure(scene, b=None):
             surface_speed=flowing_layer_speed(pos, state.velocity, d, R, L=L),
             axial=prof, radial=rprof, surface_big=hb, surface_small=hs)
 
-    return jax.jit(measure)
+    return x64(jax.jit(measure))
 
 
 def band_retention(z0, z1, zc, half_width, L, periodic=False):

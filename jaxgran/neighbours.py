@@ -35,6 +35,7 @@ from . import native
 from .scene import ConfigError
 
 from .state import (Pairs, ERR_CELL_OVERFLOW, ERR_NEIGHBOUR_OVERFLOW, ERR_PAIR_OVERFLOW)
+from .precision import require, x64_class
 
 
 METHODS = ("auto", "native", "sweep", "jaxmd")
@@ -71,6 +72,7 @@ class Capacity:
     cells: int = 0
 
 
+@x64_class
 class NeighbourBuilder:
     """Builds pair arrays for one scene.
 
@@ -464,6 +466,7 @@ def sort_with_index(key, max_key: int):
 
     XLA's argsort is ~6x slower than a plain sort on CPU, so where the bits
     allow, the slot index is packed into the low bits of the key."""
+    require("sort_with_index (int64 keys)")
     n = key.shape[0]
     bits = max(1, int(n).bit_length())
     if int(max_key).bit_length() + bits <= 62:

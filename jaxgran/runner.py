@@ -33,8 +33,10 @@ from .driver import Simulation, SimulationError
 from .measures import PROFILES, SERIES, append_record, make_measure
 from .neighbours import Capacity
 from .scene import ConfigError
+from .precision import x64_class
 
 
+@x64_class
 class Run:
     """A drum run bound to an output directory."""
 

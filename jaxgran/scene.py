@@ -78,6 +78,9 @@ class Params:
         return dataclasses.replace(self, **kw)
 
     def astype(self, dtype) -> "Params":
+        if np.dtype(dtype) == np.float64:
+            from .precision import require
+            require("float64 parameters")
         return jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), self)
 
     def set_pair(self, name: str, a: int, b: int, value) -> "Params":
@@ -284,7 +287,12 @@ class Scene:
 
     @property
     def jdtype(self):
-        return jnp.float64 if self.dtype == "float64" else jnp.float32
+        if self.dtype == "float64":
+            # without x64, jnp.asarray(x, float64) quietly gives float32: refuse instead
+            from .precision import require
+            require("a float64 scene")
+            return jnp.float64
+        return jnp.float32
 
     def replace(self, **kw) -> "Scene":
         """Copy with fields changed; re-validated and effects re-resolved."""

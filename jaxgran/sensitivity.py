@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from .scene import ConfigError
+from .precision import x64
 
 FRICTION_PARAMS = ("mu", "gamma_s", "k_s", "gamma_n")
 
@@ -56,6 +57,7 @@ def _with(params, theta: dict):
     return params
 
 
+@x64
 def pathwise(sim, state, observable, n_steps: int, theta: dict, params=None, block: int = 0):
     """Value and gradient of ``observable(final_state)`` w.r.t. the entries of ``theta``.
 
@@ -91,6 +93,7 @@ def block_stderr(x, block: int):
     return float(x.mean()), float(means.std(ddof=1) / math.sqrt(nb)), nb
 
 
+@x64
 def tangent_growth(sim, state, n_steps: int, window: int = 50, eps: float = 1e-7, tolerance: float = 10.0,
                    params=None, seed: int = 0, transient: int = 2, block: int = 4):
     """Leading Lyapunov exponent (per step and per time unit) by the Benettin method.
@@ -176,6 +179,7 @@ def _time_mean(series, key, r0, r1):
     return y[:, sel].mean(1)
 
 
+@x64
 def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
                    sharded: bool = True, log=print, progress=False, seed0: int = None):
     """d<measure>/d(key) of the ensemble mean by central differences with common random numbers.
@@ -206,6 +210,7 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
                 seeds=[lab["initial.seed"] for _, lab in mem[:seeds]])
 
 
+@x64
 def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
                       seed0: int = 1000, sharded: bool = True, log=print):
     """Least-squares slope of the ensemble mean against ``values`` with **independent seeds**
@@ -232,6 +237,7 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
                                  for k in range(len(values))])
 
 
+@x64
 def window_pathwise(sim, states, observable, window: int, theta: dict, params=None):
     """Mean and standard error of pathwise derivatives over short windows started from
     each of ``states`` (e.g. snapshots of several seeds at several times).
@@ -266,6 +272,7 @@ def _get(cfg, key):
     return float(cur)
 
 
+@x64
 def calibrate(value_and_grad, theta0: dict, optimizer=None, steps: int = 50, tol: float = 0.0, callback=None):
     """Minimise a loss with optax.  ``value_and_grad(theta) -> (loss, grads)`` with dict
     pytrees; returns (theta, history of losses)."""

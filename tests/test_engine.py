@@ -138,10 +138,10 @@ def test_coulomb_limits_hold_every_step_and_history_survives_rebuilds():
         runs[skin] = (sc, sim, s, rec)
     sc, sim, s, rec = runs[0.2]
     assert int(s.n_rebuilds) >= 20 and int(runs[3.0][2].n_rebuilds) <= 2
-    fric = jg.Engine(sc)
-    fric.law = ContactLaw("linear", True, True, "none")
-    hist = jg.Engine(sc)
-    hist.law = ContactLaw("linear", True, False, "spring")
+    # the same contacts seen by two other laws: friction without history, history without friction
+    fric = jg.Engine(sc.replace(contact=jg.ContactModel(friction="viscous_coulomb", history="none")))
+    hist = jg.Engine(sc.replace(contact=jg.ContactModel(friction="none", history="spring")))
+    assert fric.law == ContactLaw("linear", True, True, "none") and hist.law == ContactLaw("linear", True, False, "spring")
     mu = np.asarray(sc.params.mu)[0, 0]
     capped = 0
     for k in range(0, n - 1):
@@ -276,6 +276,14 @@ def test_effects_absent_from_traced_step():
     assert st_nf.omega is None and st_nf.pairs.u is None and st_nf.wall_u is None
     assert st_full.omega is not None and st_full.pairs.u is not None and st_full.wall_u is not None
     assert len(jax.tree_util.tree_leaves(st_nf)) < len(jax.tree_util.tree_leaves(st_full))
+
+
+def test_the_contact_law_of_a_built_engine_cannot_be_swapped():
+    """The native kernels read the scene's sub-model flags; a swapped Python law would
+    silently disagree with them."""
+    eng = jg.Engine(scenes.drum(D=8, L=8))
+    with pytest.raises(AttributeError):
+        eng.law = ContactLaw("linear", True, True, "none")
 
 
 def test_float32_scene_stays_float32():

@@ -61,6 +61,8 @@ def test_odd_member_count_is_padded_and_saved(tmp_path):
     run = io.read_run(p)
     assert run["series"]["S_a"].shape == (3, len(run["series"]["revolutions"]))
     assert run["spacetime"]["axial"].shape[:2] == (3, len(run["series"]["revolutions"]))
+    # member labels live in their own group, not among the snapshots
+    assert run["snapshots"] == {} and list(run["members"]["initial__seed"]) == [0, 1, 2]
     files = E.plot(p)
     assert all(f.exists() and f.stat().st_size > 5000 for f in files)
 

@@ -143,6 +143,9 @@ def test_native_kernel_periodic_float32_and_thread_count(monkeypatch):
         monkeypatch.setenv("JAXGRAN_NATIVE_THREADS", threads)
         eng = Engine(sc, kernel="native")
         outs.append(jax.jit(lambda s: eng.forces(p, s))(st))
+    # the work is split into fixed chunks whatever the thread count: bit-identical results
+    for a, b in zip(outs[0][:3], outs[1][:3]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for got in outs:
         for g, w in zip(got[:3], want[:3]):
             scale = float(jnp.max(jnp.abs(w)))

@@ -10,8 +10,11 @@ over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
 9,415-particle bed instead of ~14 ms, same contract: :func:`build_pairs`).
 
 * The shared library is compiled on first use with the system C++ compiler
-  (about a minute, once per machine, jaxlib and source version) into
-  ``$JAXGRAN_CACHE`` (default ``~/.cache/jaxgran``), written atomically.
+  (about a minute) into ``$JAXGRAN_CACHE`` (default ``~/.cache/jaxgran``), keyed by the
+  sources, jaxlib, the compiler's identity, the flags and the CPU; written atomically,
+  under a lock file (concurrent first runs compile once), with a timeout; messages go to
+  stderr.  After loading, a numerical self-test (native against jnp forces on a small
+  bed) runs once per library; a library that fails it is not used.
 * ``JAXGRAN_NATIVE=0`` switches it off; without a compiler, or on a GPU, the
   reference path runs (a warning says why, once); ``JAXGRAN_NATIVE=1`` makes a
   failed build an error.
@@ -28,6 +31,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import warnings
@@ -73,52 +77,134 @@ def _scopes(names):
 
 
 def _cpu_id() -> str:
+    """The CPU's identity as the compiler's -march=native sees it (x86: model and flags;
+    ARM: implementer, part and features)."""
+    keys = ("model name", "flags", "Features", "CPU implementer", "CPU architecture", "CPU variant", "CPU part")
     try:
         with open("/proc/cpuinfo") as f:
-            lines = [ln for ln in f if ln.startswith(("model name", "flags"))][:2]
-        return "".join(lines)
+            seen, lines = set(), []
+            for ln in f:
+                k = ln.split(":")[0].strip()
+                if k in keys and k not in seen:
+                    seen.add(k)
+                    lines.append(ln)
+        if lines:
+            return "".join(lines)
     except OSError:
-        return platform.processor()
+        pass
+    return platform.processor() + platform.machine()
+
+
+def _compiler():
+    return os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++") or shutil.which("clang++")
+
+
+def _compiler_id(cxx) -> str:
+    """``cxx --version``'s first line and the binary's path (a compiler upgrade is a new library)."""
+    if cxx is None:
+        return "none"
+    try:
+        r = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=30)
+        return f"{os.path.realpath(shutil.which(cxx) or cxx)}: {r.stdout.splitlines()[0] if r.stdout else r.returncode}"
+    except (OSError, subprocess.SubprocessError) as e:
+        return f"{cxx}: {type(e).__name__}"
+
+
+def _flags():
+    march = ["-march=native"] if platform.machine() in ("x86_64", "AMD64", "aarch64", "arm64") else []
+    return ["-O3", *march, "-shared", "-fPIC", "-std=c++17", "-w"]
 
 
 def library_path() -> Path:
+    """Cache path of the library, keyed by everything that changes the binary: sources,
+    jaxlib (the FFI headers), compiler identity, flags, machine and CPU."""
     import jaxlib
+    cxx = _compiler()
     src = b"".join(f.read_bytes() for f in _SRCS + _HEADERS)
-    key = hashlib.sha256(src + jaxlib.__version__.encode() + platform.machine().encode()
-                         + _cpu_id().encode()).hexdigest()[:16]
+    ident = "|".join([jaxlib.__version__, _compiler_id(cxx), " ".join(_flags()), platform.machine(), _cpu_id()])
+    key = hashlib.sha256(src + ident.encode()).hexdigest()[:16]
     cache = Path(os.environ.get("JAXGRAN_CACHE", Path.home() / ".cache" / "jaxgran"))
     return cache / f"jaxgran_pairs_{key}.so"
 
 
-def build(verbose: bool = False) -> Path:
-    """Compile ``pairs.cc`` (if not cached) and return the library path."""
+def _say(msg):
+    # stderr: a first `jaxgran bench > out.jsonl` must stay valid JSON lines
+    print(msg, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    """An exclusive lock between processes (two first runs must not compile twice at once)."""
+    import fcntl
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def build(verbose: bool = False, timeout: float = None) -> Path:
+    """Compile the kernels (if not cached) and return the library path.
+
+    One process compiles while others wait on a lock file next to the library and then
+    use its result; the compiler is stopped after ``timeout`` seconds
+    (``$JAXGRAN_BUILD_TIMEOUT``, default 900)."""
     so = library_path()
     if so.exists():
         return so
-    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++") or shutil.which("clang++")
+    cxx = _compiler()
     if cxx is None:
         raise RuntimeError("no C++ compiler found (set CXX or install g++)")
+    timeout = float(os.environ.get("JAXGRAN_BUILD_TIMEOUT", 900) if timeout is None else timeout)
     so.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
-    os.close(fd)
-    march = ["-march=native"] if platform.machine() in ("x86_64", "AMD64", "aarch64", "arm64") else []
-    cmd = [cxx, "-O3", *march, "-shared", "-fPIC", "-std=c++17", "-w",
-           "-I", jax.ffi.include_dir(), *map(str, _SRCS), "-o", tmp]
-    if verbose:
-        print("jaxgran: compiling the native CPU kernels once (about a minute):", " ".join(cmd), flush=True)
-    try:
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode != 0:
-            raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
-        os.replace(tmp, so)          # atomic: a concurrent or killed build never leaves half a library
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with _file_lock(so.with_name(so.name + ".lock")):
+        if so.exists():             # another process built it while this one waited
+            return so
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
+        os.close(fd)
+        cmd = [cxx, *_flags(), "-I", jax.ffi.include_dir(), *map(str, _SRCS), "-o", tmp]
+        if verbose:
+            _say("jaxgran: compiling the native CPU kernels once (about a minute): " + " ".join(cmd))
+        try:
+            try:
+                r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
+            if r.returncode != 0:
+                raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+            os.replace(tmp, so)          # atomic: a concurrent or killed build never leaves half a library
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return so
 
 
+def _self_test() -> str | None:
+    """Native against jnp forces on a small dense drum bed, both dtypes' rounding in mind;
+    None when they agree, else what differs.  Run once per library (a marker file)."""
+    from ..integrate import Engine
+    from .. import scenes, initial
+    sc = scenes.drum(D=6, L=6, dtype="float64", ends="caps")
+    ini = initial.drum_initial(sc, 40, seed=1)
+    from ..driver import Simulation
+    sim = Simulation(sc, chunk=50, neighbours="sweep", kernel="jnp")
+    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+    st = sim.run(st, 100)
+    p = sc.params.astype(jnp.float64)
+    want = Engine(sc, kernel="jnp").forces(p, st)
+    got = Engine(sc, kernel="native").forces(p, st)
+    for name, g, w in zip(("force", "torque"), got[:2], want[:2]):
+        g, w = np.asarray(g), np.asarray(w)
+        scale = float(np.max(np.abs(w))) or 1.0
+        err = float(np.max(np.abs(g - w)))
+        if not np.isfinite(err) or err > 1e-9 * scale:
+            return f"self-test: native {name} differs from the jnp reference by {err:.3g} (scale {scale:.3g})"
+    return None
+
+
 def available() -> bool:
-    """True when the native kernels are built, loaded and registered (CPU only)."""
+    """True when the native kernels are built, loaded, registered and pass the self-test (CPU only)."""
     with _lock:
         if _state["loaded"] is not None:
             return _state["loaded"]
@@ -127,21 +213,38 @@ def available() -> bool:
             why = "JAXGRAN_NATIVE=0"
         elif jax.default_backend() != "cpu":
             why = f"backend is {jax.default_backend()}"
+        so = None
         if why is None:
             try:
                 import ctypes
-                lib = ctypes.cdll.LoadLibrary(str(build(verbose=True)))
+                so = build(verbose=True)
+                lib = ctypes.cdll.LoadLibrary(str(so))
                 for kind in ("pair_forces", "cylinder_forces", "build_pairs"):
                     for suffix in ("f32", "f64"):
                         name = f"jaxgran_{kind}_{suffix}"
                         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
             except Exception as e:   # no compiler, headers or loader: the reference path still works
                 why = f"{type(e).__name__}: {e}"
-                if os.environ.get("JAXGRAN_NATIVE") == "1":
-                    raise
-                warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
         _state["loaded"], _state["why"] = why is None, why
-        return why is None
+    if why is None:
+        marker = so.with_name(so.name + ".ok")
+        if not marker.exists():
+            try:
+                # eager even when the first engine is built inside someone's jit trace
+                with jax.enable_x64(True), jax.ensure_compile_time_eval():
+                    why = _self_test()
+            except Exception as e:
+                why = f"self-test could not run ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+            if why is None:
+                marker.write_text("native == jnp on the self-test bed\n")
+            else:
+                with _lock:
+                    _state["loaded"], _state["why"] = False, why
+    if why is not None:
+        if os.environ.get("JAXGRAN_NATIVE") == "1":
+            raise RuntimeError(f"jaxgran: native CPU kernels requested (JAXGRAN_NATIVE=1) but unavailable: {why}")
+        warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
+    return why is None
 
 
 def reason() -> str | None:

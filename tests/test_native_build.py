@@ -1,0 +1,83 @@
+"""The native library's build: one compile under concurrency, a timeout, a cache key that
+follows the compiler, messages on stderr, and the numerical self-test.
+
+A fake compiler (a shell script) stands in for g++ so that these run in seconds."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from jaxgran import native
+
+
+def _fake_cxx(tmp_path, sleep=1.0, version="fake-c++ 1.0"):
+    log = tmp_path / "calls.txt"
+    cxx = tmp_path / "fakecxx"
+    cxx.write_text(textwrap.dedent(f"""\
+        #!/bin/sh
+        if [ "$1" = "--version" ]; then echo "{version}"; exit 0; fi
+        echo compile >> {log}
+        sleep {sleep}
+        out=""; prev=""
+        for a in "$@"; do [ "$prev" = "-o" ] && out="$a"; prev="$a"; done
+        echo binary > "$out"
+    """))
+    cxx.chmod(0o755)
+    return cxx, log
+
+
+def test_concurrent_first_builds_compile_once(tmp_path):
+    cxx, log = _fake_cxx(tmp_path, sleep=2.0)
+    env = dict(os.environ, CXX=str(cxx), JAXGRAN_CACHE=str(tmp_path / "cache"))
+    code = "from jaxgran import native; print(native.build())"
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(3)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    assert len({o[0].strip() for o in outs}) == 1
+    assert log.read_text().count("compile") == 1
+
+
+def test_build_timeout_is_a_clear_error_and_leaves_no_library(tmp_path, monkeypatch):
+    cxx, _ = _fake_cxx(tmp_path, sleep=20)
+    monkeypatch.setenv("CXX", str(cxx))
+    monkeypatch.setenv("JAXGRAN_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(RuntimeError, match="JAXGRAN_BUILD_TIMEOUT"):
+        native.build(timeout=1)
+    assert not list((tmp_path / "cache").glob("*.so"))
+
+
+def test_cache_key_follows_compiler_and_messages_go_to_stderr(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("JAXGRAN_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a, _ = _fake_cxx(tmp_path / "a", sleep=0, version="fake 1")
+    b, _ = _fake_cxx(tmp_path / "b", sleep=0, version="fake 2")
+    monkeypatch.setenv("CXX", str(a))
+    pa = native.library_path()
+    monkeypatch.setenv("CXX", str(b))
+    pb = native.library_path()
+    assert pa != pb                          # a compiler upgrade is a new library
+    capsys.readouterr()
+    native.build(verbose=True)
+    out = capsys.readouterr()
+    assert out.out == "" and "compiling the native CPU kernels" in out.err
+
+
+@pytest.mark.skipif(not native.available(), reason="native kernels unavailable (no C++ compiler)")
+def test_self_test_passes_on_the_real_library_and_catches_a_wrong_kernel(monkeypatch):
+    import jax
+    with jax.enable_x64(True):
+        assert native._self_test() is None
+    real = native.make_pair_accumulate
+
+    def off_by_a_ppm(engine):
+        f = real(engine)
+        return lambda params, state: jax.tree_util.tree_map(lambda a: a * (1 + 1e-6), f(params, state))
+
+    monkeypatch.setattr(native, "make_pair_accumulate", off_by_a_ppm)
+    with jax.enable_x64(True):
+        msg = native._self_test()
+    assert msg and "differs from the jnp reference" in msg
