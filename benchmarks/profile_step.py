@@ -41,7 +41,7 @@ def main():
     r0 = int(st.n_rebuilds)
     st = sim.run(st, 500)
     rate = (int(st.n_rebuilds) - r0) / 500
-    eng, lists, p = sim.engine, sim._lists, sc.params.astype(sc.jdtype)
+    eng, lists, p = sim.engine, sim.lists, sc.params.astype(sc.jdtype)
     parts = {
         "rebuild (pair search + history carry)": jax.jit(lambda s: eng.rebuild(lists, s)),
         "pair forces summed onto particles (Eqs. 1-5)": jax.jit(lambda s: eng.pair_accumulate(p, s)),

@@ -40,7 +40,7 @@ def main():
            "sweep with compaction": best(jax.jit(lambda x, d: nb._sweep_pairs(x, d, cap)), x, d),
            "history carry": best(jax.jit(lambda a, b, u, c, e: carry_history(a, b, u, c, e, st.n)),
                                  pr.i, pr.j, pr.u, pi, pj),
-           "whole rebuild": best(jax.jit(lambda s: sim.engine.rebuild(sim._lists, s)), st)}
+           "whole rebuild": best(jax.jit(lambda s: sim.engine.rebuild(sim.lists, s)), st)}
     print(json.dumps(out, indent=1))
 
 

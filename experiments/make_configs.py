@@ -42,7 +42,10 @@ def toml(row, small):
                                               f" at the paper's size ({row['revolutions']} revolutions)"),
              f"# paper's outcome: radial {row['radial'] or 'none'}, axial bands {row['axial_bands']}",
              "[scene]", f"D = {D}", f"L = {L}", 'ends = "caps"', f"b = {float(row['b'])}",
-             f"omega = {float(row['omega'])}", f"dt = {dt:.6g}", 'dtype = "float32"', "",
+             f"omega = {float(row['omega'])}", f"dt = {dt:.6g}", 'dtype = "float32"']
+    if float(row["k_s"]) == 0:   # named, not inferred from the zero: the spring is left out of the step
+        lines.append('tangential = "none"')
+    lines += ["",
              "[params]", f"k_n = {k_n}", f"k_s = {float(row['k_s'])}"]
     if row["gamma_s_all"]:
         g = float(row["gamma_s_all"])

@@ -10,6 +10,7 @@ resumed and extended: a job is run once, its per-member numbers and its cost are
 the JSON file (atomically) and never recomputed.  Jobs, in the order they run:
 
     crn      common-random-number central differences at theta +- h (sensitivity.crn_derivative)
+    pathwise (a only) windowed pathwise derivatives of S_r(t + 50 steps), float64, 2 seeds x 4 times
     crn_h2   the same with h/2 (is the estimate stable when h is halved?)
     brute    independent seeds at theta - h, theta, theta + h (sensitivity.brute_force_slope)
 
@@ -33,7 +34,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 STUDIES = {
-    "a": dict(config="E_small.toml", key="params.gamma_s.bb", h=2.5, measure="S_r", window=(5.0, 20.0),
+    "a": dict(config="E_small.toml", key="params.gamma_s.bb", h=5.0, measure="S_r", window=(5.0, 20.0),
               what="d<S_r>(rev 5-20)/d gamma_s^bb, E twin"),
     "b": dict(config="T_small.toml", key="params.mu.bb", h=0.1, measure="S_a", window=(9.5, 10.0),
               what="d S_a(rev 10)/d mu_bb, T twin (presegregated)"),
@@ -42,19 +43,54 @@ SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each o
 
 
 def job_list(max_rounds: int):
-    """Round-robin over studies and kinds so that every estimate has data early."""
-    order = []
-    for r in range(max_rounds):
-        for kind in ("crn", "brute") + (("crn_h2",) if r < 2 else ()):
-            for st in ("a", "b"):
-                order.append(f"{st}:{kind}:{r}")
+    """The order jobs run in: every estimate gets data early, the costly (a) CRN and its
+    brute-force check first, then more seeds.  (a)'s first h/2 job was the first job run
+    (the study began with h = 2.5, measured a 37 % error bar with 4 seeds and moved to h = 5:
+    the error bar of a central difference falls like 1/h)."""
+    order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "b:brute:0", "a:brute:0", "a:crn:1", "b:crn_h2:0",
+             "b:crn:1", "a:brute:1", "a:pathwise:0", "b:brute:1"]
+    for r in range(2, max_rounds):
+        order += [f"a:crn:{r}", f"b:crn:{r}", f"a:brute:{r}", f"b:brute:{r}"]
     return order
+
+
+def pathwise_job(spec, seeds, window_steps, times, log):
+    """Windowed pathwise derivatives of S_r(t + w) from states at ``times`` (revolutions) of
+    float64 runs (the pathwise derivative needs float64, docs/accuracy.md), ``seeds`` seeds."""
+    import jax.numpy as jnp
+    from jaxgran import Simulation, config as C, initial, measures, sensitivity as S
+    key = spec["key"].split(".", 1)[1]
+    out = []
+    for seed in seeds:
+        cfg = C.load(str(HERE / spec["config"]), [f"initial.seed={seed}", "scene.dtype='float64'"])
+        sc = C.scene_from(cfg)
+        spr = C.steps_per_revolution(cfg)
+        sim = Simulation(sc, chunk=1000)
+        ini = initial.drum_initial(sc, C.n_particles(cfg), seed=seed)
+        state = initial.settle(sim, ini, stages=cfg["run"]["settle_stages"])
+        done = 0
+        for t in times:
+            n = int(round(t * spr)) - done
+            state = sim.run(state, n)
+            done += n
+            sp, m = state.particles.species, state.particles.mass
+            obs = lambda s: measures.radial_segregation(s.position, sp, 2, mass=m)   # noqa: E731
+            val, g = S.pathwise(sim, state, obs, window_steps, {key: S._get(cfg, spec["key"])})
+            out.append(dict(seed=seed, revolution=t, S_r=val, derivative=g[key]))
+            log(f"  pathwise seed {seed} rev {t}: S_r {val:.4f}, dS_r(t+{window_steps})/d{key} {g[key]:.3g}")
+    return out
 
 
 def run_job(name, log):
     from jaxgran import config as C, sensitivity as S
     st, kind, r = name.split(":")
     r = int(r)
+    if kind == "pathwise":
+        spec = STUDIES[st]
+        c0, t0 = time.process_time(), time.perf_counter()
+        rows = pathwise_job(spec, [r * 2, r * 2 + 1], 50, [5.0, 10.0, 15.0, 20.0], log)
+        return dict(rows=rows, window_steps=50, wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0,
+                    members=0, revolutions=20.0)
     spec = STUDIES[st]
     cfg = C.load(str(HERE / spec["config"]))
     n = SEEDS_PER_JOB[kind]
@@ -117,13 +153,19 @@ def summarise(data):
                                 stderr=float(math.sqrt(cov[0, 0])),
                                 cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
                                 member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
+        jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:pathwise:")]
+        if jobs:
+            d = np.array([row["derivative"] for j in jobs for row in j["rows"]])
+            res["pathwise"] = dict(window_steps=jobs[0]["window_steps"], windows=len(d), derivative=float(d.mean()),
+                                   stderr=float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan,
+                                   cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)))
         c, b = res.get("crn"), res.get("brute")
         if c and b and math.isfinite(c["stderr"]):
             res["crn_vs_brute_sigma"] = (c["derivative"] - b["slope"]) / math.hypot(c["stderr"], b["stderr"])
         if c and res.get("crn_h2") and math.isfinite(res["crn_h2"]["stderr"]):
             c2 = res["crn_h2"]
             res["h_vs_h2_sigma"] = (c["derivative"] - c2["derivative"]) / math.hypot(c["stderr"], c2["stderr"])
-        for k in ("crn", "crn_h2", "brute"):
+        for k in ("crn", "crn_h2", "brute", "pathwise"):
             e = res.get(k)
             if e:
                 d = e.get("derivative", e.get("slope"))
@@ -138,13 +180,14 @@ def markdown(summary):
     rows = ["| quantity | estimator | h | members | derivative ± s.e. | rel. error | CPU s | CPU s for 20 % |",
             "|---|---|---|---|---|---|---|---|"]
     for st, r in summary.items():
-        for k, lab in (("crn", "CRN"), ("crn_h2", "CRN, h/2"), ("brute", "brute force (independent seeds)")):
+        for k, lab in (("crn", "CRN"), ("crn_h2", "CRN, h/2"), ("brute", "brute force (independent seeds)"),
+                       ("pathwise", "pathwise, 50-step windows (a short-time response: another quantity)")):
             e = r.get(k)
             if not e:
                 continue
             d = e.get("derivative", e.get("slope"))
             h = e.get("h", "")
-            m = 2 * e["seeds"] if "seeds" in e else e["members"]
+            m = 2 * e["seeds"] if "seeds" in e else e.get("members", f"{e.get('windows')} windows")
             rows.append(f"| ({st}) {r['what']} | {lab} | {h} | {m} | {d:.4g} ± {e['stderr']:.2g} | "
                         f"{100 * e['relative_error']:.0f} % | {e['cpu_s']:.0f} | {e['cpu_s_for_20pct']:.0f} |")
     lines = ["\n".join(rows), ""]

@@ -35,7 +35,7 @@ def case(reading, k_s, args):
     if reading.startswith("bumps"):   # e.g. bumps1.0+own: a lattice of fixed spheres of diameter 1.0
         spec, reading = reading.split("+")
         bumps = float(spec[5:])
-    sets = [f"wall.bumps={bumps}", f"scene.D={args.D}", f"scene.L={args.L}", 'scene.ends="periodic"', f"params.k_s={k_s}",
+    sets = [f"wall.bumps={bumps}", f"scene.D={args.D}", f"scene.L={args.L}", 'scene.ends="periodic"', f"params.k_s={k_s}", "scene.tangential=" + ("'none'" if k_s == 0 else "'paper'"),
             f'wall.coefficients="{reading}"', f"run.revolutions={args.revolutions}", "run.measure_every=0.25",
             "run.snapshot_every=10", "run.checkpoint_every=10", "initial.fill=0.3", f"initial.seed={args.seed}",
             f'run.name="wall-{reading}-ks{k_s:g}"']

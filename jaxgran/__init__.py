@@ -4,8 +4,9 @@
 from .scene import (ConfigError, ContactModel, Cylinder, Params, Plane, Scene, Species,
                     D_SMALL, default_params, make_scene)
 from .state import State, Particles, Pairs
-from .driver import Simulation, SimulationError, make_particles
-from .integrate import Engine
+from .driver import Simulation, SimulationError, make_particles, simulate, overflowed
+from .integrate import BATCH_AXIS, Engine, rollout
+from .neighbours import PairList
 __version__ = "0.1.0"
 
 from . import initial, scenes, neighbours, measures, config, io, native, precision  # noqa: F401,E402

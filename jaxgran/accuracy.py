@@ -28,7 +28,7 @@ import jax
 
 from . import scenes
 from .driver import Simulation
-from .scene import Cylinder, D_SMALL, Species, default_params, make_scene
+from .scene import ContactModel, Cylinder, D_SMALL, Species, default_params, make_scene
 from .precision import x64
 
 DT_LIST = (0.0005, 0.001, 0.0025, 0.005, 0.0075)
@@ -60,7 +60,7 @@ def collide_pair(d1, d2, dt, v0=1.0, dtype="float64", phase=0.0, **params):
                         diameter=[d1, d2], species=[0 if d1 < 1.5 else 1, 0 if d2 < 1.5 else 1])
     tc_est = analytic_collision(0.5, params.get("k_n", 1000.0), params.get("gamma_n", 5.0))[1]
     n = int(round((gap0 / v0 + 3 * max(tc_est, 0.02)) / dt))
-    s, rec = sim.engine.rollout(sim._lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
+    s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
     pos, vel = (np.asarray(a, np.float64) for a in rec)
     t = dt * np.arange(1, n + 1)
     tcs = _crossings(t, (pos[:, 1, 0] - pos[:, 0, 0]) - 0.5 * (d1 + d2))
@@ -77,7 +77,7 @@ def collide_wall(d, dt, v0=1.0, dtype="float64", phase=0.0, **params):
     st = sim.init_state([[0, 0.5 * d + 0.3 - phase * v0 * dt, 0]], [[0, -v0, 0]], diameter=[d], species=[0])
     tc_est = analytic_collision(1.0, params.get("k_n", 1000.0), params.get("gamma_n", 5.0))[1]
     n = int(round((0.3 / v0 + 3 * max(tc_est, 0.02)) / dt))
-    s, rec = sim.engine.rollout(sim._lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
+    s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
     pos, vel = (np.asarray(a, np.float64) for a in rec)
     t = dt * np.arange(1, n + 1)
     tcs = _crossings(t, pos[:, 0, 1] - 0.5 * d)
@@ -122,7 +122,8 @@ def collision_table(dts=DT_LIST, kns=(1000.0, 1e4, 1e5), dtypes=("float64", "flo
 def _smooth_drum(dt, dtype, D=10.0, L=10.0):
     params = default_params(2, gamma_n=0.0, gamma_s=0.0, k_s=0.0, omega=0.0)
     return make_scene(species=(Species("small", D_SMALL), Species("big", 1.8 * D_SMALL)), params=params,
-                      cylinder=Cylinder(D, L, ends="caps", rough=False), dt=dt, dtype=dtype)
+                      cylinder=Cylinder(D, L, ends="caps", rough=False), dt=dt, dtype=dtype,
+                      contact=ContactModel(damping="none", friction="none", history="none"))
 
 
 def total_energy(sc, st):
@@ -184,7 +185,7 @@ def drum_case(dt=0.005, dtype="float32", skin=0.3, effects="full", seeds=4, wind
             f"scene.dt={dt}", f"scene.dtype='{dtype}'", f"scene.skin={skin}", "run.measure_every=0.05",
             "run.settle_stages=4"]
     if effects == "no_history":
-        sets.append("params.k_s=0.0")
+        sets += ["params.k_s=0.0", "scene.tangential='none'"]
     cfg = C.load(None, sets)
     mem = members(cfg, seeds=seeds)
     ens = Ensemble(cfg, mem, sharded=sharded, log=lambda *a: None)

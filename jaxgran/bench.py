@@ -20,13 +20,14 @@ import jax
 from . import initial, scenes
 from .driver import Simulation, make_particles
 from .precision import x64
+from .scene import ContactModel
 
-# effect sets: name -> parameter overrides that switch sub-models off (trace-time absent)
+# effect sets: name -> the sub-models named off (absent from the traced step)
 EFFECT_SETS = {
-    "full": {},
-    "no_history": dict(k_s=0.0),
-    "no_friction": dict(k_s=0.0, gamma_s=0.0),
-    "no_damping_no_friction": dict(k_s=0.0, gamma_s=0.0, gamma_n=0.0),
+    "full": ContactModel(),
+    "no_history": ContactModel(history="none"),
+    "no_friction": ContactModel(friction="none", history="none"),
+    "no_damping_no_friction": ContactModel(damping="none", friction="none", history="none"),
 }
 
 
@@ -67,8 +68,7 @@ def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=
     """One case; the ``steps`` are timed ``repeat`` times in a row and the median is reported
     (this shared 2-core machine varies by +-30 % between runs), the single runs alongside."""
     pos, diam, spec = settled_bed(D, L, fill, seed, ends)
-    over = EFFECT_SETS[effects]
-    sc = scenes.drum(D=D, L=L, ends=ends, dtype=dtype, omega=omega, skin=skin, **over)
+    sc = scenes.drum(D=D, L=L, ends=ends, dtype=dtype, omega=omega, skin=skin, contact=EFFECT_SETS[effects])
     sim = Simulation(sc, chunk=chunk, neighbours=neighbours, kernel=kernel)
     parts = make_particles(sc, diam, spec)
     st = sim.fit(sim.init_state(pos, particles=parts))     # as a run does after settling

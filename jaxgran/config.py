@@ -2,8 +2,9 @@
 
 A configuration has four tables (every key optional; defaults are the paper's)::
 
-    [scene]    D, L, ends ("caps" | "periodic"), b, omega, dt, dtype, skin, normal,
-               tangential ("paper" | "paper_projected" | "lammps")
+    [scene]    D, L, ends ("caps" | "periodic"), b, omega, dt, dtype, skin, and the sub-models
+               by name: normal, damping, friction, tangential ("paper" | "paper_projected" |
+               "lammps" | "none")
     [params]   k_n, gamma_n, k_s, u_reset, gravity_y, and per species pair
                gamma_s.{ss,sb,bb}, mu.{ss,sb,bb} (or a scalar for all pairs)
     [wall]     coefficients ("own" | "big": the reading of the particle-wall values),
@@ -12,7 +13,9 @@ A configuration has four tables (every key optional; defaults are the paper's)::
                against the wall (-1: from the reading)
     [initial]  fill or N, arrangement ("mixed" | "presegregated"), seed, big_fraction
     [run]      revolutions, measure_every, snapshot_every, checkpoint_every (revolutions),
-               settle_stages, name
+               settle_stages, name, kernel, neighbours
+
+The full reference, generated from :data:`SCHEMA`, is docs/config.md.
 
 Unknown keys, wrong types and values out of range raise :class:`ConfigError`
 naming the key, the value and the allowed range.  ``--set key=value`` on the
@@ -22,16 +25,19 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass
+from typing import Callable
 import tomllib
 from pathlib import Path
 
+from . import submodels as _sm
 from .scene import ConfigError
 
 PAIR_KEYS = ("ss", "sb", "bb")
 # scene.tangential -> the history sub-model ('paper': the restoring spring where k_s > 0, capped
 # apart from the viscous friction; 'paper_projected': the same with u rotated into the tangent
 # plane; 'lammps': LAMMPS GRANULAR tangential linear_history + damping velocity, one cap)
-TANGENTIAL = {"paper": "auto", "paper_projected": "spring_projected", "lammps": "lammps"}
+TANGENTIAL = {"paper": "spring", "paper_projected": "spring_projected", "lammps": "lammps", "none": "none"}
 SPECIES_KEYS = ("s", "b")
 WALL_COEFFS = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
 # the default reading of the particle-wall coefficients (docs/model.md, "Particle-wall coefficients")
@@ -40,17 +46,86 @@ WALL_DEFAULT = "own"
 # reading measured under which a drum without the restoring spring tumbles (docs/model.md)
 BUMPS_DEFAULT = 2.0 ** (1.0 / 6.0)
 
-DEFAULTS = {
-    "scene": {"D": 30.0, "L": 60.0, "ends": "caps", "b": 1.8, "omega": 0.2, "dt": 0.005,
-              "dtype": "float32", "skin": 0.3, "normal": "linear",
-              "tangential": "paper"},
-    "params": {"k_n": 1000.0, "gamma_n": 5.0, "k_s": 500.0, "u_reset": 0.1, "gravity_y": -5.0,
-               "gamma_s": {"ss": 2.0, "sb": 2.0, "bb": 10.0}, "mu": {"ss": 0.1, "sb": 0.1, "bb": 0.5}},
-    "wall": {"coefficients": WALL_DEFAULT, "bumps": BUMPS_DEFAULT, **{k: {"s": -1.0, "b": -1.0} for k in WALL_COEFFS}},
-    "initial": {"fill": 0.3, "N": 0, "arrangement": "mixed", "seed": 0, "big_fraction": -1.0},
-    "run": {"revolutions": 20.0, "measure_every": 0.05, "snapshot_every": 1.0, "checkpoint_every": 0.5,
-            "settle_stages": 10, "name": "run"},
+
+@dataclass(frozen=True)
+class Field:
+    """One configuration entry: its default, its allowed range (a test and its words) and
+    what it means.  The defaults, the validation and docs/config.md all come from
+    :data:`SCHEMA`."""
+    default: object
+    ok: Callable
+    allowed: str
+    doc: str
+
+
+def _pairs(d):
+    return {"ss": d[0], "sb": d[1], "bb": d[2]}
+
+
+def _species(v):
+    return {"s": v, "b": v}
+
+
+_choice = lambda *names: (lambda v: v in names, " or ".join(repr(n) for n in names))   # noqa: E731
+
+SCHEMA = {
+    "scene": {
+        "D": Field(30.0, lambda v: v > 2, "> 2", "drum diameter, in small-particle diameters"),
+        "L": Field(60.0, lambda v: v > 0, "> 0", "drum length"),
+        "ends": Field("caps", *_choice("caps", "periodic"), "flat smooth end caps, or periodic along the axis"),
+        "b": Field(1.8, lambda v: 1 <= v <= 4, "1 <= b <= 4", "big / small diameter ratio"),
+        "omega": Field(0.2, lambda v: 0 < v <= 2, "0 < omega <= 2", "drum angular velocity (MD units)"),
+        "dt": Field(0.005, lambda v: 0 < v <= 0.05, "0 < dt <= 0.05", "time step (also checked against the collision time)"),
+        "dtype": Field("float32", *_choice("float32", "float64"), "floating-point type of the state"),
+        "skin": Field(0.3, lambda v: 0 < v <= 5, "0 < skin <= 5", "neighbour skin: fewer rebuilds vs more pairs"),
+        "normal": Field("linear", *_choice(*_sm.NORMAL), "normal sub-model (Eq. 1: linear)"),
+        "damping": Field("viscous", *_choice(*_sm.DAMPING), "normal damping sub-model (Eq. 2)"),
+        "friction": Field("viscous_coulomb", *_choice(*_sm.FRICTION),
+                          "tangential viscous friction capped by Coulomb (Eq. 3)"),
+        "tangential": Field("paper", *_choice(*TANGENTIAL), "the restoring spring (Eqs. 4-5): the paper's, "
+                            "projected, LAMMPS's linear_history + damping velocity, or none"),
+    },
+    "params": {
+        "k_n": Field(1000.0, lambda v: v > 0, "> 0", "normal stiffness"),
+        "gamma_n": Field(5.0, lambda v: v >= 0, ">= 0", "normal damping"),
+        "k_s": Field(500.0, lambda v: v >= 0, ">= 0", "tangential spring stiffness"),
+        "u_reset": Field(0.1, lambda v: v > 0, "> 0", "spring length at which the history resets"),
+        "gravity_y": Field(-5.0, lambda v: v < 0, "< 0 (gravity along -y)", "gravity"),
+        "gamma_s": Field(_pairs((2.0, 2.0, 10.0)), lambda v: v >= 0, ">= 0", "tangential viscous friction, per pair"),
+        "mu": Field(_pairs((0.1, 0.1, 0.5)), lambda v: v >= 0, ">= 0", "Coulomb coefficient, per pair"),
+    },
+    "wall": {
+        "coefficients": Field(WALL_DEFAULT, *_choice("own", "big"),
+                              "particle-wall values: each species' own pair values, or the big-big ones"),
+        "bumps": Field(BUMPS_DEFAULT, lambda v: v == 0 or 0.5 <= v <= 4,
+                       "0 (a smooth curved wall) or a bump diameter in [0.5, 4]",
+                       "diameter of the fixed spheres lining the curved wall"),
+        **{k: Field(_species(-1.0), lambda v: v == -1 or v >= 0, ">= 0 (or -1: from wall.coefficients)",
+                    f"per-species override of {k} against the walls") for k in WALL_COEFFS},
+    },
+    "initial": {
+        "fill": Field(0.3, lambda v: 0 < v <= 1, "0 < fill <= 1", "filled fraction of the drum volume"),
+        "N": Field(0, lambda v: v >= 0, ">= 0 (0: from fill)", "particle count"),
+        "arrangement": Field("mixed", *_choice("mixed", "presegregated"), "initial arrangement"),
+        "seed": Field(0, lambda v: v >= 0, ">= 0", "random seed of sizes, positions and velocities"),
+        "big_fraction": Field(-1.0, lambda v: v == -1 or 0 <= v <= 1, "0..1 (or -1: equal volumes)",
+                              "number fraction of big particles"),
+    },
+    "run": {
+        "revolutions": Field(20.0, lambda v: v > 0, "> 0", "run length"),
+        "measure_every": Field(0.05, lambda v: v > 0, "> 0 revolutions", "interval of the measured series"),
+        "snapshot_every": Field(1.0, lambda v: v > 0, "> 0 revolutions", "interval of stored snapshots"),
+        "checkpoint_every": Field(0.5, lambda v: v > 0, "> 0 revolutions", "interval of checkpoints"),
+        "settle_stages": Field(10, lambda v: v >= 1, ">= 1", "inflation stages of the initial settling"),
+        "name": Field("run", lambda v: bool(v), "a non-empty string", "run name (default output folder runs/NAME)"),
+        "kernel": Field("auto", *_choice("auto", "native", "jnp"),
+                        "pair and wall kernels: native C++ on the CPU where built (auto), or the jnp reference"),
+        "neighbours": Field("auto", *_choice("auto", "native", "sweep", "jaxmd"),
+                            "pair-array builder (auto: native where built, else the jnp sweep)"),
+    },
 }
+DEFAULTS = {sec: {k: copy.deepcopy(f.default) for k, f in fields.items()} for sec, fields in SCHEMA.items()}
+RANGES = {(sec, k): (f.ok, f.allowed) for sec, fields in SCHEMA.items() for k, f in fields.items()}
 
 # the small default scene of `jaxgran run` with no CONFIG (finishes in a few minutes on 2 cores)
 SMALL = {
@@ -60,40 +135,24 @@ SMALL = {
             "settle_stages": 6, "name": "small-default"},
 }
 
-RANGES = {
-    ("scene", "D"): (lambda v: v > 2, "> 2"),
-    ("scene", "L"): (lambda v: v > 0, "> 0"),
-    ("scene", "ends"): (lambda v: v in ("caps", "periodic"), "'caps' or 'periodic'"),
-    ("scene", "b"): (lambda v: 1 <= v <= 4, "1 <= b <= 4"),
-    ("scene", "omega"): (lambda v: 0 < v <= 2, "0 < omega <= 2"),
-    ("scene", "dt"): (lambda v: 0 < v <= 0.05, "0 < dt <= 0.05"),
-    ("scene", "dtype"): (lambda v: v in ("float32", "float64"), "'float32' or 'float64'"),
-    ("scene", "skin"): (lambda v: 0 < v <= 5, "0 < skin <= 5"),
-    ("scene", "normal"): (lambda v: v in ("linear", "hertz", "lj"), "'linear', 'hertz' or 'lj'"),
-    ("scene", "tangential"): (lambda v: v in TANGENTIAL, " or ".join(repr(t) for t in TANGENTIAL)),
-    ("params", "k_n"): (lambda v: v > 0, "> 0"),
-    ("params", "gamma_n"): (lambda v: v >= 0, ">= 0"),
-    ("params", "k_s"): (lambda v: v >= 0, ">= 0"),
-    ("params", "u_reset"): (lambda v: v > 0, "> 0"),
-    ("params", "gravity_y"): (lambda v: v < 0, "< 0 (gravity along -y)"),
-    ("params", "gamma_s"): (lambda v: v >= 0, ">= 0"),
-    ("params", "mu"): (lambda v: v >= 0, ">= 0"),
-    ("wall", "coefficients"): (lambda v: v in ("own", "big"), "'own' or 'big'"),
-    ("wall", "bumps"): (lambda v: v == 0 or 0.5 <= v <= 4, "0 (a smooth curved wall) or a bump diameter in [0.5, 4]"),
-    **{("wall", k): (lambda v: v == -1 or v >= 0, ">= 0 (or -1: from wall.coefficients)") for k in WALL_COEFFS},
-    ("initial", "fill"): (lambda v: 0 < v <= 1, "0 < fill <= 1"),
-    ("initial", "N"): (lambda v: v >= 0, ">= 0 (0: from fill)"),
-    ("initial", "arrangement"): (lambda v: v in ("mixed", "presegregated"), "'mixed' or 'presegregated'"),
-    ("initial", "seed"): (lambda v: v >= 0, ">= 0"),
-    ("initial", "big_fraction"): (lambda v: v == -1 or 0 <= v <= 1, "0..1 (or -1: equal volumes)"),
-    ("run", "revolutions"): (lambda v: v > 0, "> 0"),
-    ("run", "measure_every"): (lambda v: v > 0, "> 0 revolutions"),
-    ("run", "snapshot_every"): (lambda v: v > 0, "> 0 revolutions"),
-    ("run", "checkpoint_every"): (lambda v: v > 0, "> 0 revolutions"),
-    ("run", "settle_stages"): (lambda v: v >= 1, ">= 1"),
-    ("run", "name"): (lambda v: bool(v), "a non-empty string"),
-}
-MAX_FROUDE = 0.2
+
+def markdown() -> str:
+    """The configuration reference (docs/config.md is this text)."""
+    out = ["# Configuration reference", "",
+           "Generated from `jaxgran.config.SCHEMA` (`python -m jaxgran.config > docs/config.md`); every key is "
+           "optional, the defaults are the paper's. Per-pair entries take `ss`, `sb`, `bb` (or one number for all "
+           "pairs); per-species wall entries take `s`, `b`. Values outside the range are refused before any work, "
+           "with the key, the value and the range. Rules that tie keys together (the Froude number, the time step "
+           "against the collision time, a Coulomb coefficient where friction is on) are the scene's own "
+           "(`jaxgran.scene.make_scene`), applied to the configured scene.", ""]
+    for sec, fields in SCHEMA.items():
+        out += [f"## [{sec}]", "", "| key | default | allowed | meaning |", "|---|---|---|---|"]
+        for k, f in fields.items():
+            d = f.default
+            d = ", ".join(f"{a} = {b}" for a, b in d.items()) if isinstance(d, dict) else repr(d)
+            out.append(f"| `{k}` | {d} | {f.allowed} | {f.doc} |")
+        out.append("")
+    return "\n".join(out)
 
 
 def merge(base: dict, over: dict, path=()) -> dict:
@@ -170,15 +229,8 @@ def validate(cfg: dict) -> dict:
                 raise ConfigError(f"'{name}' = {x!r} is not allowed: expected a finite number, {allowed}")
             if not ok(x):
                 raise ConfigError(f"'{name}' = {x!r} is not allowed: expected {allowed}")
-    sc, pa = cfg["scene"], cfg["params"]
-    fr = sc["omega"] ** 2 * sc["D"] / (2 * abs(pa["gravity_y"]))
-    if fr > MAX_FROUDE:
-        raise ConfigError(f"Froude number Omega^2 D/(2g) = {fr:.3f} (omega = {sc['omega']}, D = {sc['D']}) "
-                          f"is not allowed: expected <= {MAX_FROUDE} (the paper's regime)")
-    if any(cfg["params"]["mu"][p] <= 0 for p in PAIR_KEYS) and (
-            any(cfg["params"]["gamma_s"][p] > 0 for p in PAIR_KEYS) or pa["k_s"] > 0):
-        raise ConfigError(f"'params.mu' = {cfg['params']['mu']} is not allowed: expected > 0 for every pair "
-                          "when friction or the restoring spring is on (Coulomb limit)")
+    # rules that tie keys together are the scene's own (one source): build it
+    scene_from(cfg)
     if cfg["run"]["measure_every"] > cfg["run"]["revolutions"]:
         raise ConfigError(f"'run.measure_every' = {cfg['run']['measure_every']} is not allowed: expected "
                           f"<= run.revolutions = {cfg['run']['revolutions']}")
@@ -241,7 +293,9 @@ def scene_from(cfg: dict):
         return np.array([[t["ss"], t["sb"]], [t["sb"], t["bb"]]])
 
     return scenes.drum(D=sc["D"], L=sc["L"], omega=sc["omega"], b=sc["b"], ends=sc["ends"], dtype=sc["dtype"],
-                       dt=sc["dt"], skin=sc["skin"], contact=ContactModel(normal=sc["normal"], history=TANGENTIAL[sc["tangential"]]),
+                       dt=sc["dt"], skin=sc["skin"],
+                       contact=ContactModel(normal=sc["normal"], damping=sc["damping"], friction=sc["friction"],
+                                            history=TANGENTIAL[sc["tangential"]]),
                        wall=cfg["wall"]["coefficients"], wall_overrides=wall_overrides(cfg),
                        bumps=cfg["wall"]["bumps"],
                        k_n=pa["k_n"], gamma_n=pa["gamma_n"], k_s=pa["k_s"], u_reset=pa["u_reset"],
@@ -266,3 +320,7 @@ def n_particles(cfg: dict) -> int:
 
 def steps_per_revolution(cfg: dict) -> float:
     return 2 * math.pi / (cfg["scene"]["omega"] * cfg["scene"]["dt"]) if cfg["scene"]["omega"] > 0 else math.inf
+
+
+if __name__ == "__main__":
+    print(markdown())

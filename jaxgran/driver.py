@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 
 from .integrate import Engine
-from .neighbours import Capacity
+from .neighbours import Capacity, PairList
 from .scene import ConfigError, Params
-from .state import (BAD_QUANTITIES, ERR_NAMES, Pairs, Particles, State)
+from .state import (BAD_QUANTITIES, ERR_NAMES, ERR_PAIR_OVERFLOW, Pairs, Particles, State)
 from .precision import x64, x64_class
 
 
@@ -89,6 +89,12 @@ class Simulation:
         self._lists = None
         self._fns = {}
         self.stats = dict(replays=0, compile_s=0.0)
+
+    @property
+    def lists(self) -> PairList:
+        """The static pair-list structure the compiled steps close over (None before the
+        first state): capacities and, for the jax-md builder, its template."""
+        return self._lists
 
     # --------------------------------------------------------------- states
     def _set_capacity(self, position, cap: Capacity):
@@ -272,3 +278,47 @@ class Simulation:
             if callback is not None:
                 callback(state)
         return state
+
+
+@x64
+def simulate(scene, neighbours: str = "auto", kernel: str = "auto"):
+    """The functional core, in the style of jax-md's ``simulate``::
+
+        init_fn, step_fn, regrow = jaxgran.simulate(scene)
+        pair_list, state = init_fn(position, velocity, diameter=d, species=sp)   # host side
+        step = jax.jit(functools.partial(step_fn, pair_list))                   # step(params, state) -> state
+        state, _ = jaxgran.rollout(lambda s: step(params, s), state, 1000)      # or any loop / scan
+        if jaxgran.overflowed(state): pair_list, state = regrow(pair_list, state_before)
+
+    ``pair_list`` is the static part of the neighbour structure (capacities, and the
+    jax-md template for that builder): hashable, chosen on the host from the bed, closed
+    over by the compiled step.  The dynamic pair array is ``state.pairs`` (a pytree of
+    pair indices and tangential histories); a pair array that overflowed sets a sticky bit
+    in ``state.error`` (:func:`overflowed`) and must be re-run from the state before, with
+    the grown list ``regrow`` returns.  ``step_fn`` is pure: jit-, vmap- and grad-able;
+    under ``jax.vmap(..., axis_name=jaxgran.BATCH_AXIS)`` the members rebuild together.
+    :class:`Simulation` is the host loop around the same functions (chunks, capacity
+    growth and replay, NaN reports)."""
+    sim = Simulation(scene, chunk=1, neighbours=neighbours, kernel=kernel)
+    eng = sim.engine
+
+    def init_fn(position, velocity=None, particles=None, omega=None, diameter=None, species=None):
+        st = sim.init_state(position, velocity, particles=particles, omega=omega, diameter=diameter,
+                            species=species)
+        return sim.lists, st
+
+    def step_fn(pair_list, params, state):
+        return eng.step(pair_list, params.astype(scene.jdtype), state)
+
+    def regrow(pair_list, state):
+        cap = eng.nb.grown(pair_list.cap, int(np.max(np.asarray(state.error))) or ERR_PAIR_OVERFLOW)
+        st = sim._rebuild_until_fits(state.replace(error=jnp.zeros_like(state.error)),
+                                     state.position.ndim == 3, cap)
+        return sim.lists, st
+
+    return init_fn, step_fn, regrow
+
+
+def overflowed(state) -> bool:
+    """Whether any capacity of the pair array was exceeded since the state was built."""
+    return bool(np.any(np.asarray(state.error) != 0))

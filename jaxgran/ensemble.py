@@ -127,7 +127,8 @@ class Ensemble:
         self.spr = C.steps_per_revolution(self.cfg)
         r = self.cfg["run"]
         self.chunk = max(1, int(round(r["measure_every"] * self.spr)))
-        self.sim = Simulation(self.scene, chunk=self.chunk)
+        self.sim = Simulation(self.scene, chunk=self.chunk, kernel=self.cfg["run"]["kernel"],
+                              neighbours=self.cfg["run"]["neighbours"])
         self.measure = jax.jit(jax.vmap(make_measure(self.scene)))
         self.mesh = member_mesh() if sharded else None
         ndev = self.mesh.devices.size if sharded else 1

@@ -238,42 +238,67 @@ class Engine:
     def needs_rebuild(self, state: State):
         return needs_rebuild(self.disp, state.position, state.ref_position, self.scene.skin)
 
+    def step(self, lists, params, state: State) -> State:
+        """One leapfrog step and the rebuild decision: a pure function of one member's state.
+
+        Under ``jax.vmap(..., axis_name=BATCH_AXIS)`` the decision is taken batch-wide by a
+        collective over that axis (one rebuild for every member, a real ``cond``, not a
+        select); the step is not told that it is batched."""
+        s = self.integrate(params, state)
+        need = batch_any(self.needs_rebuild(s))
+        return lax.cond(need, partial(self.rebuild, lists), lambda x: x, s)
+
     def advance(self, lists, params, state: State, batched=False, params_batched=False) -> State:
-        """integrate + (batch-wide) rebuild decision."""
+        """:meth:`step`, vmapped over the leading member axis when ``batched``."""
         if not batched:
-            s = self.integrate(params, state)
-            return lax.cond(self.needs_rebuild(s), partial(self.rebuild, lists), lambda x: x, s)
-        s = jax.vmap(self.integrate, in_axes=(0 if params_batched else None, 0))(params, state)
-        need = jnp.any(jax.vmap(self.needs_rebuild)(s))
-        return lax.cond(need, jax.vmap(partial(self.rebuild, lists)), lambda x: x, s)
+            return self.step(lists, params, state)
+        return jax.vmap(partial(self.step, lists), in_axes=(0 if params_batched else None, 0),
+                        axis_name=BATCH_AXIS)(params, state)
 
     def rollout(self, lists, params, state: State, n_steps: int, checkpoint: bool = False,
                 batched=False, params_batched=False, block: int = 0, record=None):
-        """``n_steps`` steps in a ``lax.scan`` (pure; jit/vmap/grad-able).
-
-        checkpoint: wrap each step in ``jax.checkpoint`` (memory O(n_steps * state)
-        for reverse mode instead of O(n_steps * all intermediates)); ``block > 0``
-        adds a second level (scan of checkpointed blocks of ``block`` steps).
-        record: optional fn(state) -> pytree stacked every step."""
+        """``n_steps`` steps in a ``lax.scan`` (pure; jit/vmap/grad-able); see :func:`rollout`."""
         params = params.astype(self.scene.jdtype) if hasattr(params, "astype") else params
+        return rollout(lambda s: self.advance(lists, params, s, batched, params_batched), state, n_steps,
+                       checkpoint=checkpoint, block=block, record=record)
 
-        def one(s, _):
-            s = self.advance(lists, params, s, batched, params_batched)
-            return s, (None if record is None else record(s))
 
-        body = jax.checkpoint(one) if checkpoint else one
-        if block and n_steps > block:
-            # two-level checkpointing: n_steps // block checkpointed blocks, then the remainder
-            def blk(s, _):
-                return lax.scan(body, s, None, length=block)
-            blk = jax.checkpoint(blk)
-            s, ys = lax.scan(blk, state, None, length=n_steps // block)
+BATCH_AXIS = "members"
+
+
+def batch_any(flag):
+    """``flag`` or-ed over the members when traced under ``vmap(axis_name=BATCH_AXIS)``
+    (or a ``pmap``/``shard_map`` axis of that name); ``flag`` itself otherwise."""
+    try:
+        return lax.psum(flag.astype(jnp.int32), BATCH_AXIS) > 0
+    except NameError:      # no such axis bound: a single member
+        return flag
+
+
+def rollout(step, state, n_steps: int, checkpoint: bool = False, block: int = 0, record=None):
+    """``n_steps`` applications of ``step(state) -> state`` in a ``lax.scan``.
+
+    checkpoint: wrap each step in ``jax.checkpoint`` (memory O(n_steps * state)
+    for reverse mode instead of O(n_steps * all intermediates)); ``block > 0``
+    adds a second level (scan of checkpointed blocks of ``block`` steps, then the
+    remainder).  record: optional fn(state) -> pytree stacked every step.
+    Returns (final state, records or None)."""
+    def one(s, _):
+        s = step(s)
+        return s, (None if record is None else record(s))
+
+    body = jax.checkpoint(one) if checkpoint else one
+    if block and n_steps > block:
+        def blk(s, _):
+            return lax.scan(body, s, None, length=block)
+        blk = jax.checkpoint(blk)
+        s, ys = lax.scan(blk, state, None, length=n_steps // block)
+        if ys is not None:
+            ys = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), ys)
+        rest = n_steps % block
+        if rest:
+            s, yr = lax.scan(body, s, None, length=rest)
             if ys is not None:
-                ys = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), ys)
-            rest = n_steps % block
-            if rest:
-                s, yr = lax.scan(body, s, None, length=rest)
-                if ys is not None:
-                    ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), ys, yr)
-            return s, ys
-        return lax.scan(body, state, None, length=n_steps)
+                ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), ys, yr)
+        return s, ys
+    return lax.scan(body, state, None, length=n_steps)

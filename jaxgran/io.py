@@ -9,14 +9,22 @@ Layout of ``run.h5`` (format ``jaxgran-run``, version 1)::
                       repose_deg, surface_speed                            (T,)
     /spacetime/       axial (T, n_axial_slices), radial (T, n_depth_slices),
                       surface_big, surface_small (T, n_x_columns)  big volume fractions / heights
-    /snapshots/       revolutions (K,), step (K,), position (K, N, 3), velocity (K, N, 3),
-                      omega (K, N, 3) if the scene has spins         (float32)
     /checkpoint/      the complete State (pairs and contact history included), in its own
                       dtype, and attrs step and capacity_{pairs,window,neighbours,cells}
 
-Atomicity: the whole file is written to ``run.h5.tmp``, flushed and fsynced, and
-then renamed over ``run.h5`` with ``os.replace`` (atomic on POSIX).  A process
-killed at any moment leaves either the previous complete file or the new one.
+Snapshots (version 2) live beside it, one file each, written once:
+``snapshots/000000.h5, 000001.h5, ...`` (group ``/snapshots/``: revolutions, step,
+position (N, 3), velocity (N, 3), omega (N, 3) if the scene has spins; float32), and
+``run.h5``'s attribute ``snapshot_files`` says how many of them belong to the run as of
+its checkpoint (later ones, written before a crash, are ignored and rewritten on resume).
+:func:`read_run` stacks them into ``snapshots`` (K, N, 3) as version 1 stored them.
+So a checkpoint rewrites the series and the state, not every snapshot so far: the bytes
+written over a run grow linearly with its snapshots, not with their square.
+
+Atomicity: every file is written to ``NAME.tmp``, flushed and fsynced, and then renamed
+over ``NAME`` with ``os.replace`` (atomic on POSIX); the snapshot files are on disk
+before the ``run.h5`` that counts them.  A process killed at any moment leaves either
+the previous complete run or the new one.
 """
 from __future__ import annotations
 
@@ -32,7 +40,8 @@ from .scene import ConfigError
 from .state import Pairs, Particles, State
 from .precision import x64
 
-FORMAT, VERSION = "jaxgran-run", 1
+FORMAT, VERSION = "jaxgran-run", 2
+SNAPSHOT_DIR = "snapshots"
 
 
 def _flat_state(state: State) -> dict:
@@ -129,10 +138,38 @@ class RunFileError(ConfigError):
     """A run file that cannot be read or written (damaged, not a run, disk full).  One line."""
 
 
+def snapshot_path(run_dir, index: int) -> Path:
+    return Path(run_dir) / SNAPSHOT_DIR / f"{index:06d}.h5"
+
+
+def write_snapshot(run_dir, index: int, snap: dict):
+    """Write snapshot ``index`` of a run (arrays of one time) atomically, once."""
+    path = snapshot_path(run_dir, index)
+    path.parent.mkdir(exist_ok=True)
+    write_atomic(path, dict(attrs=dict(format=FORMAT, version=VERSION, kind="snapshot", index=index),
+                            snapshots={k: np.asarray(v) for k, v in snap.items()}))
+
+
+def _read_snapshots(run_path: Path, count: int, arrays: bool) -> dict:
+    out = {}
+    for k in range(count):
+        p = snapshot_path(run_path.parent, k)
+        if not p.exists():
+            raise RunFileError(f"{p}: snapshot {k} of {count} that {run_path.name} counts is missing; the run "
+                               f"file was not changed")
+        with h5py.File(p, "r") as f:
+            g = f["snapshots"]
+            for name in g:
+                if arrays or name in ("revolutions", "step"):
+                    out.setdefault(name, []).append(g[name][()])
+    return {k: np.stack(v) for k, v in out.items()}
+
+
 @x64
-def read_run(path, checkpoint=True) -> dict:
+def read_run(path, checkpoint=True, snapshots=True) -> dict:
     """Read ``run.h5`` into a dict with keys attrs, particles, series, spacetime,
-    snapshots, checkpoint (a :class:`State`) and checkpoint_attrs.
+    snapshots, checkpoint (a :class:`State`) and checkpoint_attrs.  ``snapshots=False``
+    reads only the snapshots' times (revolutions, step), not their arrays.
 
     A damaged, truncated or foreign file, or a checkpoint whose checksum fails, raises
     :class:`RunFileError` naming the file; nothing is written."""
@@ -142,7 +179,7 @@ def read_run(path, checkpoint=True) -> dict:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no run file here")
     try:
-        return _read_run(path, checkpoint)
+        return _read_run(path, checkpoint, snapshots)
     except RunFileError:
         raise
     except (OSError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
@@ -151,7 +188,7 @@ def read_run(path, checkpoint=True) -> dict:
                            f"changed. A damaged file cannot be resumed: start again with --force, or restore a copy")
 
 
-def _read_run(path, checkpoint):
+def _read_run(path, checkpoint, snapshots=True):
     out = {}
     with h5py.File(path, "r") as f:
         if f.attrs.get("format") != FORMAT:
@@ -159,6 +196,8 @@ def _read_run(path, checkpoint):
         out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
         for grp in GROUPS:
             out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}
+        if "snapshot_files" in f.attrs:
+            out["snapshots"] = _read_snapshots(path, int(f.attrs["snapshot_files"]), snapshots)
         out["checkpoint"] = None
         if checkpoint and "checkpoint" in f:
             g = f["checkpoint"]

@@ -443,8 +443,8 @@ class NeighbourBuilder:
             u = carry_history(old.i, old.j, old.u, pi, pj, N)
         return Pairs(pi, pj, u), err.astype(jnp.int32), n
 
-    def lists(self, position, cap: Capacity) -> "Lists":
-        return Lists(cap, self.template(position, cap))
+    def lists(self, position, cap: Capacity) -> "PairList":
+        return PairList(cap, self.template(position, cap))
 
     def build(self, lists: "Lists", position, diameter, old: Pairs | None):
         """Rebuild the pair array at ``position``, carrying history from ``old``.
@@ -455,10 +455,15 @@ class NeighbourBuilder:
 
 
 @dataclass(frozen=True)
-class Lists:
-    """Static neighbour configuration closed over by the compiled step."""
+class PairList:
+    """The static part of the neighbour structure, closed over by the compiled step:
+    capacities and, for the jax-md builder, its template.  The dynamic pair array is
+    ``State.pairs``; an overflow sets a bit in ``State.error``."""
     cap: Capacity
     template: object = None   # jax-md NeighborList (jaxmd builder) or None
+
+
+Lists = PairList   # the earlier name
 
 
 def sort_with_index(key, max_key: int):

@@ -51,12 +51,15 @@ class Run:
         self.snap_every = max(1, int(round(r["snapshot_every"] / r["measure_every"])))
         self.ckpt_every = max(1, int(round(r["checkpoint_every"] / r["measure_every"])))
         self.total_steps = self.steps_for(r["revolutions"])
-        self.sim = Simulation(self.scene, chunk=self.chunk)
+        self.sim = Simulation(self.scene, chunk=self.chunk, kernel=r["kernel"], neighbours=r["neighbours"])
         self.measure = make_measure(self.scene)
         self.state = None
         self.series = {k: [] for k in ("revolutions", "step", "wall_s") + SERIES}
         self.spacetime = {k: [] for k in PROFILES}
-        self.snapshots = {k: [] for k in ("revolutions", "step", "position", "velocity", "omega")}
+        # the times of the snapshots; their arrays are written to snapshots/NNNNNN.h5 once
+        self.snapshots = {k: [] for k in ("revolutions", "step")}
+        self._pending = []
+        self._snap_written = 0
         self.particles = {}
         self.wall_s = 0.0
 
@@ -139,7 +142,7 @@ class Run:
             raise FileNotFoundError(f"{out}: the run was stopped before its first checkpoint, so there is nothing "
                                     f"to resume: start it again with the same `jaxgran run ... --out {out}`")
         lock = _lock(out)
-        data = io.read_run(out / "run.h5")
+        data = io.read_run(out / "run.h5", snapshots=False)
         import tomllib
         cfg = C.validate(C.merge(C.DEFAULTS, tomllib.loads(data["attrs"]["config"])))
         run = cls(cfg, out)
@@ -156,8 +159,14 @@ class Run:
             run.series[k] = list(data["series"].get(k, []))
         for k in run.spacetime:
             run.spacetime[k] = list(data["spacetime"].get(k, []))
-        for k in run.snapshots:
-            run.snapshots[k] = list(data["snapshots"].get(k, []))
+        # the snapshots on disk stay there: only their times are kept, later ones are pending
+        snaps = data["snapshots"]
+        run.snapshots["revolutions"] = list(snaps.get("revolutions", []))
+        run.snapshots["step"] = list(snaps.get("step", []))
+        run._snap_written = len(run.snapshots["step"])
+        if "snapshot_files" not in data["attrs"] and "position" in snaps:   # a version-1 file: move them out
+            run._pending = [{k: snaps[k][i] for k in snaps} for i in range(run._snap_written)]
+            run._snap_written = 0
         return run
 
     # ------------------------------------------------------------- recording
@@ -180,15 +189,23 @@ class Run:
             sn = self.snapshots
             sn["revolutions"].append(self.revolutions)
             sn["step"].append(self.step)
-            sn["position"].append(np.asarray(self.state.position, np.float32))
-            sn["velocity"].append(np.asarray(self.state.velocity, np.float32))
+            snap = dict(revolutions=np.float64(self.revolutions), step=np.int64(self.step),
+                        position=np.asarray(self.state.position, np.float32),
+                        velocity=np.asarray(self.state.velocity, np.float32))
             if self.state.omega is not None:
-                sn["omega"].append(np.asarray(self.state.omega, np.float32))
+                snap["omega"] = np.asarray(self.state.omega, np.float32)
+            self._pending.append(snap)     # written, once, at the next checkpoint
         return m
 
     def save(self):
+        """Write pending snapshots (each once, atomically), then ``run.h5`` (atomically),
+        which counts them: a crash between the two leaves extra snapshot files that the
+        next resume ignores and rewrites."""
         cap = self.sim.capacity
-        snaps = {k: np.asarray(v) for k, v in self.snapshots.items() if len(v)}
+        for snap in self._pending:
+            io.write_snapshot(self.out, self._snap_written, snap)
+            self._snap_written += 1
+        self._pending = []
         data = dict(
             attrs=dict(format=io.FORMAT, version=io.VERSION, config=C.dumps(self.cfg),
                        effects=",".join(self.scene.effects), n_particles=int(self.state.n),
@@ -196,11 +213,12 @@ class Run:
                        omega=self.cfg["scene"]["omega"], jaxgran=_version(), jax=jax.__version__,
                        kernel=self.sim.engine.kernel, builder=self.sim.engine.nb.method,
                        native_library=_native_library() if self.sim.engine.kernel == "native" else "",
-                       complete=self.step >= self.total_steps, wall_s=self.wall_s),
+                       complete=self.step >= self.total_steps, wall_s=self.wall_s,
+                       snapshot_files=self._snap_written),
             particles=self.particles,
             series={k: np.asarray(v) for k, v in self.series.items()},
             spacetime={k: np.asarray(v) for k, v in self.spacetime.items()},
-            snapshots=snaps, checkpoint=self.state,
+            checkpoint=self.state,
             checkpoint_attrs=dict(step=self.step, capacity_pairs=cap.pairs, capacity_window=cap.window,
                                   capacity_neighbours=cap.neighbours, capacity_cells=cap.cells))
         io.write_atomic(self.out / "run.h5", data)

@@ -21,6 +21,8 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from . import submodels as _sm
+
 D_SMALL = 2.0 ** (1.0 / 6.0)  # nominal small diameter (MODEL.md)
 
 
@@ -167,19 +169,28 @@ class Plane:
 # ----------------------------------------------------------------------------
 # Contact-law choice (trace-time composition, LAMMPS GRANULAR style)
 # ----------------------------------------------------------------------------
-NORMAL_MODELS = ("linear", "hertz", "lj")
-DAMPING_MODELS = ("viscous", "none")
-FRICTION_MODELS = ("viscous_coulomb", "none")
-HISTORY_MODELS = ("spring", "spring_projected", "lammps", "none")
+# the allowed names, from the sub-model registry (jaxgran/submodels.py)
+NORMAL_MODELS = tuple(_sm.NORMAL)
+DAMPING_MODELS = tuple(_sm.DAMPING)
+FRICTION_MODELS = tuple(_sm.FRICTION)
+HISTORY_MODELS = tuple(_sm.HISTORY)
+
+
+MAX_FROUDE = 1.0
 
 
 @dataclass(frozen=True)
 class ContactModel:
-    """Names of the sub-models.  ``'auto'`` = on iff its coefficients are non-zero."""
+    """The sub-models of the contact law, by name; the defaults are the paper's law.
+
+    The choice is explicit: a sub-model is compiled into the step because it is named
+    here, never because a coefficient happens to be non-zero (a coefficient at 0 keeps its
+    sub-model, so a sweep through 0 or a gradient at 0 is computed, not compiled away).
+    Name ``"none"`` to leave an effect out of the compiled step."""
     normal: str = "linear"
-    damping: str = "auto"
-    friction: str = "auto"
-    history: str = "auto"
+    damping: str = "viscous"
+    friction: str = "viscous_coulomb"
+    history: str = "spring"
 
 
 # ----------------------------------------------------------------------------
@@ -429,12 +440,9 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
     _check(dtype in ("float32", "float64"), "dtype", dtype, "'float32' or 'float64'")
     _check(isinstance(contact, ContactModel), "contact", contact, "a ContactModel")
     _check(contact.normal in NORMAL_MODELS, "contact.normal", contact.normal, str(NORMAL_MODELS))
-    _check(contact.damping in DAMPING_MODELS + ("auto",), "contact.damping", contact.damping,
-           str(DAMPING_MODELS + ("auto",)))
-    _check(contact.friction in FRICTION_MODELS + ("auto",), "contact.friction", contact.friction,
-           str(FRICTION_MODELS + ("auto",)))
-    _check(contact.history in HISTORY_MODELS + ("auto",), "contact.history", contact.history,
-           str(HISTORY_MODELS + ("auto",)))
+    _check(contact.damping in DAMPING_MODELS, "contact.damping", contact.damping, str(DAMPING_MODELS))
+    _check(contact.friction in FRICTION_MODELS, "contact.friction", contact.friction, str(FRICTION_MODELS))
+    _check(contact.history in HISTORY_MODELS, "contact.history", contact.history, str(HISTORY_MODELS))
     planes = tuple(planes)
     for p in planes:
         _check(isinstance(p, Plane), "planes", p, "Plane objects")
@@ -443,18 +451,9 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
     if contact.normal in ("linear", "hertz"):
         _check(bool(np.all(kn > 0)), "params.k_n", kn.tolist(), "> 0 for every species pair")
 
-    def auto(choice, on_name, coeffs):
-        if choice == "auto":
-            return on_name if any(np.any(np.asarray(c) != 0) for c in coeffs) else "none"
-        return choice
-
-    def both(name):   # a sub-model is needed if pairs or walls use it
-        return [getattr(params, name)] + ([] if getattr(params, "wall_" + name) is None
-                                          else [getattr(params, "wall_" + name)])
-
-    damping = auto(contact.damping, "viscous", both("gamma_n")) != "none"
-    friction = auto(contact.friction, "viscous_coulomb", both("gamma_s")) != "none"
-    history = auto(contact.history, "spring", both("k_s"))
+    damping = contact.damping != "none"
+    friction = contact.friction != "none"
+    history = contact.history
     if (friction or history != "none"):
         _check(bool(np.any(np.asarray(params.mu) > 0)), "params.mu", np.asarray(params.mu).tolist(),
                "> 0 somewhere when friction or the restoring spring is on (Coulomb limit)")
@@ -476,7 +475,8 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
                    "drive and no Froude number; set params.gravity)")
         else:
             fr = om ** 2 * cylinder.D / (2 * g)
-            _check(fr <= 1.0, "Froude number Omega^2 D/(2g)", round(fr, 4), "<= 1 (the paper keeps Fr < 0.2)")
+            _check(fr <= MAX_FROUDE, "Froude number Omega^2 D/(2g)", round(fr, 4),
+                   f"<= {MAX_FROUDE} (beyond it the bed centrifuges; the paper keeps Fr < 0.2)")
     tc = _collision_time(species, params, density, contact.normal)
     law = "" if contact.normal == "linear" else f" (the {contact.normal} law linearised at a 5 % overlap)"
     _check(tc / dt >= MIN_STEPS_PER_CONTACT, "dt", dt,

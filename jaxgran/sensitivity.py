@@ -66,9 +66,9 @@ def pathwise(sim, state, observable, n_steps: int, theta: dict, params=None, blo
     params = sim.scene.params if params is None else params
     dt = sim.scene.jdtype
     params = params.astype(dt)
-    if sim._lists is None:
+    if sim.lists is None:
         sim.adopt(state)
-    lists = sim._lists
+    lists = sim.lists
 
     def f(th):
         p = _with(params, th)

@@ -44,8 +44,9 @@ def write(tmp_path, text, name="c.toml"):
     ("[bogus]\nx = 1\n", ["unknown key 'bogus'"]),
     ("[scene]\ndt = -0.001\n", ["scene.dt", "-0.001", "0 < dt"]),
     ("[initial]\nfill = 1.5\n", ["initial.fill", "1.5", "0 < fill <= 1"]),
-    ("[scene]\nD = 40.0\nomega = 0.5\n", ["Froude", "<= 0.2"]),
-    ("[params]\nmu = {ss = 0.0}\n", ["params.mu"]),
+    ("[scene]\nD = 40.0\nomega = 0.8\n", ["Froude", "<= 1.0"]),
+    ("[params]\nmu = 0.0\n", ["params.mu", "friction"]),
+    ("[scene]\nfriction = \"auto\"\n", ["scene.friction", "'viscous_coulomb' or 'none'"]),
     ("[scene]\ndtype = \"float16\"\n", ["scene.dtype", "float16"]),
     ("[scene]\nD = \"wide\"\n", ["scene.D", "expected a number"]),
 ])

@@ -50,6 +50,7 @@ def test_wall_force_uses_the_wall_table_not_the_pair_table():
 
 def _slab(ks, bumps, revolutions=4.0):
     sets = ["scene.D=15.0", "scene.L=10.0", "scene.ends='periodic'", f"params.k_s={ks}", f"wall.bumps={bumps}",
+            "scene.tangential=" + ("'none'" if ks == 0 else "'paper'"),
             f"run.revolutions={revolutions}", "run.measure_every=0.25", "run.snapshot_every=10",
             "run.checkpoint_every=10", "initial.fill=0.3", "run.settle_stages=4"]
     return C.load(None, sets, small_default=False)
@@ -96,10 +97,34 @@ def test_presegregated_start_is_split_at_half_the_solid_volume_and_settles_level
     assert abs(level(~big) - level(big)) < 0.5
 
 
-def test_ensemble_grid_through_zero_gets_a_program_per_sub_model():
+def test_a_coefficient_at_zero_keeps_its_sub_model_and_named_choices_get_their_programs():
+    """The sub-models are named, never inferred from a zero coefficient: a grid through
+    k_s = 0 shares one program (the k_s = 0 member computes the spring with zero stiffness,
+    the same forces as no spring), a grid over the named choice gets a program per choice."""
     cfg = C.load(None, ["scene.D=8.0", "scene.L=8.0", "initial.N=100", "scene.ends='periodic'"])
-    mem = E.members(cfg, seeds=1, grid={"params.k_s": [0.0, 500.0]})
-    gs = E.groups(mem)
-    assert len(gs) == 2
-    effects = [C.scene_from(g[0][0]).effects for g in gs]
-    assert ("history" in effects[0]) != ("history" in effects[1])
+    same = E.groups(E.members(cfg, seeds=1, grid={"params.k_s": [0.0, 500.0]}))
+    assert len(same) == 1 and "history" in C.scene_from(same[0][0][0]).effects
+    named = E.groups(E.members(cfg, seeds=1, grid={"scene.tangential": ["paper", "none"]}))
+    assert len(named) == 2
+    assert sorted("history" in C.scene_from(g[0][0]).effects for g in named) == [False, True]
+    # the k_s = 0 spring gives the same forces as no spring: the same 200 steps from one state
+    out = {}
+    for tang in ("paper", "none"):
+        c = C.apply_sets(cfg, ["params.k_s=0.0", f"scene.tangential='{tang}'", "scene.dtype='float64'"])
+        sc = C.scene_from(c)
+        ini = initial.drum_initial(sc, 100, seed=4)
+        sim = jg.Simulation(sc, chunk=100)
+        st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+        out[tang] = np.asarray(sim.run(st, 200).position)
+    np.testing.assert_allclose(out["paper"], out["none"], atol=1e-9)
+
+
+def test_gradient_at_a_zero_coefficient_is_computed_not_compiled_away():
+    from jaxgran import sensitivity as S
+    sc = scenes.drum(D=8.0, L=8.0, ends="periodic", dtype="float64", k_s=0.0)
+    assert sc.history == "spring"
+    sim = jg.Simulation(sc, chunk=100)
+    ini = initial.drum_initial(sc, 80, seed=2)
+    st = initial.settle(sim, ini, stages=2, steps_per_stage=100, final_steps=200)
+    _, g = S.pathwise(sim, st, lambda s: jnp.sum(s.position[:, 1]), 100, {"k_s": 0.0})
+    assert g["k_s"] != 0.0 and np.isfinite(g["k_s"])

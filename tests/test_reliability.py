@@ -313,3 +313,28 @@ def test_a_failure_while_settling_says_nothing_was_saved(tmp_path, good_run, cap
     assert "last good state is the one at step 0" not in err
     assert (out / "run.h5").read_bytes() == old
     assert not (tmp_path / ".r.new").exists()
+
+
+def test_snapshots_are_written_once_and_a_crash_between_files_is_harmless(tmp_path, good_run):
+    """Checkpoints rewrite run.h5 (series, state), never the snapshots so far: those are files
+    of their own, written once; one written after the last checkpoint (a crash before run.h5
+    counted it) is ignored and rewritten on resume."""
+    import shutil
+    import h5py
+    out = tmp_path / "r"
+    shutil.copytree(good_run, out)
+    r = io.read_run(out)
+    K = int(r["attrs"]["snapshot_files"])
+    assert K == len(r["snapshots"]["step"]) >= 2 and r["snapshots"]["position"].shape[0] == K
+    with h5py.File(out / "run.h5", "r") as f:
+        assert "snapshots" not in f
+    first = io.snapshot_path(out, 0)
+    before = (first.stat().st_ino, first.stat().st_mtime_ns)
+    stray = io.snapshot_path(out, K)
+    stray.write_bytes(b"half a snapshot from a crashed checkpoint")
+    assert len(io.read_run(out)["snapshots"]["step"]) == K           # not counted, not read
+    assert main(["resume", str(out), "--revolutions", "0.12", "--quiet", "--no-plots"]) == 0
+    r2 = io.read_run(out)
+    assert int(r2["attrs"]["snapshot_files"]) > K and r2["snapshots"]["step"][K] > r["snapshots"]["step"][-1]
+    assert (first.stat().st_ino, first.stat().st_mtime_ns) == before   # written once
+    np.testing.assert_array_equal(r2["snapshots"]["position"][:K], r["snapshots"]["position"])

@@ -46,7 +46,7 @@ def test_coincident_centres_give_finite_forces_and_gradients():
 
     def loss(mu):
         p = sc.params.astype(jnp.float64).replace(mu=jnp.full((2, 2), mu))
-        s, _ = sim.engine.rollout(sim._lists, p, st, 50, checkpoint=True)
+        s, _ = sim.engine.rollout(sim.lists, p, st, 50, checkpoint=True)
         return jnp.sum(s.position ** 2) + jnp.sum(s.omega ** 2)
     g = jax.grad(loss)(0.2)
     assert np.isfinite(float(g))
@@ -65,7 +65,7 @@ def test_particle_exactly_on_the_drum_axis():
 
     def loss(om):
         p = sc.params.astype(jnp.float64).replace(omega=om)
-        s, _ = sim.engine.rollout(sim._lists, p, st, 30, checkpoint=True)
+        s, _ = sim.engine.rollout(sim.lists, p, st, 30, checkpoint=True)
         return jnp.sum(s.velocity ** 2) + measures.radial_segregation(s.position, s.particles.species)
     assert np.isfinite(float(jax.grad(loss)(0.2)))
 
@@ -78,7 +78,7 @@ def test_touching_contact_with_zero_sliding_velocity():
     def loss(gs, mu, ks):
         p = sc.params.astype(jnp.float64).replace(gamma_s=jnp.full((2, 2), gs), mu=jnp.full((2, 2), mu),
                                                   k_s=jnp.full((2, 2), ks))
-        s, _ = sim.engine.rollout(sim._lists, p, st, 20, checkpoint=True)
+        s, _ = sim.engine.rollout(sim.lists, p, st, 20, checkpoint=True)
         return jnp.sum(s.velocity ** 2) + jnp.sum(s.omega ** 2)
     val, g = jax.value_and_grad(loss, argnums=(0, 1, 2))(2.0, 0.1, 500.0)
     assert np.isfinite(float(val)) and all(np.isfinite(float(x)) for x in g)
@@ -227,11 +227,11 @@ def test_two_level_checkpointing_with_a_remainder_equals_the_plain_scan():
     """rollout(block=...) when block does not divide n_steps: same trajectory, same record length."""
     sc, sim, st = pair_sim([[-0.6, 0, 0], [0.6, 0, 0]], [[0.3, 0, 0], [-0.3, 0, 0]], [DS, DS])
     eng = sim.engine
-    if sim._lists is None:
+    if sim.lists is None:
         sim.adopt(st)
     rec = lambda s: s.position[0, 0]   # noqa: E731
-    a, ya = eng.rollout(sim._lists, sc.params, st, 47, checkpoint=True, block=10, record=rec)
-    b, yb = eng.rollout(sim._lists, sc.params, st, 47, record=rec)
+    a, ya = eng.rollout(sim.lists, sc.params, st, 47, checkpoint=True, block=10, record=rec)
+    b, yb = eng.rollout(sim.lists, sc.params, st, 47, record=rec)
     assert ya.shape == yb.shape == (47,)
     np.testing.assert_array_equal(np.asarray(a.position), np.asarray(b.position))
     np.testing.assert_array_equal(np.asarray(ya), np.asarray(yb))

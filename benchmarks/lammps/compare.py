@@ -150,7 +150,7 @@ def sliding(dt=0.005, t_end=2.0, v0=1.0):
                             mu=np.array([[0.1, 0.1], [0.1, 0.5]]))
     sim = jg.Simulation(sc)
     st = sim.init_state([[0, y0, 0]], [[v0, 0, 0]], diameter=[d], species=[0])
-    _, rec = sim.engine.rollout(sim._lists, sc.params, st, n, record=lambda s: (s.velocity, s.omega))
+    _, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.velocity, s.omega))
     vj = np.asarray(rec[0])[:, 0, 0]
     wj = np.asarray(rec[1])[:, 0, 2]
     lmp = lammps(dt, box=(-2, 10, -1, 3, -2, 2))

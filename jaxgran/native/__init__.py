@@ -41,15 +41,19 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from .. import submodels as _sm
+
 _SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc")]
-_HEADERS = [Path(__file__).with_name(n) for n in ("law.h", "parallel.h")]
+_HEADERS = [Path(__file__).with_name(n) for n in ("law.h", "parallel.h", "registry.h")]
 _lock = threading.Lock()
 _state = {"loaded": None, "why": None}
-NORMAL_CODES = {"linear": 0, "hertz": 1, "lj": 2}
-HISTORY_CODES = {"none": 0, "spring": 1, "spring_projected": 2}
-# bits of the pair kernel's ``flags`` attribute (pairs.cc); each picks a template instance
-FLAG_DAMPING, FLAG_FRICTION, FLAG_SPRING, FLAG_PROJECTED, FLAG_SPIN, FLAG_PERIODIC = 1, 2, 4, 8, 16, 32
-FLAG_ROUGH, FLAG_CAPS = 64, 128     # wall kernel only (walls.cc)
+# codes, flag bits and argument layouts from the sub-model registry, which also writes
+# them for the C++ side (registry.h): one source for both
+NORMAL_CODES = {n: m.native for n, m in _sm.NORMAL.items() if m.native is not None}
+HISTORY_CODES = {n: m.native for n, m in _sm.HISTORY.items() if m.native is not None}
+# bits of the kernels' ``flags`` attribute; each picks a template instance
+FLAG_DAMPING, FLAG_FRICTION, FLAG_SPRING, FLAG_PROJECTED, FLAG_SPIN, FLAG_PERIODIC, FLAG_ROUGH, FLAG_CAPS = (
+    _sm.FLAGS[n] for n in _sm.FLAG_BITS)
 
 
 def effect_flags(scene) -> int:
@@ -224,6 +228,9 @@ def available() -> bool:
                         name = f"jaxgran_{kind}_{suffix}"
                         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
             except Exception as e:   # no compiler, headers or loader: the reference path still works
+                if os.environ.get("JAXGRAN_NATIVE") == "1":
+                    _state["loaded"], _state["why"] = False, f"{type(e).__name__}: {e}"
+                    raise
                 why = f"{type(e).__name__}: {e}"
         _state["loaded"], _state["why"] = why is None, why
     if why is None:
@@ -254,18 +261,18 @@ def reason() -> str | None:
 
 
 def supports(scene) -> bool:
-    return scene.normal in NORMAL_CODES and scene.history in HISTORY_CODES
+    return _sm.native_supports(scene.normal, scene.history)
 
 
 def _tables(params, dt_):
     return jnp.stack([jnp.asarray(getattr(params, k), dt_).reshape(-1)
-                      for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")], 1)
+                      for k in _sm.COEFFS], 1)
 
 
 def _wall_tables(params, dt_):
     """The wall kernel reads the diagonal of an (S, S) table: put the wall tables there."""
     return jnp.stack([jnp.diag(params.wall_table(k).astype(dt_)).reshape(-1)
-                      for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")], 1)
+                      for k in _sm.COEFFS], 1)
 
 
 def _with_reference_jvp(native, ref, spin, scopes, field, extra=lambda state: ()):
@@ -316,8 +323,9 @@ def make_wall_accumulate(engine):
         dt_ = pos.dtype
         N = pos.shape[0]
         phi0 = bump_phase(params.omega, t, dt_)
-        scal = jnp.stack([jnp.asarray(v, dt_) for v in (scene.dt, params.u_reset, params.epsilon, cyl.L, cyl.R,
-                                                        params.omega, cyl.bumps, phi0, dth, nz, dz)])
+        vals = dict(dt=scene.dt, u_reset=params.u_reset, epsilon=params.epsilon, L=cyl.L, R=cyl.R,
+                    omega=params.omega, bumps=cyl.bumps, phi0=phi0, dth=dth, nz=nz, dz=dz)
+        scal = jnp.stack([jnp.asarray(vals[k], dt_) for k in _sm.WALL_SCALARS])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_cylinder_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, 6 if spin else 3), dt_),
@@ -356,8 +364,8 @@ def make_pair_accumulate(engine):
         N, P = pos.shape[0], pairs.i.shape[0]
         W = 6 if spin else 3
         tab = _tables(params, dt_)
-        scal = jnp.stack([jnp.asarray(scene.dt, dt_), jnp.asarray(params.u_reset, dt_),
-                          jnp.asarray(params.epsilon, dt_), jnp.asarray(L, dt_)])
+        vals = dict(dt=scene.dt, u_reset=params.u_reset, epsilon=params.epsilon, L=L)
+        scal = jnp.stack([jnp.asarray(vals[k], dt_) for k in _sm.PAIR_SCALARS])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_pair_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, W), dt_),

@@ -3,27 +3,28 @@
 // choices are template parameters: one that is off is absent from the compiled loop.
 #pragma once
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
+
+#include "registry.h"   // codes, flag bits, table columns, scalar slots: generated from jaxgran/submodels.py
 
 namespace jaxgran {
 
-enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
-enum History { NONE = 0, SPRING = 1, PROJECTED = 2 };
-
-// The kernels' ``flags`` attribute (jaxgran.native.FLAG_*), decoded once for both kernels.
+// The kernels' ``flags`` attribute, decoded once for both kernels.
 struct Flags {
   bool damping, friction, spin, periodic, rough, caps;
   int history;
   explicit Flags(int64_t f)
-      : damping(f & 1), friction(f & 2), spin(f & 16), periodic(f & 32), rough(f & 64), caps(f & 128),
-        history((f & 8) ? PROJECTED : ((f & 4) ? SPRING : NONE)) {}
+      : damping(f & FLAG_DAMPING), friction(f & FLAG_FRICTION), spin(f & FLAG_SPIN), periodic(f & FLAG_PERIODIC),
+        rough(f & FLAG_ROUGH), caps(f & FLAG_CAPS),
+        history((f & FLAG_PROJECTED) ? PROJECTED : ((f & FLAG_SPRING) ? SPRING : NONE)) {}
 };
 
-// Number of species S of a flattened (S*S, 5) coefficient table, or -1 if it is not one.
+// Number of species S of a flattened (S*S, N_COEFFS) coefficient table, or -1 if it is not one.
 inline int64_t species_count(size_t table_elements) {
   int64_t S = 1;
-  while (S * S * 5 < int64_t(table_elements)) ++S;
-  return S * S * 5 == int64_t(table_elements) ? S : -1;
+  while (S * S * N_COEFFS < int64_t(table_elements)) ++S;
+  return S * S * N_COEFFS == int64_t(table_elements) ? S : -1;
 }
 
 template <typename T>

@@ -64,8 +64,8 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       if (HIST != NONE) a.unew[3 * p] = a.unew[3 * p + 1] = a.unew[3 * p + 2] = T(0);
       continue;
     }
-    const T* c = a.tab + 5 * (int64_t(a.spec[i]) * S + a.spec[j]);
-    const T k_n = c[0], gamma_n = c[1], gamma_s = c[2], mu = c[3], k_s = c[4];
+    const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
+    const T k_n = c[C_K_N], gamma_n = c[C_GAMMA_N], gamma_s = c[C_GAMMA_S], mu = c[C_MU], k_s = c[C_K_S];
     const T* vi = a.vel + 3 * i;
     const T* vj = a.vel + 3 * j;
     const T v[3] = {vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]};
@@ -109,14 +109,15 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   constexpr int W = SPIN ? 6 : 3;
   const int64_t NW = a.N * W;
   std::memset(out, 0, sizeof(T) * NW);
-  // Small pair arrays are not worth a second thread.  Chunk k sums into its own
-  // buffer (chunk 0 into `out`), added in chunk order: bit-reproducible whichever
-  // thread ran which chunk.
-  int64_t nt = std::min<int64_t>(std::max<int64_t>(nthreads, 1), 8);
-  if (a.P < 4096) nt = 1;
-  std::vector<std::vector<T>> bufs(nt - 1, std::vector<T>(NW, T(0)));
-  const int64_t chunk = (a.P + nt - 1) / nt;
-  parallel_chunks(pool, int(nt), int(nt - 1), [&](int k) {
+  // The chunks are fixed by the pair count alone (one per 4096 pairs, at most 4), never
+  // by the thread count: chunk k sums into its own buffer (chunk 0 into `out`), added in
+  // chunk order, so the forces are bit-identical whichever and however many threads run
+  // them (a run resumed on a machine with other cores continues bit for bit).
+  const int64_t nc = std::min<int64_t>(4, std::max<int64_t>(1, a.P / 4096));
+  const int64_t nt = std::min<int64_t>(std::max<int64_t>(nthreads, 1), nc);
+  std::vector<std::vector<T>> bufs(nc - 1, std::vector<T>(NW, T(0)));
+  const int64_t chunk = (a.P + nc - 1) / nc;
+  parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
     const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
     pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, k == 0 ? out : bufs[k - 1].data());
   });
@@ -166,7 +167,7 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
   a.N = diam.element_count();
   a.P = pi.element_count();
   a.S = species_count(tab.element_count());
-  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
+  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*N_COEFFS");
   if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
   if (spin && om.element_count() != size_t(3 * a.N))
@@ -176,8 +177,10 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
   a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data();
   a.diam = diam.typed_data(); a.tab = tab.typed_data(); a.u = u.typed_data();
   a.spec = spec.typed_data(); a.pi = pi.typed_data(); a.pj = pj.typed_data();
+  if (scal.element_count() != N_PAIR_SCALARS)
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be N_PAIR_SCALARS");
   const T* s = scal.typed_data();
-  a.dt = s[0]; a.u_reset = s[1]; a.eps = s[2]; a.L = s[3];
+  a.dt = s[PAIR_DT]; a.u_reset = s[PAIR_U_RESET]; a.eps = s[PAIR_EPSILON]; a.L = s[PAIR_L];
   a.unew = unew->typed_data();
   T* out = acc->typed_data();
   const int64_t nt = threads > 0 ? threads : pool.num_threads();

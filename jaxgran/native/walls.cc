@@ -34,8 +34,8 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   for (int64_t i = i0; i < i1; ++i) {
     const T* x = a.pos + 3 * i;
     const T* v = a.vel + 3 * i;
-    const T* c = a.tab + 5 * (int64_t(a.spec[i]) * (a.S + 1));
-    const T k_n = c[0], gamma_n = c[1], gamma_s = c[2], mu = c[3], k_s = c[4];
+    const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * (a.S + 1));
+    const T k_n = c[C_K_N], gamma_n = c[C_GAMMA_N], gamma_s = c[C_GAMMA_S], mu = c[C_MU], k_s = c[C_K_S];
     const T reach = T(0.5) * a.diam[i];
     T* out = acc + W * i;
     T F[3] = {0, 0, 0};
@@ -195,9 +195,11 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data(); a.diam = diam.typed_data();
   a.tab = tab.typed_data(); a.u = u.typed_data(); a.spec = spec.typed_data(); a.unew = unew->typed_data();
   const T* s = scal.typed_data();
-  if (scal.element_count() != 11) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be 11");
-  a.dt = s[0]; a.u_reset = s[1]; a.eps = s[2]; a.L = s[3]; a.R = s[4]; a.omega = s[5];
-  a.dw = s[6]; a.phi0 = s[7]; a.dth = s[8]; a.nz = s[9]; a.dz = s[10];
+  if (scal.element_count() != N_WALL_SCALARS)
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be N_WALL_SCALARS");
+  a.dt = s[WALL_DT]; a.u_reset = s[WALL_U_RESET]; a.eps = s[WALL_EPSILON]; a.L = s[WALL_L]; a.R = s[WALL_R];
+  a.omega = s[WALL_OMEGA]; a.dw = s[WALL_BUMPS]; a.phi0 = s[WALL_PHI0]; a.dth = s[WALL_DTH]; a.nz = s[WALL_NZ];
+  a.dz = s[WALL_DZ];
   T* out = acc->typed_data();
   if (normal == HERTZ) w1<T, HERTZ>(a, out, pool, damp, fric, hist, spin, rough, caps);
   else if (normal == LJ) w1<T, LJ>(a, out, pool, damp, fric, hist, spin, rough, caps);

@@ -1,0 +1,47 @@
+// Generated from jaxgran/submodels.py by `python -m jaxgran.submodels`; do not edit.
+// The sub-model codes, flag bits, coefficient columns and scalar slots that the
+// Python side passes to the native kernels.
+#pragma once
+#include <cstdint>
+
+namespace jaxgran {
+
+enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
+enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
+
+constexpr int64_t FLAG_DAMPING = 1;
+constexpr int64_t FLAG_FRICTION = 2;
+constexpr int64_t FLAG_SPRING = 4;
+constexpr int64_t FLAG_PROJECTED = 8;
+constexpr int64_t FLAG_SPIN = 16;
+constexpr int64_t FLAG_PERIODIC = 32;
+constexpr int64_t FLAG_ROUGH = 64;
+constexpr int64_t FLAG_CAPS = 128;
+
+constexpr int C_K_N = 0;
+constexpr int C_GAMMA_N = 1;
+constexpr int C_GAMMA_S = 2;
+constexpr int C_MU = 3;
+constexpr int C_K_S = 4;
+constexpr int N_COEFFS = 5;
+
+constexpr int PAIR_DT = 0;
+constexpr int PAIR_U_RESET = 1;
+constexpr int PAIR_EPSILON = 2;
+constexpr int PAIR_L = 3;
+constexpr int N_PAIR_SCALARS = 4;
+
+constexpr int WALL_DT = 0;
+constexpr int WALL_U_RESET = 1;
+constexpr int WALL_EPSILON = 2;
+constexpr int WALL_L = 3;
+constexpr int WALL_R = 4;
+constexpr int WALL_OMEGA = 5;
+constexpr int WALL_BUMPS = 6;
+constexpr int WALL_PHI0 = 7;
+constexpr int WALL_DTH = 8;
+constexpr int WALL_NZ = 9;
+constexpr int WALL_DZ = 10;
+constexpr int N_WALL_SCALARS = 11;
+
+}  // namespace jaxgran

@@ -1,0 +1,201 @@
+"""The sub-model registry: every contact sub-model, declared once.
+
+Each :class:`SubModel` names its slot (normal, damping, friction, history), the equation
+it implements, the coefficients it reads, the history it carries per contact, whether it
+needs particle spin, its jnp function, and its code in the native kernels (``None``: jnp
+only).  Read by
+
+* :class:`jaxgran.contact.ContactLaw` (the jnp law: pairs and walls),
+* :func:`jaxgran.scene.make_scene` (the allowed names),
+* :mod:`jaxgran.native` (which scenes the native kernels support, their ``flags`` bits,
+  the layout of the coefficient table and of the scalar arguments),
+* the C++ kernels, through ``jaxgran/native/registry.h``, generated from this module
+  (``python -m jaxgran.submodels > jaxgran/native/registry.h``; a test checks it is current).
+
+How to add a sub-model: docs/model.md, "Adding a sub-model".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+
+LJ_RC = 2.0 ** (1.0 / 6.0)
+
+# column order of the (S*S, 5) coefficient tables the native kernels read
+COEFFS = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+# the scalar arguments of the native pair and wall kernels, in order
+PAIR_SCALARS = ("dt", "u_reset", "epsilon", "L")
+WALL_SCALARS = ("dt", "u_reset", "epsilon", "L", "R", "omega", "bumps", "phi0", "dth", "nz", "dz")
+# bit i of the kernels' ``flags`` attribute
+FLAG_BITS = ("damping", "friction", "spring", "projected", "spin", "periodic", "rough", "caps")
+FLAGS = {name: 1 << i for i, name in enumerate(FLAG_BITS)}
+
+
+def safe_norm(x, axis=-1, keepdims=False):
+    """|x| with a finite (zero) gradient at x = 0."""
+    s = jnp.sum(x * x, axis=axis, keepdims=keepdims)
+    pos = s > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+
+
+def coulomb_cap(f, f_abs, limit):
+    """Scale vectors ``f`` (norm ``f_abs``) down to norm ``limit`` where they exceed it.
+
+    Written as a ratio guarded on both branches so value and gradient stay
+    finite at f = 0 (the ``min`` of Eq. 3)."""
+    over = f_abs > limit
+    scale = jnp.where(over, limit / jnp.where(over, f_abs, 1.0), 1.0)
+    return f * scale[..., None]
+
+
+@dataclass(frozen=True)
+class SubModel:
+    slot: str                        # "normal" | "damping" | "friction" | "history"
+    name: str
+    equation: str
+    coefficients: tuple              # Params fields it reads
+    history: int = 0                 # floats of history per contact
+    spin: bool = False               # needs particle spin (a tangential force)
+    native: Optional[int] = None     # code in the native kernels; None: jnp only
+    fn: Optional[Callable] = None    # the jnp function (None for "none")
+
+
+# ---------------------------------------------------------------- normal
+def linear(c, ov, dist, reach, epsilon):
+    """Eq. 1: f_r = k_n (d_ij - r)."""
+    return c.k_n * ov
+
+
+def hertz(c, ov, dist, reach, epsilon):
+    """f_r = k_n (d_ij - r)^{3/2}."""
+    return c.k_n * ov * jnp.sqrt(ov)
+
+
+def lj(c, ov, dist, reach, epsilon):
+    """The repulsive LJ part, sigma = reach / 2^{1/6}, cut at reach."""
+    sigma = reach / LJ_RC
+    # floor r/sigma at 0.7 so coincident centres give a large, finite push
+    s = jnp.maximum(dist / sigma, 0.7)
+    s6 = s ** -6
+    return jnp.where(ov > 0, 48.0 * epsilon / sigma * s6 * (s6 - 0.5) / s, 0.0)
+
+
+# ---------------------------------------------------------------- damping, friction
+def viscous(c, f, v_n):
+    """Eq. 2: f_d = -gamma_n (n . v_ij)."""
+    return f - c.gamma_n * v_n
+
+
+def viscous_coulomb(c, v_s, limit):
+    """Eq. 3: f_v = -min(gamma_s |v_s|, mu |f_n|) v_s/|v_s|."""
+    f_v = -c.gamma_s[..., None] * v_s
+    return coulomb_cap(f_v, c.gamma_s * safe_norm(v_s), limit)
+
+
+# ---------------------------------------------------------------- history
+def _rotate_into_plane(u, n):
+    """u rotated into the tangent plane of n, keeping |u| (LAMMPS frame update)."""
+    u0 = safe_norm(u)
+    up = u - jnp.sum(u * n, -1, keepdims=True) * n
+    u1 = safe_norm(up)
+    return up * jnp.where(u1 > 0, u0 / jnp.where(u1 > 0, u1, 1.0), 0.0)[..., None]
+
+
+def spring(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction, projected=False):
+    """Eq. 5: u += v_s dt while in contact; u = 0 when |u| > u_reset or the contact ends;
+    f_h = -k_s u capped at mu |f_n| apart from the viscous friction."""
+    if projected:
+        u = _rotate_into_plane(u, n)
+    u_new = u + v_s * dt
+    keep = in_contact & (safe_norm(u_new) <= u_reset)
+    u_new = jnp.where(keep[..., None], u_new, 0.0)
+    f_h = -c.k_s[..., None] * u_new
+    return f_t + coulomb_cap(f_h, c.k_s * safe_norm(u_new), limit), u_new
+
+
+def spring_projected(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction):
+    """Eq. 5 with u rotated into the current tangent plane first, keeping |u|."""
+    return spring(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction, projected=True)
+
+
+def lammps(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction):
+    """LAMMPS ``tangential linear_history`` + ``damping velocity`` (gran_sub_mod_tangential.cpp):
+
+        xi <- |xi| (xi - (xi.n) n)/|xi - (xi.n) n|          (frame update)
+        xi <- xi + v_s dt
+        f_t = -k_t xi - gamma_t v_s                          (replaces the viscous friction)
+        |f_t| > mu |f_n|:  f_t <- f_t mu|f_n|/|f_t|,  xi <- -(f_t + gamma_t v_s)/k_t
+                           (and f_t = 0 where xi = 0, as LAMMPS does)
+    """
+    u = _rotate_into_plane(u, n)
+    u_new = u + v_s * dt
+    g = c.gamma_s[..., None] if friction else 0.0
+    f = -c.k_s[..., None] * u_new - g * v_s
+    f_abs = safe_norm(f)
+    over = f_abs > limit
+    f_c = coulomb_cap(f, f_abs, limit)
+    has_u = safe_norm(u_new) > 0
+    f_c = jnp.where((over & ~has_u)[..., None], 0.0, f_c)
+    ks = jnp.where(c.k_s > 0, c.k_s, 1.0)[..., None]
+    u_cap = jnp.where((c.k_s > 0)[..., None], -(f_c + g * v_s) / ks, u_new)
+    u_new = jnp.where((over & has_u)[..., None], u_cap, u_new)
+    u_new = jnp.where(in_contact[..., None], u_new, 0.0)
+    return f_c, u_new
+
+
+NORMAL = {m.name: m for m in (
+    SubModel("normal", "linear", "Eq. 1", ("k_n",), native=0, fn=linear),
+    SubModel("normal", "hertz", "Hertz, f = k_n delta^1.5", ("k_n",), native=1, fn=hertz),
+    SubModel("normal", "lj", "repulsive Lennard-Jones", ("epsilon",), native=2, fn=lj),
+)}
+DAMPING = {m.name: m for m in (
+    SubModel("damping", "viscous", "Eq. 2", ("gamma_n",), fn=viscous),
+    SubModel("damping", "none", "-", ()),
+)}
+FRICTION = {m.name: m for m in (
+    SubModel("friction", "viscous_coulomb", "Eq. 3", ("gamma_s", "mu"), spin=True, fn=viscous_coulomb),
+    SubModel("friction", "none", "-", ()),
+)}
+HISTORY = {m.name: m for m in (
+    SubModel("history", "spring", "Eq. 5", ("k_s", "mu", "u_reset"), history=3, spin=True, native=1, fn=spring),
+    SubModel("history", "spring_projected", "Eq. 5, u in the tangent plane", ("k_s", "mu", "u_reset"),
+             history=3, spin=True, native=2, fn=spring_projected),
+    SubModel("history", "lammps", "LAMMPS linear_history + damping velocity", ("k_s", "gamma_s", "mu"),
+             history=3, spin=True, native=None, fn=lammps),
+    SubModel("history", "none", "-", (), native=0),
+)}
+REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY}
+
+
+def native_supports(normal: str, history: str) -> bool:
+    """Whether the native kernels implement this combination."""
+    return NORMAL[normal].native is not None and HISTORY[history].native is not None
+
+
+def header() -> str:
+    """The C++ view of the registry (``jaxgran/native/registry.h``)."""
+    def enum(name, models):
+        cname = {"spring_projected": "PROJECTED"}      # the C++ enumerator names
+        items = ", ".join(f"{cname.get(m.name, m.name.upper())} = {m.native}"
+                          for m in models.values() if m.native is not None)
+        return f"enum {name} {{ {items} }};"
+    lines = ["// Generated from jaxgran/submodels.py by `python -m jaxgran.submodels`; do not edit.",
+             "// The sub-model codes, flag bits, coefficient columns and scalar slots that the",
+             "// Python side passes to the native kernels.",
+             "#pragma once", "#include <cstdint>", "", "namespace jaxgran {", "",
+             enum("Normal", NORMAL), enum("History", HISTORY), ""]
+    lines += [f"constexpr int64_t FLAG_{n.upper()} = {v};" for n, v in FLAGS.items()]
+    lines += [""] + [f"constexpr int C_{k.upper()} = {i};" for i, k in enumerate(COEFFS)]
+    lines += [f"constexpr int N_COEFFS = {len(COEFFS)};", ""]
+    lines += [f"constexpr int PAIR_{k.upper()} = {i};" for i, k in enumerate(PAIR_SCALARS)]
+    lines += [f"constexpr int N_PAIR_SCALARS = {len(PAIR_SCALARS)};", ""]
+    lines += [f"constexpr int WALL_{k.upper()} = {i};" for i, k in enumerate(WALL_SCALARS)]
+    lines += [f"constexpr int N_WALL_SCALARS = {len(WALL_SCALARS)};", "", "}  // namespace jaxgran", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(header(), end="")

@@ -1,0 +1,115 @@
+"""The sub-model registry: one row per registered sub-model against its equation written
+out by hand, the generated C++ header is current, and every native code has a kernel."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import jax.numpy as jnp
+
+from jaxgran import submodels as SM
+from jaxgran.contact import Coeffs, ContactLaw
+
+K_N, G_N, G_S, MU, K_S = 1000.0, 5.0, 10.0, 0.5, 500.0
+C = Coeffs(*(jnp.asarray([v]) for v in (K_N, G_N, G_S, MU, K_S)))
+N = jnp.asarray([[1.0, 0.0, 0.0]])
+DT, U_RESET = 0.005, 0.1
+
+
+def _normal(name, damping=False, ov=0.01, dist=1.0, reach=1.01, v_n=0.0):
+    law = ContactLaw(name, damping, False, "none")
+    return float(law.normal_force(C, jnp.asarray([ov]), jnp.asarray([dist]), jnp.asarray([reach]),
+                                  jnp.asarray([v_n]), 1.0)[0])
+
+
+def _tangential(friction, history, v_s, u=(0.0, 0.0, 0.0), fn=10.0):
+    law = ContactLaw("linear", True, friction, history)
+    f, u_new = law.tangential_force(C, jnp.asarray([v_s]), jnp.asarray([fn]), jnp.asarray([u]),
+                                    jnp.asarray([True]), DT, U_RESET, N)
+    return np.asarray(f[0]), (None if u_new is None else np.asarray(u_new[0]))
+
+
+def _lj_expected(dist=1.0, reach=1.01):
+    sigma = reach / 2 ** (1 / 6)
+    s = dist / sigma
+    return 48.0 / sigma * s ** -7 * (s ** -6 - 0.5)
+
+
+# (slot, name) -> a check of the sub-model against its equation, by hand
+def _row_linear():
+    assert _normal("linear") == pytest.approx(K_N * 0.01, rel=1e-12)                     # Eq. 1
+
+
+def _row_hertz():
+    assert _normal("hertz") == pytest.approx(K_N * 0.01 ** 1.5, rel=1e-12)
+
+
+def _row_lj():
+    assert _normal("lj") == pytest.approx(_lj_expected(), rel=1e-12)
+
+
+def _row_viscous():
+    assert _normal("linear", True, v_n=-0.3) - _normal("linear") == pytest.approx(G_N * 0.3, rel=1e-12)   # Eq. 2
+
+
+def _row_viscous_coulomb():
+    slow, _ = _tangential(True, "none", (0.0, 0.01, 0.0))
+    np.testing.assert_allclose(slow, [0.0, -G_S * 0.01, 0.0], rtol=1e-12)               # below the cap
+    fast, _ = _tangential(True, "none", (0.0, 0.0, 3.0))
+    np.testing.assert_allclose(fast, [0.0, 0.0, -MU * 10.0], rtol=1e-12)                # Eq. 3: capped
+
+
+def _row_spring():
+    f, u = _tangential(False, "spring", (0.0, 2.0, 0.0), u=(0.0, 0.01, 0.0), fn=100.0)
+    np.testing.assert_allclose(u, [0.0, 0.01 + 2.0 * DT, 0.0], rtol=1e-12)              # Eq. 5
+    np.testing.assert_allclose(f, -K_S * u, rtol=1e-12)                                 # below the cap
+    f, _ = _tangential(False, "spring", (0.0, 2.0, 0.0), u=(0.0, 0.01, 0.0), fn=10.0)
+    np.testing.assert_allclose(f, [0.0, -MU * 10.0, 0.0], rtol=1e-12)                   # capped at mu |f_n|
+    _, u = _tangential(False, "spring", (0.0, 0.0, 30.0))
+    np.testing.assert_array_equal(u, 0.0)                                               # |u| > u_reset
+
+
+def _row_spring_projected():
+    f, u = _tangential(False, "spring_projected", (0.0, 0.0, 0.0), u=(0.03, 0.04, 0.0), fn=100.0)
+    np.testing.assert_allclose(u, [0.0, 0.05, 0.0], rtol=1e-12)                         # rotated, |u| kept
+    np.testing.assert_allclose(f, -K_S * u, rtol=1e-12)
+
+
+def _row_lammps():
+    v = np.array([0.0, 0.1, 0.0])
+    f, u = _tangential(True, "lammps", tuple(v), u=(0.0, 0.001, 0.0), fn=10.0)
+    u_want = np.array([0.0, 0.001 + 0.1 * DT, 0.0])
+    np.testing.assert_allclose(u, u_want, rtol=1e-12)
+    np.testing.assert_allclose(f, -K_S * u_want - G_S * v, rtol=1e-12)                  # one force, uncapped
+
+
+ROWS = {("normal", "linear"): _row_linear, ("normal", "hertz"): _row_hertz, ("normal", "lj"): _row_lj,
+        ("damping", "viscous"): _row_viscous, ("friction", "viscous_coulomb"): _row_viscous_coulomb,
+        ("history", "spring"): _row_spring, ("history", "spring_projected"): _row_spring_projected,
+        ("history", "lammps"): _row_lammps}
+
+
+def test_every_registered_sub_model_has_a_row():
+    registered = {(slot, n) for slot, models in SM.REGISTRY.items() for n in models if n != "none"}
+    assert registered == set(ROWS), "add a row to ROWS for each new sub-model"
+    for slot, models in SM.REGISTRY.items():
+        for n, m in models.items():
+            assert m.slot == slot and m.name == n and (m.fn is None) == (n == "none")
+
+
+@pytest.mark.parametrize("key", sorted(ROWS))
+def test_sub_model_against_its_equation(key):
+    ROWS[key]()
+
+
+def test_generated_header_is_current():
+    path = Path(SM.__file__).with_name("native") / "registry.h"
+    assert path.read_text() == SM.header(), "run: python -m jaxgran.submodels > jaxgran/native/registry.h"
+
+
+def test_native_codes_and_flags_come_from_the_registry():
+    from jaxgran import native
+    assert native.NORMAL_CODES == {"linear": 0, "hertz": 1, "lj": 2}
+    assert set(native.HISTORY_CODES) == {n for n, m in SM.HISTORY.items() if m.native is not None}
+    bits = [native.FLAG_DAMPING, native.FLAG_FRICTION, native.FLAG_SPRING, native.FLAG_PROJECTED,
+            native.FLAG_SPIN, native.FLAG_PERIODIC, native.FLAG_ROUGH, native.FLAG_CAPS]
+    assert bits == [1 << i for i in range(8)]
