@@ -47,10 +47,12 @@ def job_list(max_rounds: int):
     brute-force check first, then more seeds.  (a)'s first h/2 job was the first job run
     (the study began with h = 2.5, measured a 37 % error bar with 4 seeds and moved to h = 5:
     the error bar of a central difference falls like 1/h)."""
-    order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "b:brute:0", "a:brute:0", "a:crn:1", "b:crn_h2:0",
-             "b:crn:1", "a:brute:1", "a:pathwise:0", "b:brute:1"]
-    for r in range(2, max_rounds):
-        order += [f"a:crn:{r}", f"b:crn:{r}", f"a:brute:{r}", f"b:brute:{r}"]
+    # (b) came out at zero within +-0.02 after its first CRN job (the bands of the presegregated
+    # twin barely change by revolution 10): one brute-force job checks that, the rest go to (a)
+    order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "a:brute:0", "b:brute:0", "a:crn:1", "a:brute:1",
+             "a:pathwise:0", "a:crn:2", "a:brute:2", "a:crn:3"]
+    for r in range(4, max_rounds):
+        order += [f"a:crn:{r}", f"a:brute:{r}"]
     return order
 
 
