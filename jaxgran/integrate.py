@@ -53,9 +53,22 @@ class Engine:
         self.disp = self.nb.disp
         self._native = self._native_walls = None
         if kernel != "jnp" and native.supports(scene) and native.available():
-            self._native = native.make_pair_accumulate(self)
+            spin = scene.spin
+
+            def ref_pairs(params, pos, vel, om, parts, pairs):
+                F, T, u = self.pair_accumulate_ref(params, pos, vel, om, parts, pairs)
+                return native.packed(F, T, spin), u
+
+            self._native = with_reference_jvp(native.pair_kernel(scene), ref_pairs, spin,
+                                              native.pair_scopes(scene), "pairs")
             if scene.cylinder is not None:
-                self._native_walls = native.make_wall_accumulate(self)
+                def ref_walls(params, pos, vel, om, parts, wall_u, t):
+                    F, T, u = self.cylinder_accumulate_ref(params, pos, vel, om, parts, wall_u, t)
+                    return native.packed(F, T, spin), u
+
+                self._native_walls = with_reference_jvp(
+                    native.wall_kernel(scene), ref_walls, spin, native.wall_scopes(scene), "wall_u",
+                    extra=lambda state: (state.step * jnp.asarray(scene.dt, state.position.dtype),))
         elif kernel == "native":
             raise RuntimeError(f"native pair kernel requested but unavailable: {native.reason()}")
         self.kernel = "native" if self._native is not None else "jnp"
@@ -261,6 +274,29 @@ class Engine:
         params = params.astype(self.scene.jdtype) if hasattr(params, "astype") else params
         return rollout(lambda s: self.advance(lists, params, s, batched, params_batched), state, n_steps,
                        checkpoint=checkpoint, block=block, record=record)
+
+
+def with_reference_jvp(kernel, ref, spin, scopes, field, extra=lambda state: ()):
+    """``kernel`` (a native kernel) as the primal, ``ref`` (the jnp law, same outputs) for every
+    derivative: gradients are those of the reference law.
+
+    Recomputing the reference primal inside the rule keeps it self-consistent for
+    jvp-of-jvp.  Returns fn(params, state) -> (F, T or None, new history or None)."""
+    f = jax.custom_jvp(kernel)
+
+    @f.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(ref, primals, tangents)
+
+    def accumulate(params, state):
+        with native.scopes(scopes):
+            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, getattr(state, field),
+                       *extra(state))
+        if spin:
+            return acc[:, :3], acc[:, 3:], u
+        return acc, None, u
+
+    return accumulate
 
 
 BATCH_AXIS = "members"

@@ -113,7 +113,7 @@ def _write(tmp, data):
         for k, v in data["attrs"].items():
             f.attrs[k] = v
         for grp in GROUPS:
-            if grp == "members" and grp not in data:
+            if grp in ("snapshots", "members") and grp not in data:
                 continue
             g = f.create_group(grp)
             for k, v in data.get(grp, {}).items():

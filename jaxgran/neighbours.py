@@ -110,6 +110,8 @@ class NeighbourBuilder:
         self.cutoff = cut = scene.d_max + scene.skin + 1e-3
         self.ncol = np.maximum(np.floor(self.box[:2] / cut), 1).astype(int)
         self.colw = self.box[:2] / self.ncol
+        # what the native builder needs, as plain values (it is given no builder object)
+        self._geometry = (self.lo, self.box, self.cutoff, scene.skin)
         if scene.periodic_z and scene.cylinder.L < 3 * cut:
             raise ConfigError(f"cylinder.L = {scene.cylinder.L}: periodic z needs L >= 3 x cutoff = {3 * cut:.3f}")
         if method == "jaxmd":
@@ -325,7 +327,7 @@ class NeighbourBuilder:
         """Number of pairs within ``d_ij + skin`` (traced; no compaction)."""
         if self.method == "native":
             no = jnp.full((1,), position.shape[0], jnp.int32)
-            return native.build_pairs(self, position, diameter, no, no, 1)[3]
+            return native.build_pairs(self._geometry, self.scene.periodic_z, position, diameter, no, no, 1)[3]
         if self.method == "sweep":
             words = self._sweep_words(position, diameter, cap)[3]
             return jnp.sum(lax.population_count(words).astype(jnp.int32))
@@ -420,7 +422,7 @@ class NeighbourBuilder:
         if self.method == "native":
             no = jnp.full((1,), N, jnp.int32)
             oi, oj = (old.i, old.j) if old is not None else (no, no)
-            pi, pj, src, n = native.build_pairs(self, position, diameter, oi, oj, cap.pairs)
+            pi, pj, src, n = native.build_pairs(self._geometry, self.scene.periodic_z, position, diameter, oi, oj, cap.pairs)
             err = jnp.where(n > cap.pairs, ERR_PAIR_OVERFLOW, 0)
             u = None
             if old is not None and old.u is not None:

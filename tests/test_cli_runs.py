@@ -159,13 +159,14 @@ def test_plots_and_export(tmp_path):
     # layout documented in io.py
     with h5py.File(out / "run.h5") as f:
         for k in ("series/revolutions", "series/S_a", "series/S_r", "series/bands", "spacetime/axial",
-                  "spacetime/radial", "snapshots/position", "checkpoint/position", "checkpoint/pairs/u",
-                  "checkpoint/wall_u"):
+                  "spacetime/radial", "checkpoint/position", "checkpoint/pairs/u", "checkpoint/wall_u"):
             assert k in f, k
-        assert "config" in f.attrs
+        assert "config" in f.attrs and int(f.attrs["snapshot_files"]) == frames
         assert f.attrs["kernel"] in ("native", "jnp") and f.attrs["builder"] in ("native", "sweep", "jaxmd")
         if f.attrs["kernel"] == "native":
             assert str(f.attrs["native_library"]).startswith("jaxgran_pairs_")
+    with h5py.File(io.snapshot_path(out, frames - 1)) as f:       # snapshots: one file each, beside run.h5
+        assert f["snapshots/position"].shape == (150, 3) and "snapshots/velocity" in f
 
 
 def test_every_experiment_config_loads_and_fits():

@@ -71,13 +71,13 @@ def test_self_test_passes_on_the_real_library_and_catches_a_wrong_kernel(monkeyp
     import jax
     with jax.enable_x64(True):
         assert native._self_test() is None
-    real = native.make_pair_accumulate
+    real = native.pair_kernel
 
-    def off_by_a_ppm(engine):
-        f = real(engine)
-        return lambda params, state: jax.tree_util.tree_map(lambda a: a * (1 + 1e-6), f(params, state))
+    def off_by_a_ppm(scene):
+        f = real(scene)
+        return lambda *args: jax.tree_util.tree_map(lambda a: a * (1 + 1e-6), f(*args))
 
-    monkeypatch.setattr(native, "make_pair_accumulate", off_by_a_ppm)
+    monkeypatch.setattr(native, "pair_kernel", off_by_a_ppm)
     with jax.enable_x64(True):
         msg = native._self_test()
     assert msg and "differs from the jnp reference" in msg

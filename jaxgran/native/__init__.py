@@ -18,7 +18,10 @@ over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
 * ``JAXGRAN_NATIVE=0`` switches it off; without a compiler, or on a GPU, the
   reference path runs (a warning says why, once); ``JAXGRAN_NATIVE=1`` makes a
   failed build an error.
-* Differentiation and forward-mode tangents go through the reference code
+* The kernels here are pure functions of arrays (`pair_kernel(scene)`, `wall_kernel(scene)`,
+  `build_pairs(geometry, ...)`); they are given no engine or builder object.
+* Differentiation and forward-mode tangents go through the reference code: the engine
+  (`jaxgran.integrate.with_reference_jvp`) wraps each kernel
   (a ``custom_jvp`` whose rule is the jnp kernel's own JVP), so gradients are
   those of the reference law; the primal values come from the native kernel.
   vmap runs the native call once per batch member.
@@ -73,7 +76,7 @@ def pair_scopes(scene):
 
 
 @contextlib.contextmanager
-def _scopes(names):
+def scopes(names):
     with contextlib.ExitStack() as stack:
         for n in names:
             stack.enter_context(jax.named_scope(n))
@@ -275,46 +278,24 @@ def _wall_tables(params, dt_):
                       for k in _sm.COEFFS], 1)
 
 
-def _with_reference_jvp(native, ref, spin, scopes, field, extra=lambda state: ()):
-    """``native`` as the primal, ``ref`` (the jnp law, same outputs) for every derivative.
-
-    Recomputing the reference primal inside the rule keeps it self-consistent for
-    jvp-of-jvp.  Returns fn(params, state) -> (F, T or None, new history or None)."""
-    f = jax.custom_jvp(native)
-
-    @f.defjvp
-    def _jvp(primals, tangents):
-        return jax.jvp(ref, primals, tangents)
-
-    def accumulate(params, state):
-        with _scopes(scopes):
-            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, getattr(state, field),
-                       *extra(state))
-        if spin:
-            return acc[:, :3], acc[:, 3:], u
-        return acc, None, u
-
-    return accumulate
-
-
-def _packed(F, T, spin):
+def packed(F, T, spin):
     """(F, T) as the native kernels' accumulator layout: (N, 6) with spin, else (N, 3)."""
     if not spin:
         return F
     return jnp.concatenate([F, jnp.zeros_like(F) if T is None else T], 1)
 
 
-def make_wall_accumulate(engine):
-    """fn(params, state) -> (F, T or None, wall_u or None) of the cylinder and its caps.
-
-    The native version of :func:`jaxgran.walls.cylinder_forces` + :func:`~jaxgran.walls.cap_forces`
-    (same law, law.h); derivatives through the jnp walls (custom_jvp)."""
-    scene, law = engine.scene, engine.law
+def wall_kernel(scene):
+    """The native cylinder + caps kernel of ``scene``, a pure function
+    ``(params, pos, vel, om, parts, wall_u, t) -> (acc, wall_u or None)`` (acc: (N, 6) with
+    spin, else (N, 3)); the same law as :func:`jaxgran.walls.cylinder_forces` and
+    :func:`~jaxgran.walls.cap_forces` (law.h).  No derivative rule: the engine gives it the
+    jnp walls' (``custom_jvp``)."""
     cyl = scene.cylinder
     spin = scene.spin
     hist = scene.history != "none" and cyl.rough
     flags = effect_flags(scene) | (FLAG_ROUGH if cyl.rough else 0) | (FLAG_CAPS if scene.caps else 0)
-    attrs = dict(normal=np.int64(NORMAL_CODES[law.normal]), flags=np.int64(flags))
+    attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(flags))
 
     from ..walls import bump_lattice, bump_phase
     dth, nz, dz = bump_lattice(cyl) if cyl.bumps > 0 else (1.0, 1, 1.0)
@@ -335,28 +316,29 @@ def make_wall_accumulate(engine):
                       wall_u if hist else dummy, _wall_tables(params, dt_), scal, **attrs)
         return acc, (u if hist else None)
 
-    def ref(params, pos, vel, om, parts, wall_u, t):
-        F, T, u = engine.cylinder_accumulate_ref(params, pos, vel, om, parts, wall_u, t)
-        return _packed(F, T, spin), u
+    return native
 
+
+def wall_scopes(scene):
+    """Named scopes of the native wall call: the walls and sub-models compiled into it."""
+    cyl = scene.cylinder
     names = (["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["bumps"] if cyl.bumps > 0 else [])
              + (["caps"] if scene.caps else []))
     tang = [n for n, on in (("friction", scene.friction), ("history", scene.history != "none")) if on and cyl.rough]
-    scopes = names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang
-    return _with_reference_jvp(native, ref, spin, scopes, "wall_u",
-                               extra=lambda state: (state.step * jnp.asarray(scene.dt, state.position.dtype),))
+    return names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang
 
 
-def make_pair_accumulate(engine):
-    """fn(params, state) -> (F (N,3), T (N,3) or None, u_new (P,3) or None) via the native kernel.
-
-    The same contract as the reference path in :meth:`Engine.pair_accumulate_ref`."""
-    scene, law = engine.scene, engine.law
+def pair_kernel(scene):
+    """The native pair kernel of ``scene``, a pure function
+    ``(params, pos, vel, om, parts, pairs) -> (acc, u_new or None)``: the pair law and its
+    scatter onto particles in one loop; the same contract as the reference path
+    (:meth:`jaxgran.integrate.Engine.pair_accumulate_ref`), whose derivatives the engine
+    gives it."""
     spin = scene.spin
-    hist = law.history != "none"
+    hist = scene.history != "none"
     periodic = bool(scene.periodic_z)
     L = float(scene.cylinder.L) if periodic else 0.0
-    attrs = dict(normal=np.int64(NORMAL_CODES[law.normal]), flags=np.int64(effect_flags(scene)),
+    attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(effect_flags(scene)),
                  threads=np.int64(int(os.environ.get("JAXGRAN_NATIVE_THREADS", "0"))))
 
     def native(params, pos, vel, om, parts, pairs):
@@ -376,29 +358,27 @@ def make_pair_accumulate(engine):
                       pairs.u if hist else dummy, tab, scal, **attrs)
         return acc, (u if hist else None)
 
-    def ref(params, pos, vel, om, parts, pairs):
-        F, T, u = engine.pair_accumulate_ref(params, pos, vel, om, parts, pairs)
-        return _packed(F, T, spin), u
-
-    return _with_reference_jvp(native, ref, spin, pair_scopes(scene), "pairs")
+    return native
 
 
-def build_pairs(builder, position, diameter, old_i, old_j, capacity: int):
+def build_pairs(geometry, periodic: bool, position, diameter, old_i, old_j, capacity: int):
     """Pairs within d_ij + skin with the native column sweep: (i, j, src, count).
 
+    ``geometry`` = (lo (3,), box (3,), cutoff, skin) of the builder's domain, ``periodic``:
+    wrap along z with the box length.
     ``src[s]`` is the slot of pair s in the old array (or -1); ``count`` the
     number of pairs found (> capacity means overflow).  No gradient flows
     through positions here (pair membership is discrete)."""
     position = jax.lax.stop_gradient(position)
     diameter = jax.lax.stop_gradient(diameter)
     dt_ = position.dtype
-    sc = builder.scene
-    geo = np.concatenate([builder.lo, builder.box, np.full(3, builder.cutoff), [sc.skin]]).astype(np.float64)
+    lo, box, cutoff, skin = geometry
+    geo = np.concatenate([lo, box, np.full(3, cutoff), [skin]]).astype(np.float64)
     name = "jaxgran_build_pairs_" + ("f64" if dt_ == jnp.float64 else "f32")
     i32 = jnp.int32
     call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((capacity,), i32),
                                    jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((1,), i32)),
                             vmap_method="sequential")
     pi, pj, src, n = call(position, diameter.astype(dt_), old_i.astype(i32), old_j.astype(i32),
-                          jnp.asarray(geo), periodic=np.int64(bool(sc.periodic_z)))
+                          jnp.asarray(geo), periodic=np.int64(bool(periodic)))
     return pi, pj, src, n[0]
