@@ -10,7 +10,8 @@ import time
 
 import jax
 
-from jaxgran import bench, scenes, walls
+from jaxgran import scenes, walls
+from jaxgran.harness import bench
 from jaxgran.driver import Simulation, make_particles
 
 

@@ -10,7 +10,8 @@ import time
 
 import jax
 
-from jaxgran import bench, scenes
+from jaxgran import scenes
+from jaxgran.harness import bench
 from jaxgran.driver import Simulation, make_particles
 from jaxgran.neighbours import carry_history
 

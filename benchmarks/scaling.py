@@ -10,7 +10,7 @@ the single-member cost."""
 import argparse
 import json
 
-from jaxgran import bench
+from jaxgran.harness import bench
 
 
 def _floats(s):

@@ -84,7 +84,7 @@ def cmd_export(a):
 
 
 def cmd_bench(a):
-    from . import bench
+    from .harness import bench
     cases = bench.default_cases(quick=a.quick)
     if a.case:
         cases = [c for c in cases if f"{c['name']}:{c['effects']}:{c['dtype']}" in a.case
@@ -112,7 +112,7 @@ def cmd_sweep(a):
 
 
 def cmd_accuracy(a):
-    from . import accuracy
+    from .harness import accuracy
     Path(a.out).mkdir(parents=True, exist_ok=True)
     accuracy.main(quick=a.quick, out=a.out, parts=tuple(a.parts.split(",")))
 

@@ -84,10 +84,10 @@ def groups(mem):
     by = {}
     for c, lab in mem:
         ini = {k: v for k, v in c["initial"].items() if k != "seed"}
-        sc = C.scene_from(c)
-        walls = [k for k in ("wall_" + n for n in C.WALL_COEFFS) if getattr(sc.params, k) is not None]
-        key = json.dumps({"scene": c["scene"], "initial": ini, "gravity": c["params"]["gravity_y"],
-                          "effects": list(sc.effects), "wall_tables": walls}, sort_keys=True)
+        # the scene's static Model (geometry, named sub-models, wall tables, ...), the initial-state
+        # shapes, the run options that pick kernels, and the scene table itself
+        key = (C.scene_from(c).model, json.dumps({"scene": c["scene"], "initial": ini, "run": {
+            k: c["run"][k] for k in ("kernel", "neighbours")}}, sort_keys=True))
         by.setdefault(key, []).append((c, lab))
     return list(by.values())
 

@@ -223,8 +223,32 @@ def _table(name, value, S):
 
 
 @dataclass(frozen=True)
+class Model:
+    """The static structure of a scene, apart from its coefficients: everything that decides
+    the compiled program (geometry, dt, dtype, skin, species sizes, the named sub-models for
+    pairs and walls, which walls and which explicit wall tables exist, gravity on or off).
+    Hashable: equal models share one program, whatever their ``Params``."""
+    species: Tuple[Species, ...]
+    dt: float
+    density: float
+    cylinder: Optional[Cylinder]
+    planes: Tuple[Plane, ...]
+    domain_lo: Tuple[float, float, float]
+    domain_hi: Tuple[float, float, float]
+    skin: float
+    dtype: str
+    normal: str
+    damping: bool
+    friction: bool
+    history: str
+    gravity: bool
+    wall_tables: Tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Scene:
-    """What is simulated.  Build with :func:`make_scene` (validates everything)."""
+    """What is simulated: a static :class:`Model` (``scene.model``) and default coefficient
+    values (``scene.params``).  Build with :func:`make_scene` (validates everything)."""
     species: Tuple[Species, ...]
     params: Params                      # default coefficient values (numpy-backed)
     dt: float
@@ -243,6 +267,16 @@ class Scene:
     history: str = "spring"            # 'spring' | 'spring_projected' | 'none'
 
     # -- derived, structural ------------------------------------------------
+    @property
+    def model(self) -> Model:
+        """The static structure (hashable), apart from the coefficients."""
+        walls = tuple(k for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+                      if getattr(self.params, "wall_" + k) is not None)
+        return Model(species=self.species, dt=self.dt, density=self.density, cylinder=self.cylinder,
+                     planes=self.planes, domain_lo=self.domain_lo, domain_hi=self.domain_hi, skin=self.skin,
+                     dtype=self.dtype, normal=self.normal, damping=self.damping, friction=self.friction,
+                     history=self.history, gravity="gravity" in self.effects, wall_tables=walls)
+
     @property
     def n_species(self) -> int:
         return len(self.species)

@@ -17,7 +17,7 @@ def analytic(m_eff, k_n=1000.0, gamma_n=5.0):
 
 
 # the measurement (trajectory -> e, t_c) is shared with `jaxgran accuracy`; the reference above is not
-from jaxgran.accuracy import collide_pair, collide_wall  # noqa: E402
+from jaxgran.harness.accuracy import collide_pair, collide_wall  # noqa: E402
 
 
 DS, DB = jg.D_SMALL, 1.8 * jg.D_SMALL

@@ -69,3 +69,14 @@ def test_overflow_flag_and_regrow():
     pl2, st2 = regrow(pl, bad)
     assert pl2.cap.pairs > pl.cap.pairs and not jg.overflowed(st2)
     assert st2.pairs.i.shape[0] == pl2.cap.pairs
+
+
+def test_the_static_model_is_hashable_and_apart_from_the_coefficients():
+    a = scenes.drum(D=8.0, L=8.0)
+    b = scenes.drum(D=8.0, L=8.0, k_s=0.0, mu=0.3, gamma_n=1.0)            # other coefficients, same program
+    assert a.model == b.model and hash(a.model) == hash(b.model)
+    assert {a.model: 1}[b.model] == 1
+    for other in (scenes.drum(D=8.0, L=8.0, contact=jg.ContactModel(history="none")),
+                  scenes.drum(D=8.0, L=8.0, bumps=0.0), scenes.drum(D=8.0, L=8.0, dtype="float64"),
+                  scenes.drum(D=8.0, L=8.0, wall="big")):
+        assert other.model != a.model

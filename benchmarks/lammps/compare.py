@@ -46,7 +46,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
-from jaxgran import accuracy, initial, measures, scenes  # noqa: E402
+from jaxgran import initial, measures, scenes  # noqa: E402
+from jaxgran.harness import accuracy  # noqa: E402
 from jaxgran.scene import ContactModel, D_SMALL  # noqa: E402
 
 K_N, G_N, K_S, U_RESET = 1000.0, 5.0, 500.0, 0.1

@@ -63,6 +63,37 @@ NOTEBOOKS = {
                  "\"scene.omega=0.5\", \"run.measure_every=0.02\", \"run.settle_stages=1\", \"params.mu=0.3\"])\n"
                  "crn = S.crn_derivative(cfg, 'params.mu', h=0.15, seeds=2, measure='repose_deg', window=(0.1, 0.2))\n"
                  "print(f\"d(repose)/d(mu) = {crn['derivative']:.1f} +- {crn['stderr']:.1f} deg (2 seeds: a demo, use >= 8)\")"),
+        ("md", "## A result: how big-big friction moves the radial core\n\n"
+               "docs/sensitivity.md measures d<S_r>/d gamma_s^bb (S_r averaged over revolutions 5-20 of the E twin, "
+               "2,350 particles) with CRN at h = 5 and h = 2.5 and a brute-force sweep over independent seeds. "
+               "The study's results are committed (`docs/sensitivity/study.json`); this cell reads them with the "
+               "study script's own summary (rerun or extend the study with `python experiments/sensitivity_study.py`)."),
+        ("code", "import importlib.util, json, pathlib\nimport numpy as np\n"
+                 "root = pathlib.Path(jaxgran.__file__).resolve().parents[1]\n"
+                 "spec = importlib.util.spec_from_file_location('study', root / 'experiments' / 'sensitivity_study.py')\n"
+                 "study = importlib.util.module_from_spec(spec); spec.loader.exec_module(study)\n"
+                 "data = json.loads((root / 'docs' / 'sensitivity' / 'study.json').read_text())\n"
+                 "summary = study.summarise(data)\nprint(study.markdown({'a': summary['a']}))"),
+        ("code", "from matplotlib.figure import Figure\nfrom IPython.display import display\n"
+                 "fig = Figure(figsize=(8, 3.2), constrained_layout=True)\nax1, ax2 = fig.subplots(1, 2)\n"
+                 "for k, (kind, c) in enumerate((('crn', 'C0'), ('crn_h2', 'C1'))):\n"
+                 "    jobs = [v for n, v in data['jobs'].items() if n.startswith(f'a:{kind}:')]\n"
+                 "    if not jobs:\n        continue\n"
+                 "    per = np.concatenate([(np.array(j['hi']) - np.array(j['lo'])) / (2 * j['h']) for j in jobs])\n"
+                 "    ax1.plot(np.full(per.size, k) + np.linspace(-0.1, 0.1, per.size), per, 'o', color=c, alpha=0.6)\n"
+                 "    e = summary['a'][kind]\n"
+                 "    ax1.errorbar(k + 0.25, e['derivative'], e['stderr'], fmt='s', color=c, capsize=4)\n"
+                 "ax1.axhline(0, color='k', lw=0.5)\nax1.set_xticks([0, 1], ['CRN h = 5', 'CRN h = 2.5'])\n"
+                 "ax1.set_ylabel('d<S_r>/d gamma_s^bb (per seed, mean +- s.e.)')\n"
+                 "jobs = [v for n, v in data['jobs'].items() if n.startswith('a:brute:')]\n"
+                 "if jobs:\n"
+                 "    x = np.concatenate([np.repeat(j['values'], len(j['y'][0])) for j in jobs])\n"
+                 "    y = np.concatenate([np.ravel(j['y']) for j in jobs])\n"
+                 "    ax2.plot(x, y, 'o', alpha=0.6, label='independent seeds')\n"
+                 "    b = summary['a']['brute']; xs = np.array([x.min(), x.max()])\n"
+                 "    ax2.plot(xs, y.mean() + b['slope'] * (xs - x.mean()), 'k-', label=f\"slope {b['slope']:.2g} +- {b['stderr']:.1g}\")\n"
+                 "    ax2.set_xlabel('gamma_s^bb'); ax2.set_ylabel('<S_r>, revolutions 5-20'); ax2.legend(fontsize=8)\n"
+                 "display(fig)"),
     ],
 }
 

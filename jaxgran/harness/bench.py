@@ -17,10 +17,10 @@ import time
 import numpy as np
 import jax
 
-from . import initial, scenes
-from .driver import Simulation, make_particles
-from .precision import x64
-from .scene import ContactModel
+from .. import initial, scenes
+from ..driver import Simulation, make_particles
+from ..precision import x64
+from ..scene import ContactModel
 
 # effect sets: name -> the sub-models named off (absent from the traced step)
 EFFECT_SETS = {
