@@ -12,6 +12,14 @@ Layout of ``run.h5`` (format ``jaxgran-run``, version 1)::
     /checkpoint/      the complete State (pairs and contact history included), in its own
                       dtype, and attrs step and capacity_{pairs,window,neighbours,cells}
 
+Since version 3 the series and space-time rows are not in ``run.h5`` either: each checkpoint
+writes the rows measured since the previous one as a segment ``records/NNNNNN.h5`` (groups
+``/series``, ``/spacetime``, the same names), and ``run.h5``'s attributes ``record_files`` and
+``record_rows`` say how many segments and rows belong to the run; :func:`read_run`
+concatenates them into ``series`` and ``spacetime`` as before.  So nothing written is ever
+rewritten except the checkpoint (the state, linear in N): the bytes a run writes grow
+linearly with its length.
+
 Snapshots (version 2) live beside it, one file each, written once:
 ``snapshots/000000.h5, 000001.h5, ...`` (group ``/snapshots/``: revolutions, step,
 position (N, 3), velocity (N, 3), omega (N, 3) if the scene has spins; float32), and
@@ -40,8 +48,8 @@ from .scene import ConfigError
 from .state import Pairs, Particles, State
 from .precision import x64
 
-FORMAT, VERSION = "jaxgran-run", 2
-SNAPSHOT_DIR = "snapshots"
+FORMAT, VERSION = "jaxgran-run", 3
+SNAPSHOT_DIR, RECORDS_DIR = "snapshots", "records"
 
 
 def _flat_state(state: State) -> dict:
@@ -150,6 +158,35 @@ def write_snapshot(run_dir, index: int, snap: dict):
                             snapshots={k: np.asarray(v) for k, v in snap.items()}))
 
 
+def records_path(run_dir, index: int) -> Path:
+    return Path(run_dir) / RECORDS_DIR / f"{index:06d}.h5"
+
+
+def write_records(run_dir, index: int, series: dict, spacetime: dict, row0: int):
+    """Write the measured rows since the last checkpoint (rows ``row0 ...``) as segment
+    ``index``, atomically, once."""
+    path = records_path(run_dir, index)
+    path.parent.mkdir(exist_ok=True)
+    write_atomic(path, dict(attrs=dict(format=FORMAT, version=VERSION, kind="records", index=index, row0=row0),
+                            series={k: np.asarray(v) for k, v in series.items()},
+                            spacetime={k: np.asarray(v) for k, v in spacetime.items()}))
+
+
+def _read_records(run_path: Path, count: int, rows: int):
+    series, spacetime = {}, {}
+    for k in range(count):
+        p = records_path(run_path.parent, k)
+        if not p.exists():
+            raise RunFileError(f"{p}: record segment {k} of {count} that {run_path.name} counts is missing; "
+                               f"the run file was not changed")
+        with h5py.File(p, "r") as f:
+            for grp, out in (("series", series), ("spacetime", spacetime)):
+                for name in f[grp]:
+                    out.setdefault(name, []).append(f[grp][name][()])
+    cat = lambda d: {k: np.concatenate(v)[:rows] for k, v in d.items()}   # noqa: E731
+    return cat(series), cat(spacetime)
+
+
 def _read_snapshots(run_path: Path, count: int, arrays: bool) -> dict:
     out = {}
     for k in range(count):
@@ -196,6 +233,9 @@ def _read_run(path, checkpoint, snapshots=True):
         out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
         for grp in GROUPS:
             out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}
+        if "record_files" in f.attrs:
+            out["series"], out["spacetime"] = _read_records(path, int(f.attrs["record_files"]),
+                                                            int(f.attrs["record_rows"]))
         if "snapshot_files" in f.attrs:
             out["snapshots"] = _read_snapshots(path, int(f.attrs["snapshot_files"]), snapshots)
         out["checkpoint"] = None

@@ -60,6 +60,8 @@ class Run:
         self.snapshots = {k: [] for k in ("revolutions", "step")}
         self._pending = []
         self._snap_written = 0
+        self._rows_written = 0     # series rows already in records/ segments
+        self._segments = 0
         self.particles = {}
         self.wall_s = 0.0
 
@@ -159,6 +161,9 @@ class Run:
             run.series[k] = list(data["series"].get(k, []))
         for k in run.spacetime:
             run.spacetime[k] = list(data["spacetime"].get(k, []))
+        if "record_files" in data["attrs"]:
+            run._segments = int(data["attrs"]["record_files"])
+            run._rows_written = int(data["attrs"]["record_rows"])
         # the snapshots on disk stay there: only their times are kept, later ones are pending
         snaps = data["snapshots"]
         run.snapshots["revolutions"] = list(snaps.get("revolutions", []))
@@ -206,6 +211,12 @@ class Run:
             io.write_snapshot(self.out, self._snap_written, snap)
             self._snap_written += 1
         self._pending = []
+        r0, r1 = self._rows_written, len(self.series["step"])
+        if r1 > r0:
+            io.write_records(self.out, self._segments, {k: v[r0:r1] for k, v in self.series.items()},
+                             {k: v[r0:r1] for k, v in self.spacetime.items()}, r0)
+            self._segments += 1
+            self._rows_written = r1
         data = dict(
             attrs=dict(format=io.FORMAT, version=io.VERSION, config=C.dumps(self.cfg),
                        effects=",".join(self.scene.effects), n_particles=int(self.state.n),
@@ -214,10 +225,10 @@ class Run:
                        kernel=self.sim.engine.kernel, builder=self.sim.engine.nb.method,
                        native_library=_native_library() if self.sim.engine.kernel == "native" else "",
                        complete=self.step >= self.total_steps, wall_s=self.wall_s,
-                       snapshot_files=self._snap_written),
+                       snapshot_files=self._snap_written, record_files=self._segments,
+                       record_rows=self._rows_written),
             particles=self.particles,
-            series={k: np.asarray(v) for k, v in self.series.items()},
-            spacetime={k: np.asarray(v) for k, v in self.spacetime.items()},
+            series={}, spacetime={},
             checkpoint=self.state,
             checkpoint_attrs=dict(step=self.step, capacity_pairs=cap.pairs, capacity_window=cap.window,
                                   capacity_neighbours=cap.neighbours, capacity_cells=cap.cells))

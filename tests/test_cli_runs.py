@@ -96,9 +96,8 @@ def _cli(*args):
 
 def _n_series(path):
     try:
-        with h5py.File(path, "r") as f:
-            return len(f["series/step"])
-    except (OSError, KeyError):
+        return len(io.read_run(path, checkpoint=False, snapshots=False)["series"]["step"])
+    except (OSError, KeyError, ConfigError):
         return 0
 
 
@@ -158,13 +157,18 @@ def test_plots_and_export(tmp_path):
     assert list(atoms.pbc) == [False, False, True]                   # the TINY drum is axially periodic
     # layout documented in io.py
     with h5py.File(out / "run.h5") as f:
-        for k in ("series/revolutions", "series/S_a", "series/S_r", "series/bands", "spacetime/axial",
-                  "spacetime/radial", "checkpoint/position", "checkpoint/pairs/u", "checkpoint/wall_u"):
+        for k in ("checkpoint/position", "checkpoint/pairs/u", "checkpoint/wall_u"):
             assert k in f, k
+        segments = int(f.attrs["record_files"])
+        assert int(f.attrs["record_rows"]) == len(run["series"]["step"])
         assert "config" in f.attrs and int(f.attrs["snapshot_files"]) == frames
         assert f.attrs["kernel"] in ("native", "jnp") and f.attrs["builder"] in ("native", "sweep", "jaxmd")
         if f.attrs["kernel"] == "native":
             assert str(f.attrs["native_library"]).startswith("jaxgran_pairs_")
+    with h5py.File(io.records_path(out, segments - 1)) as f:     # series rows: segments, written once
+        for k in ("series/revolutions", "series/S_a", "series/S_r", "series/bands", "spacetime/axial",
+                  "spacetime/radial"):
+            assert k in f, k
     with h5py.File(io.snapshot_path(out, frames - 1)) as f:       # snapshots: one file each, beside run.h5
         assert f["snapshots/position"].shape == (150, 3) and "snapshots/velocity" in f
 

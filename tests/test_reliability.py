@@ -108,8 +108,7 @@ def test_bad_outputs_and_arguments(tmp_path, good_run, capsys):
     one_line_error(capsys, main(["run", c, "--out", "/proc/jaxgran-cannot", "--quiet"]), "cannot be written")
     for every in ("0", "-1"):
         one_line_error(capsys, main(["export", str(good_run), "--every", every]), "--every")
-    with h5py.File(good_run / "run.h5") as h:
-        done = float(h["series/revolutions"][-1])
+    done = float(io.read_run(good_run, checkpoint=False)["series"]["revolutions"][-1])
     cfg_before = (good_run / "run.h5").read_bytes()
     for rev in ("-1", "nan", "inf", f"{done / 2}"):
         one_line_error(capsys, main(["resume", str(good_run), "--revolutions", rev, "--quiet", "--no-plots"]),
@@ -315,10 +314,10 @@ def test_a_failure_while_settling_says_nothing_was_saved(tmp_path, good_run, cap
     assert not (tmp_path / ".r.new").exists()
 
 
-def test_snapshots_are_written_once_and_a_crash_between_files_is_harmless(tmp_path, good_run):
-    """Checkpoints rewrite run.h5 (series, state), never the snapshots so far: those are files
-    of their own, written once; one written after the last checkpoint (a crash before run.h5
-    counted it) is ignored and rewritten on resume."""
+def test_snapshots_and_series_are_written_once_and_a_crash_between_files_is_harmless(tmp_path, good_run):
+    """Checkpoints rewrite run.h5 (the state), never the snapshots or series rows so far: those
+    are files of their own, written once; one written after the last checkpoint (a crash
+    before run.h5 counted it) is ignored and rewritten on resume."""
     import shutil
     import h5py
     out = tmp_path / "r"
@@ -330,11 +329,19 @@ def test_snapshots_are_written_once_and_a_crash_between_files_is_harmless(tmp_pa
         assert "snapshots" not in f
     first = io.snapshot_path(out, 0)
     before = (first.stat().st_ino, first.stat().st_mtime_ns)
-    stray = io.snapshot_path(out, K)
-    stray.write_bytes(b"half a snapshot from a crashed checkpoint")
-    assert len(io.read_run(out)["snapshots"]["step"]) == K           # not counted, not read
+    seg0 = io.records_path(out, 0)
+    seg_before = (seg0.stat().st_ino, seg0.stat().st_mtime_ns)
+    R = int(r["attrs"]["record_files"])
+    rows = len(r["series"]["step"])
+    io.snapshot_path(out, K).write_bytes(b"half a snapshot from a crashed checkpoint")
+    io.records_path(out, R).write_bytes(b"half a segment from a crashed checkpoint")
+    r1 = io.read_run(out)
+    assert len(r1["snapshots"]["step"]) == K and len(r1["series"]["step"]) == rows   # not counted, not read
     assert main(["resume", str(out), "--revolutions", "0.12", "--quiet", "--no-plots"]) == 0
     r2 = io.read_run(out)
     assert int(r2["attrs"]["snapshot_files"]) > K and r2["snapshots"]["step"][K] > r["snapshots"]["step"][-1]
     assert (first.stat().st_ino, first.stat().st_mtime_ns) == before   # written once
+    assert (seg0.stat().st_ino, seg0.stat().st_mtime_ns) == seg_before
     np.testing.assert_array_equal(r2["snapshots"]["position"][:K], r["snapshots"]["position"])
+    np.testing.assert_array_equal(r2["series"]["step"][:rows], r["series"]["step"])
+    assert int(r2["attrs"]["record_files"]) > R and np.all(np.diff(r2["series"]["step"]) > 0)

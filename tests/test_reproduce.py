@@ -61,10 +61,11 @@ def _cli(*args):
 
 
 def _steps(path):
+    from jaxgran import io
+    from jaxgran.scene import ConfigError
     try:
-        with h5py.File(path, "r") as f:
-            return np.asarray(f["series/step"])
-    except (OSError, KeyError):
+        return np.asarray(io.read_run(path, checkpoint=False, snapshots=False)["series"]["step"])
+    except (OSError, KeyError, ConfigError):
         return np.zeros(0)
 
 

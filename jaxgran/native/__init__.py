@@ -250,7 +250,8 @@ def available() -> bool:
             else:
                 with _lock:
                     _state["loaded"], _state["why"] = False, why
-    if why is not None:
+    if why is not None and why != "JAXGRAN_NATIVE=0" and not why.startswith("backend is"):
+        # a failure (not a choice): say so once
         if os.environ.get("JAXGRAN_NATIVE") == "1":
             raise RuntimeError(f"jaxgran: native CPU kernels requested (JAXGRAN_NATIVE=1) but unavailable: {why}")
         warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
