@@ -49,8 +49,8 @@ def job_list(max_rounds: int):
     the error bar of a central difference falls like 1/h)."""
     # (b) came out at zero within +-0.02 after its first CRN job (the bands of the presegregated
     # twin barely change by revolution 10): one brute-force job checks that, the rest go to (a)
-    order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "a:brute:0", "b:brute:0", "a:crn:1", "a:brute:1",
-             "a:pathwise:0", "a:crn:2", "a:brute:2", "a:crn:3"]
+    order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "a:brute:0", "b:brute:0", "a:pathwise:0", "a:crn:1",
+             "a:brute:1", "a:crn:2", "a:brute:2", "a:crn:3"]
     for r in range(4, max_rounds):
         order += [f"a:crn:{r}", f"a:brute:{r}"]
     return order
