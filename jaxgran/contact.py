@@ -42,6 +42,7 @@ class ContactLaw:
     damping: bool = True
     friction: bool = False
     history: str = "none"
+    damping_model: str = "viscous"     # which damping sub-model when ``damping`` is on
 
     @property
     def tangential(self) -> bool:
@@ -56,7 +57,7 @@ class ContactLaw:
             f = NORMAL[self.normal].fn(c, ov, dist, reach, epsilon)
         if self.damping:
             with jax.named_scope("damping"):
-                f = DAMPING["viscous"].fn(c, f, v_n)
+                f = DAMPING[self.damping_model].fn(c, f, v_n, ov)
         return jnp.where(pos, f, 0.0)
 
     def tangential_force(self, c: Coeffs, v_s, fn_abs, u, in_contact, dt, u_reset, n):
@@ -81,11 +82,12 @@ class ContactLaw:
         return f_t, u_new
 
     def without_tangential(self) -> "ContactLaw":
-        return ContactLaw(self.normal, self.damping, False, "none")
+        return ContactLaw(self.normal, self.damping, False, "none", self.damping_model)
 
 
 def law_for(scene) -> ContactLaw:
-    return ContactLaw(scene.normal, scene.damping, scene.friction, scene.history)
+    return ContactLaw(scene.normal, scene.damping, scene.friction, scene.history,
+                      scene.contact.damping if scene.damping else "viscous")
 
 
 from .submodels import COEFFS  # noqa: E402  (the coefficient order, shared with the native tables)

@@ -70,6 +70,10 @@ class Engine:
                     native.wall_kernel(scene), ref_walls, spin, native.wall_scopes(scene), "wall_u",
                     extra=lambda state: (state.step * jnp.asarray(scene.dt, state.position.dtype),))
         elif kernel == "native":
+            if not native.supports(scene):
+                raise RuntimeError(f"native pair kernel requested, but it does not implement this scene's sub-models "
+                                   f"(normal={scene.normal}, damping={scene.contact.damping}, history={scene.history}): "
+                                   f"use kernel='jnp' or 'auto'")
             raise RuntimeError(f"native pair kernel requested but unavailable: {native.reason()}")
         self.kernel = "native" if self._native is not None else "jnp"
 

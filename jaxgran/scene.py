@@ -243,6 +243,7 @@ class Model:
     history: str
     gravity: bool
     wall_tables: Tuple[str, ...]
+    contact: ContactModel            # the sub-model names (e.g. which damping model)
 
 
 @dataclass(frozen=True)
@@ -275,7 +276,8 @@ class Scene:
         return Model(species=self.species, dt=self.dt, density=self.density, cylinder=self.cylinder,
                      planes=self.planes, domain_lo=self.domain_lo, domain_hi=self.domain_hi, skin=self.skin,
                      dtype=self.dtype, normal=self.normal, damping=self.damping, friction=self.friction,
-                     history=self.history, gravity="gravity" in self.effects, wall_tables=walls)
+                     history=self.history, gravity="gravity" in self.effects, wall_tables=walls,
+                     contact=self.contact)
 
     @property
     def n_species(self) -> int:
@@ -313,7 +315,7 @@ class Scene:
     def effects(self) -> Tuple[str, ...]:
         e = ["normal" if self.normal == "linear" else f"normal_{self.normal}"]
         if self.damping:
-            e.append("damping")
+            e.append("damping" if self.contact.damping == "viscous" else f"damping_{self.contact.damping}")
         if self.friction:
             e.append("friction")
         if self.history != "none":

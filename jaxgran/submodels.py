@@ -84,9 +84,17 @@ def lj(c, ov, dist, reach, epsilon):
 
 
 # ---------------------------------------------------------------- damping, friction
-def viscous(c, f, v_n):
+def viscous(c, f, v_n, ov):
     """Eq. 2: f_d = -gamma_n (n . v_ij)."""
     return f - c.gamma_n * v_n
+
+
+def tsuji(c, f, v_n, ov):
+    """f_d = -gamma_n delta^{1/4} (n . v_ij) (Tsuji, Tanaka & Ishida 1992): with the Hertz
+    normal law the restitution no longer depends on the impact speed (m delta'' = -k delta^{3/2}
+    - eta delta^{1/4} delta' is invariant under delta ~ v^{4/5}, t ~ v^{-1/5}).  jnp only: added
+    as the worked example of docs/model.md, "Adding a sub-model"."""
+    return f - c.gamma_n * jnp.sqrt(jnp.sqrt(ov)) * v_n
 
 
 def viscous_coulomb(c, v_s, limit):
@@ -153,6 +161,7 @@ NORMAL = {m.name: m for m in (
 )}
 DAMPING = {m.name: m for m in (
     SubModel("damping", "viscous", "Eq. 2", ("gamma_n",), fn=viscous),
+    SubModel("damping", "tsuji", "f_d = -gamma_n delta^(1/4) v_n (Tsuji 1992)", ("gamma_n",), fn=tsuji),
     SubModel("damping", "none", "-", ()),
 )}
 FRICTION = {m.name: m for m in (
@@ -170,9 +179,14 @@ HISTORY = {m.name: m for m in (
 REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY}
 
 
-def native_supports(normal: str, history: str) -> bool:
+def native_supports(normal: str, history: str, damping: str = "viscous") -> bool:
     """Whether the native kernels implement this combination."""
-    return NORMAL[normal].native is not None and HISTORY[history].native is not None
+    return (NORMAL[normal].native is not None and HISTORY[history].native is not None
+            and damping in NATIVE_DAMPING)
+
+
+# the damping models the native kernels implement (their DAMP template switch)
+NATIVE_DAMPING = ("viscous", "none")
 
 
 def header() -> str:

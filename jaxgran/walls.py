@@ -88,7 +88,7 @@ def bump_forces(law, scene, params, pos, vel, omega, parts, t):
     R, L, dw = cyl.R, cyl.L, cyl.bumps
     dth, n_z, dz = bump_lattice(cyl)
     dt_ = pos.dtype
-    blaw = ContactLaw(law.normal, law.damping, law.friction, "none")
+    blaw = ContactLaw(law.normal, law.damping, law.friction, "none", law.damping_model)
     with jax.named_scope("bumps"):
         om = jnp.asarray(params.omega, dt_)
         phi0 = bump_phase(params.omega, t, dt_)

@@ -173,6 +173,11 @@ def test_plots_and_export(tmp_path):
         assert f["snapshots/position"].shape == (150, 3) and "snapshots/velocity" in f
 
 
+def test_the_configuration_reference_is_generated_from_the_schema():
+    page = Path(__file__).resolve().parent.parent / "docs" / "config.md"
+    assert page.read_text().strip() == C.markdown().strip(), "run: python -m jaxgran.config > docs/config.md"
+
+
 def test_every_experiment_config_loads_and_fits():
     from jaxgran import initial
     root = Path(__file__).resolve().parent.parent / "experiments"

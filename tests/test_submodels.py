@@ -15,8 +15,8 @@ N = jnp.asarray([[1.0, 0.0, 0.0]])
 DT, U_RESET = 0.005, 0.1
 
 
-def _normal(name, damping=False, ov=0.01, dist=1.0, reach=1.01, v_n=0.0):
-    law = ContactLaw(name, damping, False, "none")
+def _normal(name, damping=False, ov=0.01, dist=1.0, reach=1.01, v_n=0.0, damping_model="viscous"):
+    law = ContactLaw(name, damping, False, "none", damping_model)
     return float(law.normal_force(C, jnp.asarray([ov]), jnp.asarray([dist]), jnp.asarray([reach]),
                                   jnp.asarray([v_n]), 1.0)[0])
 
@@ -51,6 +51,19 @@ def _row_viscous():
     assert _normal("linear", True, v_n=-0.3) - _normal("linear") == pytest.approx(G_N * 0.3, rel=1e-12)   # Eq. 2
 
 
+def _row_tsuji():
+    # the force, by hand, and the reason for the model: with Hertz, a restitution independent
+    # of the impact speed (and a contact time ~ v^-1/5)
+    d = _normal("hertz", True, v_n=-0.3, damping_model="tsuji") - _normal("hertz")
+    assert d == pytest.approx(G_N * 0.01 ** 0.25 * 0.3, rel=1e-12)
+    from jaxgran import ContactModel
+    from jaxgran.harness.accuracy import collide_pair
+    law = ContactModel(normal="hertz", damping="tsuji", friction="none", history="none")
+    (e1, t1, _), (e2, t2, _) = (collide_pair(1.1225, 1.1225, 0.0002, v0=v, contact=law) for v in (0.25, 4.0))
+    assert e1 < 0.9 and abs(e1 - e2) < 1e-4
+    assert t1 / t2 == pytest.approx(16 ** 0.2, rel=1e-3)
+
+
 def _row_viscous_coulomb():
     slow, _ = _tangential(True, "none", (0.0, 0.01, 0.0))
     np.testing.assert_allclose(slow, [0.0, -G_S * 0.01, 0.0], rtol=1e-12)               # below the cap
@@ -83,7 +96,8 @@ def _row_lammps():
 
 
 ROWS = {("normal", "linear"): _row_linear, ("normal", "hertz"): _row_hertz, ("normal", "lj"): _row_lj,
-        ("damping", "viscous"): _row_viscous, ("friction", "viscous_coulomb"): _row_viscous_coulomb,
+        ("damping", "viscous"): _row_viscous, ("damping", "tsuji"): _row_tsuji,
+        ("friction", "viscous_coulomb"): _row_viscous_coulomb,
         ("history", "spring"): _row_spring, ("history", "spring_projected"): _row_spring_projected,
         ("history", "lammps"): _row_lammps}
 

@@ -265,7 +265,7 @@ def reason() -> str | None:
 
 
 def supports(scene) -> bool:
-    return _sm.native_supports(scene.normal, scene.history)
+    return _sm.native_supports(scene.normal, scene.history, scene.contact.damping)
 
 
 def _tables(params, dt_):
