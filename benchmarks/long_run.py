@@ -55,4 +55,6 @@ def main():
 
 
 if __name__ == "__main__":
+    # a script is its own process: its own float64 analysis needs 64-bit JAX (jaxgran does not switch it)
+    __import__("jax").config.update("jax_enable_x64", True)
     main()

@@ -56,6 +56,7 @@ def _big_small(species, n_species):
     return big, small
 
 
+@x64
 def axial_counts(z, species, L, n_species=2, width=SLICE, periodic=False):
     """(n_b(q), n_s(q)) in slices of ``width`` along z (q = 0 .. nq-1)."""
     nq = max(int(round(L / width)), 1)
@@ -68,6 +69,7 @@ def axial_counts(z, species, L, n_species=2, width=SLICE, periodic=False):
     return nb, ns
 
 
+@x64
 def axial_segregation(z, species, L, b, n_species=2, width=SLICE, periodic=False):
     """S_a, Eq. 6 (MODEL.md reading)."""
     nb, ns = axial_counts(z, species, L, n_species, width, periodic)
@@ -78,6 +80,7 @@ def axial_segregation(z, species, L, b, n_species=2, width=SLICE, periodic=False
     return jnp.where((jnp.sum(nb) > 0) & (jnp.sum(ns) > 0), sa, jnp.nan)
 
 
+@x64
 def axial_profile(z, diameter, species, L, n_species=2, width=SLICE, periodic=False):
     """Volume-weighted big fraction per axial slice (NaN where a slice is empty)."""
     nq = max(int(round(L / width)), 1)
@@ -91,6 +94,7 @@ def axial_profile(z, diameter, species, L, n_species=2, width=SLICE, periodic=Fa
     return jnp.where(tot > 0, vb / jnp.where(tot > 0, tot, 1.0), jnp.nan)
 
 
+@x64
 def radial_segregation(position, species, n_species=2, mass=None):
     """S_r, Eq. 7 (MODEL.md reading), about the axis through the bed's centre of mass
     (``mass`` weights the centre; ``None``: equal masses)."""
@@ -115,6 +119,7 @@ def _slab_index(z, L, width=SLICE):
     return jnp.clip(jnp.floor(jnp.mod(z, L) / (L / nz)).astype(jnp.int32), 0, nz - 1), nz
 
 
+@x64
 def column_heights(position, height, R, L=None, column=1.0, mask=None):
     """Surface height per x column: the median over axial slabs of each (column, slab)
     cell's highest ``height`` (NaN where a column is empty).  ``L=None``: one slab."""
@@ -131,6 +136,7 @@ def column_heights(position, height, R, L=None, column=1.0, mask=None):
     return jnp.nanmedian(cell, axis=1)
 
 
+@x64
 def surface_line(position, diameter, R, column=1.0, L=None):
     """Fit y = a x + c to the inner 2/3 of the free surface; returns (a, c, heights, occupied, x_lo, x_hi).
 
@@ -156,6 +162,7 @@ def surface_line(position, diameter, R, column=1.0, L=None):
     return a, c, jnp.where(occ, h, jnp.nan), occ, x_lo, x_hi
 
 
+@x64
 def radial_profile(position, diameter, species, R, n_species=2, width=SLICE, n_depth=None, L=None):
     """Volume-weighted big fraction in slices parallel to the free surface, by depth
     (depth in MD length units, slices of ``width``).
@@ -179,6 +186,7 @@ def radial_profile(position, diameter, species, R, n_species=2, width=SLICE, n_d
     return jnp.where(tot > 0, vb / jnp.where(tot > 0, tot, 1.0), jnp.nan), a
 
 
+@x64
 def band_count(profile, delta=BAND_DELTA, periodic=False):
     """Number of axial bands in a big-fraction profile (see module docstring)."""
     p = jnp.where(jnp.isnan(profile), 0.5, profile)
@@ -201,6 +209,7 @@ def band_count(profile, delta=BAND_DELTA, periodic=False):
     return n
 
 
+@x64
 def surface_profiles(position, diameter, species, R, n_species=2, column=1.0, L=None):
     """Surface profile of each species (paper Fig. 15): per x column, the height of the
     highest big (small) particle *centre*, median over axial slabs (NaN where none)."""
@@ -210,6 +219,7 @@ def surface_profiles(position, diameter, species, R, n_species=2, column=1.0, L=
             column_heights(position, y, R, L, column, mask=small))
 
 
+@x64
 def shuffled_levels(position, species, mass, L, b, n_species=2, periodic=False, key=None, n_shuffles=4):
     """(S_a, S_r) of the same positions with the species labels shuffled: the mixed-state
     noise floor of a bed of this size (mean over ``n_shuffles`` permutations; the masses
@@ -226,6 +236,7 @@ def shuffled_levels(position, species, mass, L, b, n_species=2, periodic=False, 
     return jnp.mean(sa), jnp.mean(sr)
 
 
+@x64
 def kinetic_energy(state):
     """(translational, rotational) kinetic energy; the leapfrog half-step velocities."""
     m = state.particles.mass
@@ -236,6 +247,7 @@ def kinetic_energy(state):
     return kt, kr
 
 
+@x64
 def flowing_layer_speed(position, velocity, diameter, R, width=SLICE, L=None):
     """Mean speed in the x-y plane of the particles within ``width`` of the free surface."""
     a, c, _, _, x_lo, x_hi = surface_line(position, diameter, R, L=L)
@@ -279,6 +291,7 @@ def make_measure(scene, b=None):
     return x64(jax.jit(measure))
 
 
+@x64
 def band_retention(z0, z1, zc, half_width, L, periodic=False):
     """Whether each particle inside the band |z - zc| < half_width at the first time is
     still inside it at the second (numpy; the paper's tracking, Figs. 10-11)."""

@@ -88,3 +88,15 @@ def test_float64_outside_the_entry_points_refuses_instead_of_giving_float32(what
             print(json.dumps(dict(msg=str(e))))
     """)
     assert r["msg"] and "float64" in r["msg"]
+
+
+def test_measure_functions_keep_float64_inputs_float64_without_global_x64():
+    r = _fresh("""
+        import json, numpy as np, jax
+        from jaxgran import measures
+        pos = np.random.default_rng(0).normal(size=(50, 3))
+        sp = np.r_[np.zeros(25, int), np.ones(25, int)]
+        v = measures.radial_segregation(pos, sp, 2)
+        print(json.dumps(dict(dtype=str(v.dtype), flag=bool(jax.config.jax_enable_x64))))
+    """)
+    assert r == dict(dtype="float64", flag=False)
