@@ -206,6 +206,43 @@ def markdown(summary):
     return "\n".join(lines)
 
 
+def plot(data, summary, path):
+    """(a): per-seed CRN derivatives at h and h/2 with their means, and the brute-force members
+    against gamma_s^bb with the fitted slope and the CRN slope through their mean."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(9, 3.4), constrained_layout=True)
+    ax1, ax2 = fig.subplots(1, 2)
+    res = summary["a"]
+    for k, (kind, c, lab) in enumerate((("crn", "C0", "CRN, h = 5"), ("crn_h2", "C1", "CRN, h = 2.5"))):
+        jobs = [v for n, v in data["jobs"].items() if n.startswith(f"a:{kind}:")]
+        if not jobs:
+            continue
+        per = np.concatenate([(np.array(j["hi"]) - np.array(j["lo"])) / (2 * j["h"]) for j in jobs])
+        ax1.plot(k + np.linspace(-0.12, 0.12, per.size), per, "o", color=c, alpha=0.6)
+        ax1.errorbar(k + 0.3, res[kind]["derivative"], res[kind]["stderr"], fmt="s", color=c, capsize=4)
+    if "brute" in res:
+        ax1.errorbar(2.3, res["brute"]["slope"], res["brute"]["stderr"], fmt="s", color="C2", capsize=4)
+    ax1.axhline(0, color="k", lw=0.5)
+    ax1.set_xticks([0, 1, 2.3], ["CRN h = 5\n(per seed)", "CRN h = 2.5\n(per seed)", "brute force"])
+    ax1.set_ylabel(r"d$\langle S_r\rangle$/d$\gamma_s^{bb}$ (mean ± s.e.)")
+    jobs = [v for n, v in data["jobs"].items() if n.startswith("a:brute:")]
+    if jobs:
+        x = np.concatenate([np.repeat(j["values"], len(j["y"][0])) for j in jobs])
+        y = np.concatenate([np.ravel(j["y"]) for j in jobs])
+        ax2.plot(x, y, "o", color="C2", alpha=0.6, label="independent seeds")
+        xs = np.array([x.min(), x.max()])
+        b = res["brute"]
+        ax2.plot(xs, y.mean() + b["slope"] * (xs - x.mean()), "C2-", label=f"fit: {b['slope']:.2g} ± {b['stderr']:.1g}")
+        if "crn" in res:
+            ax2.plot(xs, y.mean() + res["crn"]["derivative"] * (xs - x.mean()), "C0--",
+                     label=f"CRN: {res['crn']['derivative']:.2g} ± {res['crn']['stderr']:.1g}")
+        ax2.set_xlabel(r"$\gamma_s^{bb}$")
+        ax2.set_ylabel(r"$\langle S_r\rangle$, revolutions 5-20")
+        ax2.legend(fontsize=8)
+    fig.suptitle("E twin (2,350 particles): big-big friction against the radial core", fontsize=10)
+    fig.savefig(path, dpi=120)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="docs/sensitivity/study.json", help="results file (resumed if present)")
@@ -226,6 +263,7 @@ def main(argv=None):
         tail = rest.split(m1, 1)[1]
         page.write_text(head + m0 + "\n" + markdown(summ) + "\n" + m1 + tail)
         (out.parent / "summary.json").write_text(json.dumps(summ, indent=1))
+        plot(data, summ, out.parent / "sensitivity_a.png")
         print(markdown(summ))
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
