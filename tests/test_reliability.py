@@ -345,3 +345,28 @@ def test_snapshots_and_series_are_written_once_and_a_crash_between_files_is_harm
     np.testing.assert_array_equal(r2["snapshots"]["position"][:K], r["snapshots"]["position"])
     np.testing.assert_array_equal(r2["series"]["step"][:rows], r["series"]["step"])
     assert int(r2["attrs"]["record_files"]) > R and np.all(np.diff(r2["series"]["step"]) > 0)
+
+
+def test_a_version_1_run_file_is_read_and_resumed_into_the_new_layout(tmp_path, good_run):
+    """Runs written before the snapshot and record files (everything inside run.h5) still read
+    the same, and resume into files written once."""
+    import shutil
+    out = tmp_path / "r"
+    shutil.copytree(good_run, out)
+    r = io.read_run(out)
+    old = {k: v for k, v in r.items() if k in ("particles", "series", "spacetime", "snapshots")}
+    attrs = {k: v for k, v in r["attrs"].items() if k not in ("snapshot_files", "record_files", "record_rows")}
+    attrs["version"] = 1
+    shutil.rmtree(out / "snapshots")
+    shutil.rmtree(out / "records")
+    io.write_atomic(out / "run.h5", dict(attrs=attrs, **old, checkpoint=r["checkpoint"],
+                                         checkpoint_attrs=r["checkpoint_attrs"]))
+    v1 = io.read_run(out)
+    for grp in ("series", "snapshots"):
+        for k, v in r[grp].items():
+            np.testing.assert_array_equal(v1[grp][k], v)
+    assert main(["resume", str(out), "--revolutions", "0.08", "--quiet", "--no-plots"]) == 0
+    r2 = io.read_run(out)
+    assert int(r2["attrs"]["snapshot_files"]) == len(r2["snapshots"]["step"]) > len(r["snapshots"]["step"])
+    np.testing.assert_array_equal(r2["snapshots"]["position"][: len(r["snapshots"]["step"])], r["snapshots"]["position"])
+    np.testing.assert_array_equal(r2["series"]["step"][: len(r["series"]["step"])], r["series"]["step"])
