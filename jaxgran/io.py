@@ -172,33 +172,33 @@ def write_records(run_dir, index: int, series: dict, spacetime: dict, row0: int)
                             spacetime={k: np.asarray(v) for k, v in spacetime.items()}))
 
 
+def _counted(run_path: Path, path_of, count: int, what: str):
+    """The ``count`` files (``path_of(dir, k)``) that ``run_path`` counts, opened in turn."""
+    for k in range(count):
+        p = path_of(run_path.parent, k)
+        if not p.exists():
+            raise RunFileError(f"{p}: {what} {k} of {count} that {run_path.name} counts is missing; the run "
+                               f"file was not changed")
+        with h5py.File(p, "r") as f:
+            yield f
+
+
 def _read_records(run_path: Path, count: int, rows: int):
     series, spacetime = {}, {}
-    for k in range(count):
-        p = records_path(run_path.parent, k)
-        if not p.exists():
-            raise RunFileError(f"{p}: record segment {k} of {count} that {run_path.name} counts is missing; "
-                               f"the run file was not changed")
-        with h5py.File(p, "r") as f:
-            for grp, out in (("series", series), ("spacetime", spacetime)):
-                for name in f[grp]:
-                    out.setdefault(name, []).append(f[grp][name][()])
+    for f in _counted(run_path, records_path, count, "record segment"):
+        for grp, out in (("series", series), ("spacetime", spacetime)):
+            for name in f[grp]:
+                out.setdefault(name, []).append(f[grp][name][()])
     cat = lambda d: {k: np.concatenate(v)[:rows] for k, v in d.items()}   # noqa: E731
     return cat(series), cat(spacetime)
 
 
 def _read_snapshots(run_path: Path, count: int, arrays: bool) -> dict:
     out = {}
-    for k in range(count):
-        p = snapshot_path(run_path.parent, k)
-        if not p.exists():
-            raise RunFileError(f"{p}: snapshot {k} of {count} that {run_path.name} counts is missing; the run "
-                               f"file was not changed")
-        with h5py.File(p, "r") as f:
-            g = f["snapshots"]
-            for name in g:
-                if arrays or name in ("revolutions", "step"):
-                    out.setdefault(name, []).append(g[name][()])
+    for f in _counted(run_path, snapshot_path, count, "snapshot"):
+        for name in f["snapshots"]:
+            if arrays or name in ("revolutions", "step"):
+                out.setdefault(name, []).append(f["snapshots"][name][()])
     return {k: np.stack(v) for k, v in out.items()}
 
 

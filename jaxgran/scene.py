@@ -223,44 +223,39 @@ def _table(name, value, S):
 
 
 @dataclass(frozen=True)
-class Model:
+class _Structure:
+    """The fields a :class:`Model` and a :class:`Scene` share."""
+    species: Tuple[Species, ...]
+    dt: float
+    density: float
+    contact: ContactModel               # the sub-model names
+    cylinder: Optional[Cylinder]
+    planes: Tuple[Plane, ...]
+    domain_lo: Tuple[float, float, float]
+    domain_hi: Tuple[float, float, float]
+    skin: float
+    dtype: str
+
+
+@dataclass(frozen=True)
+class Model(_Structure):
     """The static structure of a scene, apart from its coefficients: everything that decides
     the compiled program (geometry, dt, dtype, skin, species sizes, the named sub-models for
     pairs and walls, which walls and which explicit wall tables exist, gravity on or off).
     Hashable: equal models share one program, whatever their ``Params``."""
-    species: Tuple[Species, ...]
-    dt: float
-    density: float
-    cylinder: Optional[Cylinder]
-    planes: Tuple[Plane, ...]
-    domain_lo: Tuple[float, float, float]
-    domain_hi: Tuple[float, float, float]
-    skin: float
-    dtype: str
-    normal: str
-    damping: bool
-    friction: bool
-    history: str
-    gravity: bool
-    wall_tables: Tuple[str, ...]
-    contact: ContactModel            # the sub-model names (e.g. which damping model)
+    normal: str = "linear"
+    damping: bool = True
+    friction: bool = True
+    history: str = "spring"
+    gravity: bool = True
+    wall_tables: Tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
-class Scene:
+class Scene(_Structure):
     """What is simulated: a static :class:`Model` (``scene.model``) and default coefficient
     values (``scene.params``).  Build with :func:`make_scene` (validates everything)."""
-    species: Tuple[Species, ...]
-    params: Params                      # default coefficient values (numpy-backed)
-    dt: float
-    density: float
-    contact: ContactModel
-    cylinder: Optional[Cylinder]
-    planes: Tuple[Plane, ...]
-    domain_lo: Tuple[float, float, float]
-    domain_hi: Tuple[float, float, float]
-    skin: float
-    dtype: str
+    params: Params = None               # default coefficient values (numpy-backed)
     # resolved effect switches (computed in make_scene, do not pass)
     normal: str = "linear"
     damping: bool = True
@@ -273,11 +268,9 @@ class Scene:
         """The static structure (hashable), apart from the coefficients."""
         walls = tuple(k for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
                       if getattr(self.params, "wall_" + k) is not None)
-        return Model(species=self.species, dt=self.dt, density=self.density, cylinder=self.cylinder,
-                     planes=self.planes, domain_lo=self.domain_lo, domain_hi=self.domain_hi, skin=self.skin,
-                     dtype=self.dtype, normal=self.normal, damping=self.damping, friction=self.friction,
-                     history=self.history, gravity="gravity" in self.effects, wall_tables=walls,
-                     contact=self.contact)
+        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(_Structure)}
+        return Model(**shared, normal=self.normal, damping=self.damping, friction=self.friction,
+                     history=self.history, gravity="gravity" in self.effects, wall_tables=walls)
 
     @property
     def n_species(self) -> int:
