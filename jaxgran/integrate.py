@@ -55,19 +55,18 @@ class Engine:
         if kernel != "jnp" and native.supports(scene) and native.available():
             spin = scene.spin
 
-            def ref_pairs(params, pos, vel, om, parts, pairs):
-                F, T, u = self.pair_accumulate_ref(params, pos, vel, om, parts, pairs)
-                return native.packed(F, T, spin), u
+            def packed(ref):     # the jnp law in the native kernels' output layout
+                def f(*args):
+                    F, T, u = ref(*args)
+                    return native.packed(F, T, spin), u
+                return f
 
-            self._native = with_reference_jvp(native.pair_kernel(scene), ref_pairs, spin,
+            self._native = with_reference_jvp(native.pair_kernel(scene), packed(self.pair_accumulate_ref), spin,
                                               native.pair_scopes(scene), "pairs")
             if scene.cylinder is not None:
-                def ref_walls(params, pos, vel, om, parts, wall_u, t):
-                    F, T, u = self.cylinder_accumulate_ref(params, pos, vel, om, parts, wall_u, t)
-                    return native.packed(F, T, spin), u
-
                 self._native_walls = with_reference_jvp(
-                    native.wall_kernel(scene), ref_walls, spin, native.wall_scopes(scene), "wall_u",
+                    native.wall_kernel(scene), packed(self.cylinder_accumulate_ref), spin, native.wall_scopes(scene),
+                    "wall_u",
                     extra=lambda state: (state.step * jnp.asarray(scene.dt, state.position.dtype),))
         elif kernel == "native":
             if not native.supports(scene):

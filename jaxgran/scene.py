@@ -236,6 +236,23 @@ class _Structure:
     skin: float
     dtype: str
 
+    # the sub-model switches, derived from the names (never stored twice)
+    @property
+    def normal(self) -> str:
+        return self.contact.normal
+
+    @property
+    def damping(self) -> bool:
+        return self.contact.damping != "none"
+
+    @property
+    def friction(self) -> bool:
+        return self.contact.friction != "none"
+
+    @property
+    def history(self) -> str:
+        return self.contact.history
+
 
 @dataclass(frozen=True)
 class Model(_Structure):
@@ -243,10 +260,6 @@ class Model(_Structure):
     the compiled program (geometry, dt, dtype, skin, species sizes, the named sub-models for
     pairs and walls, which walls and which explicit wall tables exist, gravity on or off).
     Hashable: equal models share one program, whatever their ``Params``."""
-    normal: str = "linear"
-    damping: bool = True
-    friction: bool = True
-    history: str = "spring"
     gravity: bool = True
     wall_tables: Tuple[str, ...] = ()
 
@@ -256,11 +269,6 @@ class Scene(_Structure):
     """What is simulated: a static :class:`Model` (``scene.model``) and default coefficient
     values (``scene.params``).  Build with :func:`make_scene` (validates everything)."""
     params: Params = None               # default coefficient values (numpy-backed)
-    # resolved effect switches (computed in make_scene, do not pass)
-    normal: str = "linear"
-    damping: bool = True
-    friction: bool = True
-    history: str = "spring"            # 'spring' | 'spring_projected' | 'none'
 
     # -- derived, structural ------------------------------------------------
     @property
@@ -269,8 +277,7 @@ class Scene(_Structure):
         walls = tuple(k for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
                       if getattr(self.params, "wall_" + k) is not None)
         shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(_Structure)}
-        return Model(**shared, normal=self.normal, damping=self.damping, friction=self.friction,
-                     history=self.history, gravity="gravity" in self.effects, wall_tables=walls)
+        return Model(**shared, gravity="gravity" in self.effects, wall_tables=walls)
 
     @property
     def n_species(self) -> int:
@@ -336,8 +343,7 @@ class Scene(_Structure):
 
     def replace(self, **kw) -> "Scene":
         """Copy with fields changed; re-validated and effects re-resolved."""
-        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                  if f.name not in ("normal", "damping", "friction", "history")}
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if "cylinder" in kw and self.cylinder is not None and not ({"domain_lo", "domain_hi"} & set(kw)):
             # the box of a drum follows from its cylinder: a new cylinder gets its own box
             fields["domain_lo"] = fields["domain_hi"] = None
@@ -480,10 +486,7 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
     if contact.normal in ("linear", "hertz"):
         _check(bool(np.all(kn > 0)), "params.k_n", kn.tolist(), "> 0 for every species pair")
 
-    damping = contact.damping != "none"
-    friction = contact.friction != "none"
-    history = contact.history
-    if (friction or history != "none"):
+    if contact.friction != "none" or contact.history != "none":
         _check(bool(np.any(np.asarray(params.mu) > 0)), "params.mu", np.asarray(params.mu).tolist(),
                "> 0 somewhere when friction or the restoring spring is on (Coulomb limit)")
 
@@ -520,5 +523,4 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
            "domain", (tuple(lo), tuple(hi)), "3-vectors with hi > lo")
     return Scene(species=species, params=params, dt=float(dt), density=float(density), contact=contact,
                  cylinder=cylinder, planes=planes, domain_lo=tuple(lo), domain_hi=tuple(hi),
-                 skin=float(skin), dtype=dtype, normal=contact.normal, damping=damping,
-                 friction=friction, history=history)
+                 skin=float(skin), dtype=dtype)
