@@ -3,7 +3,8 @@
 (a) d<S_r>/d gamma_s^bb, S_r averaged over revolutions 5-20 (the early radial peak), E twin
     (experiments/E_small.toml: 2,350 particles, D = 15, L = 60, mixed start);
 (b) d S_a/d mu_bb at revolution 10 (mean over 9.5-10), T twin (experiments/T_small.toml:
-    2,100 particles, L = 90, presegregated start, so two bands exist from the start).
+    2,100 particles, L = 90, presegregated start, so two bands exist from the start), and
+    again at revolution 40 (study "b40", h = 0.2), where the bands are mixing.
 
 Each estimate is built from *jobs* (batches of seeds) so that the study can be stopped,
 resumed and extended: a job is run once, its per-member numbers and its cost are written to
@@ -38,6 +39,11 @@ STUDIES = {
               what="d<S_r>(rev 5-20)/d gamma_s^bb, E twin"),
     "b": dict(config="T_small.toml", key="params.mu.bb", h=0.1, measure="S_a", window=(9.5, 10.0),
               what="d S_a(rev 10)/d mu_bb, T twin (presegregated)"),
+    # (b) again where the presegregated bands are visibly mixing (S_a falls from 0.86 at revolution
+    # 10 to 0.72 at 40, docs/reproduction/T_s*.npz), with a wider step: at revolution 10 the
+    # response was below the noise (|dS_a/dmu_bb| < 0.04)
+    "b40": dict(config="T_small.toml", key="params.mu.bb", h=0.2, measure="S_a", window=(39.5, 40.0),
+                what="d S_a(rev 40)/d mu_bb, T twin (presegregated)"),
 }
 SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
 
@@ -50,7 +56,9 @@ def job_list(max_rounds: int):
     # (b) came out at zero within +-0.02 after its first CRN job (the bands of the presegregated
     # twin barely change by revolution 10): one brute-force job checks that, the rest go to (a)
     order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "a:brute:0", "b:brute:0", "a:pathwise:0", "a:crn:1",
-             "a:brute:1", "a:crn:2", "a:brute:2", "a:crn:3"]
+             "a:brute:1", "a:crn:2",
+             # session 3: (a) stood at 13 %; the time went to (b) where the bands mix
+             "b40:crn:0", "b40:brute:0", "b40:crn:1", "b40:brute:1", "a:brute:2", "a:crn:3"]
     for r in range(4, max_rounds):
         order += [f"a:crn:{r}", f"a:brute:{r}"]
     return order
@@ -278,7 +286,7 @@ def main(argv=None):
         save(out, data)
         log(f"  done in {data['jobs'][name]['wall_s']:.0f} s; " + json.dumps(
             {k: {kk: vv for kk, vv in v.items() if kk in ('derivative', 'slope', 'stderr')}
-             for k, v in summarise(data)[name[0]].items() if isinstance(v, dict)}))
+             for k, v in summarise(data)[name.split(':')[0]].items() if isinstance(v, dict)}))
     return 0
 
 
