@@ -182,7 +182,8 @@ def summarise(data):
                 e["relative_error"] = abs(e["stderr"] / d) if d else math.inf
                 # cost to reach a 20 % error bar, from stderr ~ cost^-1/2
                 e["cpu_s_for_20pct"] = e["cpu_s"] * (e["relative_error"] / 0.2) ** 2
-        out[st] = res
+        if any(k in res for k in ("crn", "crn_h2", "brute", "pathwise")):
+            out[st] = res
     return out
 
 
@@ -214,26 +215,42 @@ def markdown(summary):
     return "\n".join(lines)
 
 
-def plot(data, summary, path):
-    """(a): per-seed CRN derivatives at h and h/2 with their means, and the brute-force members
-    against gamma_s^bb with the fitted slope and the CRN slope through their mean."""
+# what the figure of each study calls its parameter and measure (matplotlib mathtext)
+FIGURE = {
+    "a": dict(theta=r"$\gamma_s^{bb}$", y=r"$\langle S_r\rangle$, revolutions 5-20",
+              title="E twin (2,350 particles): big-big friction against the radial core"),
+    "b40": dict(theta=r"$\mu_{bb}$", y=r"$S_a$, revolution 40",
+                title="T twin (2,100 particles, presegregated): big-big Coulomb friction against band mixing"),
+}
+
+
+def plot(data, summary, st, path):
+    """Per-seed CRN derivatives at h and h/2 with their means and the brute-force slope (left),
+    and the brute-force members against the parameter with the fitted slope and the CRN slope
+    through their mean (right), for study ``st``."""
     from matplotlib.figure import Figure
+    lab = FIGURE[st]
     fig = Figure(figsize=(9, 3.4), constrained_layout=True)
     ax1, ax2 = fig.subplots(1, 2)
-    res = summary["a"]
-    for k, (kind, c, lab) in enumerate((("crn", "C0", "CRN, h = 5"), ("crn_h2", "C1", "CRN, h = 2.5"))):
-        jobs = [v for n, v in data["jobs"].items() if n.startswith(f"a:{kind}:")]
+    res = summary[st]
+    ticks, names = [], []
+    for k, (kind, c) in enumerate((("crn", "C0"), ("crn_h2", "C1"))):
+        jobs = [v for n, v in data["jobs"].items() if n.startswith(f"{st}:{kind}:")]
         if not jobs:
             continue
         per = np.concatenate([(np.array(j["hi"]) - np.array(j["lo"])) / (2 * j["h"]) for j in jobs])
         ax1.plot(k + np.linspace(-0.12, 0.12, per.size), per, "o", color=c, alpha=0.6)
         ax1.errorbar(k + 0.3, res[kind]["derivative"], res[kind]["stderr"], fmt="s", color=c, capsize=4)
+        ticks.append(k)
+        names.append(f"CRN h = {jobs[0]['h']:g}\n(per seed)")
     if "brute" in res:
         ax1.errorbar(2.3, res["brute"]["slope"], res["brute"]["stderr"], fmt="s", color="C2", capsize=4)
+        ticks.append(2.3)
+        names.append("brute force")
     ax1.axhline(0, color="k", lw=0.5)
-    ax1.set_xticks([0, 1, 2.3], ["CRN h = 5\n(per seed)", "CRN h = 2.5\n(per seed)", "brute force"])
-    ax1.set_ylabel(r"d$\langle S_r\rangle$/d$\gamma_s^{bb}$ (mean ± s.e.)")
-    jobs = [v for n, v in data["jobs"].items() if n.startswith("a:brute:")]
+    ax1.set_xticks(ticks, names)
+    ax1.set_ylabel(f"d({lab['y'].split(',')[0]})/d{lab['theta']} (mean ± s.e.)")
+    jobs = [v for n, v in data["jobs"].items() if n.startswith(f"{st}:brute:")]
     if jobs:
         x = np.concatenate([np.repeat(j["values"], len(j["y"][0])) for j in jobs])
         y = np.concatenate([np.ravel(j["y"]) for j in jobs])
@@ -244,10 +261,10 @@ def plot(data, summary, path):
         if "crn" in res:
             ax2.plot(xs, y.mean() + res["crn"]["derivative"] * (xs - x.mean()), "C0--",
                      label=f"CRN: {res['crn']['derivative']:.2g} ± {res['crn']['stderr']:.1g}")
-        ax2.set_xlabel(r"$\gamma_s^{bb}$")
-        ax2.set_ylabel(r"$\langle S_r\rangle$, revolutions 5-20")
+        ax2.set_xlabel(lab["theta"])
+        ax2.set_ylabel(lab["y"])
         ax2.legend(fontsize=8)
-    fig.suptitle("E twin (2,350 particles): big-big friction against the radial core", fontsize=10)
+    fig.suptitle(lab["title"], fontsize=10)
     fig.savefig(path, dpi=120)
 
 
@@ -271,7 +288,9 @@ def main(argv=None):
         tail = rest.split(m1, 1)[1]
         page.write_text(head + m0 + "\n" + markdown(summ) + "\n" + m1 + tail)
         (out.parent / "summary.json").write_text(json.dumps(summ, indent=1))
-        plot(data, summ, out.parent / "sensitivity_a.png")
+        for st in FIGURE:
+            if st in summ:
+                plot(data, summ, st, out.parent / f"sensitivity_{st}.png")
         print(markdown(summ))
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)

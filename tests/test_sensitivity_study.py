@@ -1,0 +1,78 @@
+"""The study script's bookkeeping (experiments/sensitivity_study.py): its estimates and error
+bars from job records, checked on synthetic jobs whose answer is known."""
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("sensitivity_study", ROOT / "experiments" / "sensitivity_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def synthetic(rng, slope=-0.5, noise=0.02, theta=0.5, h=0.2, jobs=3):
+    """CRN pairs and brute-force members of y = 1 + slope * theta + noise, in the study's
+    job records (CRN pairs share nothing here: the estimator must still be right)."""
+    data = {"jobs": {}}
+    for r in range(jobs):
+        lo = 1 + slope * (theta - h) + noise * rng.standard_normal(4)
+        hi = 1 + slope * (theta + h) + noise * rng.standard_normal(4)
+        data["jobs"][f"b40:crn:{r}"] = dict(h=h, seeds=list(range(4 * r, 4 * r + 4)), lo=lo.tolist(), hi=hi.tolist(),
+                                            cpu_s=10.0, wall_s=10.0, members=8, revolutions=40.0)
+        vals = [theta - h, theta, theta + h]
+        y = [(1 + slope * v + noise * rng.standard_normal(2)).tolist() for v in vals]
+        data["jobs"][f"b40:brute:{r}"] = dict(values=vals, seeds=2, y=y, cpu_s=6.0, wall_s=6.0, members=6,
+                                              revolutions=40.0)
+    return data
+
+
+def test_estimates_and_error_bars_are_calibrated(study):
+    """Over many synthetic studies the CRN and brute-force estimates are unbiased and their
+    standard errors match the scatter of the estimates (a wrong error model fails this)."""
+    rng = np.random.default_rng(7)
+    crn, crn_se, bf, bf_se = [], [], [], []
+    for _ in range(400):
+        s = study.summarise(synthetic(rng))["b40"]
+        crn.append(s["crn"]["derivative"]); crn_se.append(s["crn"]["stderr"])
+        bf.append(s["brute"]["slope"]); bf_se.append(s["brute"]["stderr"])
+    crn, bf = np.array(crn), np.array(bf)
+    # exact: per-seed (hi - lo)/2h has sd noise*sqrt(2)/(2h); 12 seeds
+    exact_crn = 0.02 * math.sqrt(2) / 0.4 / math.sqrt(12)
+    # exact OLS: sigma / sqrt(sum (x - xbar)^2), 18 points at 0.3, 0.5, 0.7
+    exact_bf = 0.02 / math.sqrt(12 * 0.2 ** 2)
+    assert abs(crn.mean() + 0.5) < 4 * exact_crn / math.sqrt(400)
+    assert abs(bf.mean() + 0.5) < 4 * exact_bf / math.sqrt(400)
+    assert crn.std() == pytest.approx(exact_crn, rel=0.1)
+    assert bf.std() == pytest.approx(exact_bf, rel=0.1)
+    assert np.mean(crn_se) == pytest.approx(exact_crn, rel=0.1)
+    assert np.mean(bf_se) == pytest.approx(exact_bf, rel=0.1)
+
+
+def test_report_rewrites_only_the_table(study, tmp_path):
+    rng = np.random.default_rng(1)
+    out = tmp_path / "study.json"
+    study.save(out, synthetic(rng))
+    page = tmp_path / "page.md"
+    page.write_text("before\n<!-- sensitivity-table -->\nold table\n<!-- /sensitivity-table -->\nafter\n")
+    assert study.main(["--out", str(out), "--report", str(page)]) == 0
+    text = page.read_text()
+    assert text.startswith("before\n") and text.endswith("after\n") and "old table" not in text
+    assert "(b40) d S_a(rev 40)/d mu_bb" in text and "CRN − brute force" in text
+    assert (tmp_path / "sensitivity_b40.png").stat().st_size > 0
+    assert not (tmp_path / "sensitivity_a.png").exists()      # no (a) jobs, no (a) figure
+
+
+def test_job_names_are_unique_and_known(study):
+    names = study.job_list(6)
+    assert len(names) == len(set(names))
+    for n in names:
+        st, kind, r = n.split(":")
+        assert st in study.STUDIES and kind in ("crn", "crn_h2", "brute", "pathwise") and int(r) >= 0
