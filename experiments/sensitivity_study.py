@@ -159,8 +159,14 @@ def summarise(data):
             resid = y - A @ coef
             dof = max(len(x) - 2, 1)
             cov = (resid @ resid / dof) * np.linalg.inv(A.T @ A)
+            # curvature: how far the middle value's members sit from the ends' secant (a central
+            # difference over +-h is biased by the curvature, O(h^2))
+            ys = [np.concatenate([np.ravel(j["y"][k]) for j in jobs]) for k in range(3)]
+            bend = float((ys[0].mean() + ys[2].mean()) / 2 - ys[1].mean())
+            bend_se = float(math.sqrt((ys[0].var(ddof=1) / ys[0].size + ys[2].var(ddof=1) / ys[2].size) / 4
+                                      + ys[1].var(ddof=1) / ys[1].size)) if ys[1].size > 1 else math.nan
             res["brute"] = dict(values=jobs[0]["values"], members=len(y), slope=float(coef[0]),
-                                stderr=float(math.sqrt(cov[0, 0])),
+                                stderr=float(math.sqrt(cov[0, 0])), bend=bend, bend_stderr=bend_se,
                                 cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
                                 member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
         jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:pathwise:")]
@@ -208,6 +214,9 @@ def markdown(summary):
             bits.append(f"CRN − brute force = {r['crn_vs_brute_sigma']:+.1f} combined standard errors")
         if "h_vs_h2_sigma" in r:
             bits.append(f"h − h/2 = {r['h_vs_h2_sigma']:+.1f} combined standard errors")
+        if "brute" in r and math.isfinite(r["brute"]["bend_stderr"]):
+            bits.append(f"brute-force ends' mean − middle value = {r['brute']['bend']:+.2g} ± {r['brute']['bend_stderr']:.1g} "
+                        "(the secant's curvature)")
         if "crn" in r:
             bits.append(f"ensemble mean of the measure {r['crn']['value']:.4f} (member spread {r['crn']['seed_spread']:.4f})")
         if bits:

@@ -38,11 +38,12 @@ def test_estimates_and_error_bars_are_calibrated(study):
     """Over many synthetic studies the CRN and brute-force estimates are unbiased and their
     standard errors match the scatter of the estimates (a wrong error model fails this)."""
     rng = np.random.default_rng(7)
-    crn, crn_se, bf, bf_se = [], [], [], []
+    crn, crn_se, bf, bf_se, bend, bend_se = [], [], [], [], [], []
     for _ in range(400):
         s = study.summarise(synthetic(rng))["b40"]
         crn.append(s["crn"]["derivative"]); crn_se.append(s["crn"]["stderr"])
         bf.append(s["brute"]["slope"]); bf_se.append(s["brute"]["stderr"])
+        bend.append(s["brute"]["bend"]); bend_se.append(s["brute"]["bend_stderr"])
     crn, bf = np.array(crn), np.array(bf)
     # exact: per-seed (hi - lo)/2h has sd noise*sqrt(2)/(2h); 12 seeds
     exact_crn = 0.02 * math.sqrt(2) / 0.4 / math.sqrt(12)
@@ -54,6 +55,23 @@ def test_estimates_and_error_bars_are_calibrated(study):
     assert bf.std() == pytest.approx(exact_bf, rel=0.1)
     assert np.mean(crn_se) == pytest.approx(exact_crn, rel=0.1)
     assert np.mean(bf_se) == pytest.approx(exact_bf, rel=0.1)
+    # a straight line has no bend; its error: the ends' mean and the middle, 6 members each
+    exact_bend = 0.02 * math.sqrt(1 / 12 + 1 / 6)
+    assert abs(np.mean(bend)) < 4 * exact_bend / math.sqrt(400)
+    assert np.std(bend) == pytest.approx(exact_bend, rel=0.1)
+    assert np.mean(bend_se) == pytest.approx(exact_bend, rel=0.15)
+
+
+def test_curvature_is_seen(study):
+    """A parabola bends the secant: the ends' mean sits above the middle by c h^2."""
+    rng = np.random.default_rng(3)
+    data = synthetic(rng, noise=0.002)
+    for j in data["jobs"].values():
+        if "values" in j:
+            j["y"] = [[y + 2.0 * (v - 0.5) ** 2 for y in row] for v, row in zip(j["values"], j["y"])]
+    b = study.summarise(data)["b40"]["brute"]
+    assert b["bend"] == pytest.approx(2.0 * 0.2 ** 2, abs=4 * b["bend_stderr"])
+    assert b["bend"] > 10 * b["bend_stderr"]
 
 
 def test_report_rewrites_only_the_table(study, tmp_path):
