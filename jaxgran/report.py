@@ -230,6 +230,30 @@ def fig_end_states(by, table, path):
     return path
 
 
+def mixing_contrast(by, runs=("T", "U"), width=5.0):
+    """How fast two presegregated runs mix while both still hold their bands: S_a averaged over
+    the last ``width`` revolutions that every seed of both runs reached, per seed, and the
+    difference of the run means in units of its standard error (None where a run is missing).
+    The paper's contrast (U mixes, T keeps its bands) shows first as a rate, long before a
+    band count changes."""
+    have = [r for r in runs if by.get(r)]
+    if len(have) < 2:
+        return None
+    t_end = min(float(np.asarray(x["series"]["revolutions"])[-1]) for r in have for x in by[r])
+    late = {}
+    for r in have:
+        vals = []
+        for x in by[r]:
+            rev, sa = np.asarray(x["series"]["revolutions"]), np.asarray(x["series"]["S_a"])
+            vals.append(float(sa[(rev > t_end - width) & (rev <= t_end + 1e-9)].mean()))
+        late[r] = vals
+    a, b = (np.array(late[r]) for r in have)
+    diff = float(a.mean() - b.mean())
+    var = sum(v.var(ddof=1) / v.size for v in (a, b) if v.size > 1)
+    sigma = diff / math.sqrt(var) if var > 0 and a.size > 1 and b.size > 1 else None
+    return dict(runs=have, window=(t_end - width, t_end), S_a=late, diff=diff, sigma=sigma)
+
+
 def verdicts(by, outs):
     """One (verdict, evidence) per claim from the outcomes (rules in the text)."""
     def o(rid):
@@ -285,6 +309,14 @@ def verdicts(by, outs):
                 good = x["radial"] == "none" and x["bands"] != "none"
                 score += good
                 parts.append(f"{r}: radial {x['radial']}, bands {x['bands']} (paper: none, bands)")
+        mix = mixing_contrast(by)
+        if mix:
+            r0, r1 = mix["runs"]
+            faster = r1 if mix["diff"] > 0 else r0
+            sig = f", {abs(mix['sigma']):.0f} standard errors" if mix["sigma"] is not None else ""
+            parts.append(f"mixing rate: S_a over revolutions {mix['window'][0]:.0f}-{mix['window'][1]:.0f} "
+                         + ", ".join(f"{r} {' '.join(f'{y:.3f}' for y in mix['S_a'][r])}" for r in mix["runs"])
+                         + f"; {faster} mixes faster by {abs(mix['diff']):.3f}{sig}")
         v[5] = ("reproduced" if score == n else "partly reproduced" if score else "not reproduced",
                 f"{score} of {n} runs as the paper. " + "; ".join(parts))
     return v
@@ -358,8 +390,10 @@ def write_page(data, page, experiments=None):
           "did not form** in any mixed twin within 100-200 revolutions: S_a stays at or below its mixed-state "
           "level (0.09-0.13), the band count at 0; only the end caps collect small particles (the blue rims "
           "of the space-time plots). The presegregated T and U keep their two bands for 100 revolutions, "
-          "the interface broadening alike in both (S_a 0.98 -> 0.56 and 0.51), so the paper's contrast "
-          "(U mixes, T keeps its bands) is not decided at this length. Tried: three readings of the wall "
+          "but U, with equal friction for all pairs, mixes faster at every stage (S_a 0.73 against 0.70 "
+          "at revolutions 35-40, 0.56 against 0.51 at 95-100, seeds within 0.01 of each other; claim 5's "
+          "evidence): the direction of the paper's contrast (U mixes, T keeps its bands), whose outcome "
+          "itself is not decided at this length. Tried: three readings of the wall "
           "(`docs/model.md`: only the rough wall of fixed spheres lets the k_s = 0 drum tumble, so it is the "
           "default), two or three seeds per claim, δt/2 and float64 on E (the same outcomes over 30 "
           "revolutions, `docs/accuracy.md`). Not tried: twins at the paper's D (only L halved), or runs of "

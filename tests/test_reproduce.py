@@ -102,3 +102,24 @@ def test_two_run_reproduction_resumes_after_a_kill_and_writes_its_page(tmp_path,
     page.unlink()
     q = subprocess.run(_cli(*rep, "--no-collect"), env=env, capture_output=True, text=True, timeout=600)
     assert q.returncode == 0 and page.read_text() == text
+
+
+def test_mixing_contrast_of_presegregated_runs():
+    """T against U: the late S_a of each seed over the revolutions both reached, which mixes
+    faster, and the difference in standard errors; a seed that ran longer is cut to the
+    common length."""
+    from jaxgran import report
+
+    def run(rate, seed, revs=100.0):
+        t = np.arange(0, revs + 1e-9, 0.1)
+        return dict(series=dict(revolutions=t, S_a=np.exp(-rate * t) + 0.002 * seed))
+
+    by = {"T": [run(0.005, 0), run(0.005, 1, revs=120.0)], "U": [run(0.006, 0), run(0.006, 1)]}
+    mix = report.mixing_contrast(by)
+    assert mix["window"] == (95.0, 100.0)
+    want_T = np.exp(-0.005 * np.arange(95.1, 100.01, 0.1)).mean()
+    assert mix["S_a"]["T"][0] == pytest.approx(want_T, rel=1e-6)
+    assert mix["diff"] > 0 and mix["sigma"] > 10          # T holds more S_a: U mixes faster
+    by["U"] = by["U"][:1]
+    assert report.mixing_contrast(by)["sigma"] is None    # one seed: no error bar claimed
+    assert report.mixing_contrast({"T": by["T"]}) is None
