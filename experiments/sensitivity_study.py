@@ -91,6 +91,20 @@ def pathwise_job(spec, seeds, window_steps, times, log):
     return out
 
 
+def progress_log(log, every=5.0):
+    """An Ensemble callback that logs the members' mean S_a and S_r every ``every`` revolutions
+    (a job runs for up to 40 minutes with nothing else to show)."""
+    nxt = [every]
+
+    def callback(ens, m):
+        if ens.revolutions >= nxt[0] - 1e-9:
+            sa, sr = np.asarray(m["S_a"])[: ens.B], np.asarray(m["S_r"])[: ens.B]
+            log(f"  rev {ens.revolutions:.1f} ({time.strftime('%H:%M:%S')}): S_a {sa.mean():.3f} ± {sa.std():.3f}, "
+                f"S_r {sr.mean():.3f} ± {sr.std():.3f}")
+            nxt[0] += every
+    return callback
+
+
 def run_job(name, log):
     from jaxgran import config as C, sensitivity as S
     st, kind, r = name.split(":")
@@ -110,14 +124,14 @@ def run_job(name, log):
         h = spec["h"] * (0.5 if kind == "crn_h2" else 1.0)
         # crn_h2 reuses the crn seeds, so the two h are compared on the same members
         out = S.crn_derivative(cfg, spec["key"], h=h, seeds=n, measure=spec["measure"], window=spec["window"],
-                               log=log, seed0=r * n)
+                               log=log, seed0=r * n, callback=progress_log(log))
         rec = dict(h=h, seeds=out["seeds"], lo=np.asarray(out["lo"]).tolist(), hi=np.asarray(out["hi"]).tolist())
         members = 2 * n
     else:
         base = S._get(cfg, spec["key"])
         vals = [base - spec["h"], base, base + spec["h"]]
         out = S.brute_force_slope(cfg, spec["key"], vals, seeds=n, measure=spec["measure"], window=spec["window"],
-                                  seed0=1000 + r * n * len(vals), log=log)
+                                  seed0=1000 + r * n * len(vals), log=log, callback=progress_log(log))
         rec = dict(values=vals, seeds=out["seeds_per_value"], y=np.asarray(out["y"]).tolist())
         members = n * len(vals)
     rec.update(wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, members=members,

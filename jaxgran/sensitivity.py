@@ -181,7 +181,7 @@ def _time_mean(series, key, r0, r1):
 
 @x64
 def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
-                   sharded: bool = True, log=print, progress=False, seed0: int = None):
+                   sharded: bool = True, log=print, progress=False, seed0: int = None, callback=None):
     """d<measure>/d(key) of the ensemble mean by central differences with common random numbers.
 
     key: a config key such as "params.mu.bb" or "params.gamma_s.bb".  The time average of
@@ -194,14 +194,15 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     members of a pair decorrelate, so the error bar grows like 1/h, while the bias grows like
     h^2.  Check a result by halving h: the two estimates should agree within their errors
     (docs/sensitivity.md).  ``seed0`` picks the first seed (default: the config's), so
-    batches of seeds can be added to a study."""
+    batches of seeds can be added to a study.  ``callback(ensemble, measures)`` is called after
+    every chunk (``Ensemble.run``), e.g. to log progress on long windows."""
     from .ensemble import Ensemble, members
     base = _get(cfg, key)
     if h <= 0 or base - h < 0:
         raise ConfigError(f"h = {h}: expected 0 < h <= {key} = {base}")
     mem = members(cfg, seeds=seeds, grid={key: [base - h, base + h]}, seed0=seed0)
     ens = Ensemble(cfg, mem, sharded=sharded, log=log)
-    ens.run(revolutions=window[1], progress=progress)
+    ens.run(revolutions=window[1], progress=progress, callback=callback)
     y = _time_mean(ens.series, measure, *window)
     lo, hi = y[:seeds], y[seeds:]
     per = (hi - lo) / (2 * h)
@@ -212,18 +213,19 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
 
 @x64
 def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
-                      seed0: int = 1000, sharded: bool = True, log=print):
+                      seed0: int = 1000, sharded: bool = True, log=print, progress=False, callback=None):
     """Least-squares slope of the ensemble mean against ``values`` with **independent seeds**
     at every value (value k uses seeds seed0 + k*seeds ... seed0 + (k+1)*seeds - 1: no common
     random numbers, so the points are independent and the ordinary least-squares error of
     the slope, from the residual scatter of all members, is the right one).
-    Returns dict(slope, stderr, means, sems, values, y (value x seed), seeds_per_value)."""
+    Returns dict(slope, stderr, means, sems, values, y (value x seed), seeds_per_value).
+    ``progress`` and ``callback`` as for :func:`crn_derivative`."""
     from .ensemble import Ensemble, members
     mem = []
     for k, v in enumerate(values):
         mem += members(cfg, seeds=seeds, grid={key: [v]}, seed0=seed0 + k * seeds)
     ens = Ensemble(cfg, mem, sharded=sharded, log=log)
-    ens.run(revolutions=window[1], progress=False)
+    ens.run(revolutions=window[1], progress=progress, callback=callback)
     y = _time_mean(ens.series, measure, *window).reshape(len(values), seeds)
     x = np.repeat(np.asarray(values, float), seeds)
     A = np.c_[x, np.ones_like(x)]

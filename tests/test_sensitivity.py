@@ -123,3 +123,27 @@ def test_brute_force_slope_uses_independent_seeds_at_every_value():
         E.Ensemble = real
     seeds = [lab["initial.seed"] for _, lab in seen]
     assert len(seeds) == 6 and len(set(seeds)) == 6
+
+
+@pytest.mark.parametrize("fn", ["crn", "brute"])
+def test_estimators_hand_the_callback_to_the_ensemble(fn, monkeypatch):
+    from jaxgran import ensemble as E
+    cfg = C.load(None, ["scene.D=8.0", "scene.L=8.0", "scene.ends='periodic'", "initial.N=60"])
+    got = {}
+
+    class Fake:
+        def __init__(self, cfg, mem, **kw):
+            pass
+
+        def run(self, revolutions=None, progress=True, callback=None):
+            got.update(progress=progress, callback=callback)
+            raise RuntimeError("stop")
+
+    monkeypatch.setattr(E, "Ensemble", Fake)
+    cb = lambda ens, m: None    # noqa: E731
+    with pytest.raises(RuntimeError):
+        if fn == "crn":
+            S.crn_derivative(cfg, "params.mu.bb", h=0.1, seeds=2, callback=cb)
+        else:
+            S.brute_force_slope(cfg, "params.mu.bb", [0.4, 0.6], seeds=2, callback=cb)
+    assert got == dict(progress=False, callback=cb)

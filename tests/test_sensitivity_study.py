@@ -94,3 +94,14 @@ def test_job_names_are_unique_and_known(study):
     for n in names:
         st, kind, r = n.split(":")
         assert st in study.STUDIES and kind in ("crn", "crn_h2", "brute", "pathwise") and int(r) >= 0
+
+
+def test_progress_log_every_five_revolutions(study):
+    from types import SimpleNamespace
+    lines = []
+    cb = study.progress_log(lines.append, every=5.0)
+    m = {"S_a": np.array([0.8, 0.6, 0.0]), "S_r": np.array([0.1, 0.1, 9.0])}    # third: padding
+    for rev in np.arange(0.5, 12.01, 0.5):
+        cb(SimpleNamespace(revolutions=float(rev), B=2), m)
+    assert [ln.split(" (")[0].strip() for ln in lines] == ["rev 5.0", "rev 10.0"]
+    assert "S_a 0.700 ± 0.100" in lines[0] and "S_r 0.100 ± 0.000" in lines[0]
