@@ -49,6 +49,9 @@ STUDIES = {
     # (docs/reproduction.md, claim 5), while mu_bb came out at zero
     "c": dict(config="T_small.toml", key="params.mu.ss", h=0.1, measure="S_a", window=(39.5, 40.0),
               what="d S_a(rev 40)/d mu_ss, T twin (presegregated)"),
+    # mu_ss came out at zero too: the other friction T and U differ in, viscous, where the bands meet
+    "d": dict(config="T_small.toml", key="params.gamma_s.sb", h=2.0, measure="S_a", window=(39.5, 40.0),
+              what="d S_a(rev 40)/d gamma_s^sb, T twin (presegregated)"),
 }
 SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
 
@@ -63,8 +66,8 @@ def job_list(max_rounds: int):
     order = ["b:crn:0", "a:crn_h2:0", "a:crn:0", "a:brute:0", "b:brute:0", "a:pathwise:0", "a:crn:1",
              "a:brute:1", "a:crn:2",
              # session 3: (a) stood at 13 %; the time went to (b) where the bands mix
-             "b40:crn:0", "b40:brute:0", "b40:crn:1", "b40:brute:1", "c:crn:0", "b40:crn:2", "c:crn:1",
-             "a:brute:2", "a:crn:3"]
+             "b40:crn:0", "b40:brute:0", "b40:crn:1", "c:crn:0", "b40:brute:1", "d:crn:0", "b40:crn:2",
+             "c:crn:1", "d:crn:1", "a:brute:2", "a:crn:3"]
     for r in range(4, max_rounds):
         order += [f"a:crn:{r}", f"a:brute:{r}"]
     return order
@@ -252,6 +255,8 @@ FIGURE = {
                 title="T twin (2,100 particles, presegregated): big-big Coulomb friction against band mixing"),
     "c": dict(theta=r"$\mu_{ss}$", y=r"$S_a$, revolution 40",
               title="T twin (2,100 particles, presegregated): small-small Coulomb friction against band mixing"),
+    "d": dict(theta=r"$\gamma_s^{sb}$", y=r"$S_a$, revolution 40",
+              title="T twin (2,100 particles, presegregated): small-big viscous friction against band mixing"),
 }
 
 
