@@ -228,8 +228,11 @@ def markdown(summary):
             d = e.get("derivative", e.get("slope"))
             h = e.get("h", "")
             m = 2 * e["seeds"] if "seeds" in e else e.get("members", f"{e.get('windows')} windows")
+            # a value within two standard errors of zero has no relative error to extrapolate
+            zero = e["relative_error"] > 0.5
             rows.append(f"| ({st}) {r['what']} | {lab} | {h} | {m} | {d:.4g} ± {e['stderr']:.2g} | "
-                        f"{100 * e['relative_error']:.0f} % | {e['cpu_s']:.0f} | {e['cpu_s_for_20pct']:.0f} |")
+                        + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
+                        + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
     lines = ["\n".join(rows), ""]
     for st, r in summary.items():
         bits = []
@@ -240,6 +243,9 @@ def markdown(summary):
         if "brute" in r and math.isfinite(r["brute"]["bend_stderr"]):
             bits.append(f"brute-force ends' mean − middle value = {r['brute']['bend']:+.2g} ± {r['brute']['bend_stderr']:.1g} "
                         "(the secant's curvature)")
+        if "crn" in r and r["crn"]["relative_error"] > 0.5:
+            bits.append(f"CRN: zero within two standard errors, |derivative| < "
+                        f"{abs(r['crn']['derivative']) + 2 * r['crn']['stderr']:.2g}")
         if "crn" in r:
             bits.append(f"ensemble mean of the measure {r['crn']['value']:.4f} (member spread {r['crn']['seed_spread']:.4f})")
         if bits:

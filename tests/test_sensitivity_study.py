@@ -105,3 +105,13 @@ def test_progress_log_every_five_revolutions(study):
         cb(SimpleNamespace(revolutions=float(rev), B=2), m)
     assert [ln.split(" (")[0].strip() for ln in lines] == ["rev 5.0", "rev 10.0"]
     assert "S_a 0.700 ± 0.100" in lines[0] and "S_r 0.100 ± 0.000" in lines[0]
+
+
+def test_report_says_zero_instead_of_a_relative_error(study):
+    """A derivative within two standard errors of zero gets no relative error and no cost
+    extrapolation (it would be millions of CPU seconds of nothing), but a bound."""
+    rng = np.random.default_rng(5)
+    flat = study.markdown(study.summarise(synthetic(rng, slope=0.0)))
+    steep = study.markdown(study.summarise(synthetic(rng, slope=-0.5)))
+    assert "≈ 0" in flat and "|derivative| <" in flat
+    assert "≈ 0" not in steep and "|derivative| <" not in steep
