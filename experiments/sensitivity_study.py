@@ -201,6 +201,11 @@ def summarise(data):
         c, b = res.get("crn"), res.get("brute")
         if c and b and math.isfinite(c["stderr"]):
             res["crn_vs_brute_sigma"] = (c["derivative"] - b["slope"]) / math.hypot(c["stderr"], b["stderr"])
+        if c and b and math.isfinite(c["stderr"]) and b["stderr"] > 0:
+            # the two are independent (brute-force seeds are shared with nothing): inverse-variance mean
+            w = np.array([c["stderr"], b["stderr"]]) ** -2.0
+            res["combined"] = dict(derivative=float((w @ [c["derivative"], b["slope"]]) / w.sum()),
+                                   stderr=float(w.sum() ** -0.5))
         if c and res.get("crn_h2") and math.isfinite(res["crn_h2"]["stderr"]):
             c2 = res["crn_h2"]
             res["h_vs_h2_sigma"] = (c["derivative"] - c2["derivative"]) / math.hypot(c["stderr"], c2["stderr"])
@@ -240,6 +245,9 @@ def markdown(summary):
             bits.append(f"CRN − brute force = {r['crn_vs_brute_sigma']:+.1f} combined standard errors")
         if "h_vs_h2_sigma" in r:
             bits.append(f"h − h/2 = {r['h_vs_h2_sigma']:+.1f} combined standard errors")
+        if "combined" in r:
+            bits.append(f"CRN and brute force combined (inverse-variance): {r['combined']['derivative']:.2g} ± "
+                        f"{r['combined']['stderr']:.2g}")
         if "brute" in r and math.isfinite(r["brute"]["bend_stderr"]):
             bits.append(f"brute-force ends' mean − middle value = {r['brute']['bend']:+.2g} ± {r['brute']['bend_stderr']:.1g} "
                         "(the secant's curvature)")

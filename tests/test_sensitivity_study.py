@@ -38,12 +38,13 @@ def test_estimates_and_error_bars_are_calibrated(study):
     """Over many synthetic studies the CRN and brute-force estimates are unbiased and their
     standard errors match the scatter of the estimates (a wrong error model fails this)."""
     rng = np.random.default_rng(7)
-    crn, crn_se, bf, bf_se, bend, bend_se = [], [], [], [], [], []
+    crn, crn_se, bf, bf_se, bend, bend_se, comb, comb_se = [], [], [], [], [], [], [], []
     for _ in range(400):
         s = study.summarise(synthetic(rng))["b40"]
         crn.append(s["crn"]["derivative"]); crn_se.append(s["crn"]["stderr"])
         bf.append(s["brute"]["slope"]); bf_se.append(s["brute"]["stderr"])
         bend.append(s["brute"]["bend"]); bend_se.append(s["brute"]["bend_stderr"])
+        comb.append(s["combined"]["derivative"]); comb_se.append(s["combined"]["stderr"])
     crn, bf = np.array(crn), np.array(bf)
     # exact: per-seed (hi - lo)/2h has sd noise*sqrt(2)/(2h); 12 seeds
     exact_crn = 0.02 * math.sqrt(2) / 0.4 / math.sqrt(12)
@@ -55,6 +56,11 @@ def test_estimates_and_error_bars_are_calibrated(study):
     assert bf.std() == pytest.approx(exact_bf, rel=0.1)
     assert np.mean(crn_se) == pytest.approx(exact_crn, rel=0.1)
     assert np.mean(bf_se) == pytest.approx(exact_bf, rel=0.1)
+    # the combined estimate of two independent ones: smaller error than either, still calibrated
+    exact_comb = (exact_crn ** -2 + exact_bf ** -2) ** -0.5
+    assert np.std(comb) == pytest.approx(exact_comb, rel=0.1)
+    assert np.mean(comb_se) == pytest.approx(exact_comb, rel=0.1)
+    assert abs(np.mean(comb) + 0.5) < 4 * exact_comb / math.sqrt(400)
     # a straight line has no bend; its error: the ends' mean and the middle, 6 members each
     exact_bend = 0.02 * math.sqrt(1 / 12 + 1 / 6)
     assert abs(np.mean(bend)) < 4 * exact_bend / math.sqrt(400)
