@@ -36,22 +36,30 @@ HERE = Path(__file__).resolve().parent
 
 STUDIES = {
     "a": dict(config="E_small.toml", key="params.gamma_s.bb", h=5.0, measure="S_r", window=(5.0, 20.0),
-              what="d<S_r>(rev 5-20)/d gamma_s^bb, E twin"),
+              what="d<S_r>(rev 5-20)/d gamma_s^bb, E twin",
+              figure=dict(theta=r"$\gamma_s^{bb}$", y=r"$\langle S_r\rangle$, revolutions 5-20",
+                          title="E twin (2,350 particles): big-big friction against the radial core")),
     "b": dict(config="T_small.toml", key="params.mu.bb", h=0.1, measure="S_a", window=(9.5, 10.0),
               what="d S_a(rev 10)/d mu_bb, T twin (presegregated)"),
     # (b) again where the presegregated bands are visibly mixing (S_a falls from 0.86 at revolution
     # 10 to 0.72 at 40, docs/reproduction/T_s*.npz), with a wider step: at revolution 10 the
     # response was below the noise (|dS_a/dmu_bb| < 0.04)
     "b40": dict(config="T_small.toml", key="params.mu.bb", h=0.2, measure="S_a", window=(39.5, 40.0),
-                what="d S_a(rev 40)/d mu_bb, T twin (presegregated)"),
+                what="d S_a(rev 40)/d mu_bb, T twin (presegregated)",
+                figure=dict(theta=r"$\mu_{bb}$", y=r"$S_a$, revolution 40",
+                            title="T twin (2,100 particles, presegregated): big-big Coulomb friction against band mixing")),
     # a screen of the friction that sets the small band's angle of repose: T and U differ only in
     # the small particles' friction (mu and gamma_s of ss and sb) and U mixes faster
     # (docs/reproduction.md, claim 5), while mu_bb came out at zero
     "c": dict(config="T_small.toml", key="params.mu.ss", h=0.1, measure="S_a", window=(39.5, 40.0),
-              what="d S_a(rev 40)/d mu_ss, T twin (presegregated)"),
+              what="d S_a(rev 40)/d mu_ss, T twin (presegregated)",
+              figure=dict(theta=r"$\mu_{ss}$", y=r"$S_a$, revolution 40",
+                          title="T twin (2,100 particles, presegregated): small-small Coulomb friction against band mixing")),
     # mu_ss came out at zero too: the other friction T and U differ in, viscous, where the bands meet
     "d": dict(config="T_small.toml", key="params.gamma_s.sb", h=2.0, measure="S_a", window=(39.5, 40.0),
-              what="d S_a(rev 40)/d gamma_s^sb, T twin (presegregated)"),
+              what="d S_a(rev 40)/d gamma_s^sb, T twin (presegregated)",
+              figure=dict(theta=r"$\gamma_s^{sb}$", y=r"$S_a$, revolution 40",
+                          title="T twin (2,100 particles, presegregated): small-big viscous friction against band mixing")),
 }
 SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
 
@@ -148,6 +156,23 @@ def run_job(name, log):
     return rec
 
 
+def _jobs(data, st, kind):
+    """The finished jobs of study ``st`` and estimator ``kind``, in the order they ran."""
+    return [v for k, v in data["jobs"].items() if k.startswith(f"{st}:{kind}:")]
+
+
+def _brute_xy(jobs):
+    """All brute-force members of ``jobs``: parameter values and measures, flattened."""
+    x = np.concatenate([np.repeat(j["values"], len(j["y"][0])) for j in jobs])
+    y = np.concatenate([np.ravel(j["y"]) for j in jobs])
+    return x, y
+
+
+# a value whose standard error is over half of it lies within two standard errors of zero: it is
+# reported as zero with its bound, not with a relative error
+ZERO_REL_ERROR = 0.5
+
+
 def save(path, data):
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=1))
@@ -160,7 +185,7 @@ def summarise(data):
     for st, spec in STUDIES.items():
         res = dict(what=spec["what"], key=spec["key"], window=spec["window"])
         for kind in ("crn", "crn_h2"):
-            jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:{kind}:")]
+            jobs = _jobs(data, st, kind)
             if not jobs:
                 continue
             h = jobs[0]["h"]
@@ -173,10 +198,9 @@ def summarise(data):
                              value=float(np.r_[lo, hi].mean()), seed_spread=float(np.r_[lo, hi].std(ddof=1)),
                              cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
                              member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
-        jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:brute:")]
+        jobs = _jobs(data, st, "brute")
         if jobs:
-            x = np.concatenate([np.repeat(j["values"], len(j["y"][0])) for j in jobs])
-            y = np.concatenate([np.ravel(j["y"]) for j in jobs])
+            x, y = _brute_xy(jobs)
             A = np.c_[x, np.ones_like(x)]
             coef, *_ = np.linalg.lstsq(A, y, rcond=None)
             resid = y - A @ coef
@@ -192,7 +216,7 @@ def summarise(data):
                                 stderr=float(math.sqrt(cov[0, 0])), bend=bend, bend_stderr=bend_se,
                                 cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
                                 member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
-        jobs = [v for k, v in data["jobs"].items() if k.startswith(f"{st}:pathwise:")]
+        jobs = _jobs(data, st, "pathwise")
         if jobs:
             d = np.array([row["derivative"] for j in jobs for row in j["rows"]])
             res["pathwise"] = dict(window_steps=jobs[0]["window_steps"], windows=len(d), derivative=float(d.mean()),
@@ -233,8 +257,7 @@ def markdown(summary):
             d = e.get("derivative", e.get("slope"))
             h = e.get("h", "")
             m = 2 * e["seeds"] if "seeds" in e else e.get("members", f"{e.get('windows')} windows")
-            # a value within two standard errors of zero has no relative error to extrapolate
-            zero = e["relative_error"] > 0.5
+            zero = e["relative_error"] > ZERO_REL_ERROR
             rows.append(f"| ({st}) {r['what']} | {lab} | {h} | {m} | {d:.4g} ± {e['stderr']:.2g} | "
                         + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
                         + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
@@ -251,7 +274,7 @@ def markdown(summary):
         if "brute" in r and math.isfinite(r["brute"]["bend_stderr"]):
             bits.append(f"brute-force ends' mean − middle value = {r['brute']['bend']:+.2g} ± {r['brute']['bend_stderr']:.1g} "
                         "(the secant's curvature)")
-        if "crn" in r and r["crn"]["relative_error"] > 0.5:
+        if "crn" in r and r["crn"]["relative_error"] > ZERO_REL_ERROR:
             bits.append(f"CRN: zero within two standard errors, |derivative| < "
                         f"{abs(r['crn']['derivative']) + 2 * r['crn']['stderr']:.2g}")
         if "crn" in r:
@@ -261,31 +284,18 @@ def markdown(summary):
     return "\n".join(lines)
 
 
-# what the figure of each study calls its parameter and measure (matplotlib mathtext)
-FIGURE = {
-    "a": dict(theta=r"$\gamma_s^{bb}$", y=r"$\langle S_r\rangle$, revolutions 5-20",
-              title="E twin (2,350 particles): big-big friction against the radial core"),
-    "b40": dict(theta=r"$\mu_{bb}$", y=r"$S_a$, revolution 40",
-                title="T twin (2,100 particles, presegregated): big-big Coulomb friction against band mixing"),
-    "c": dict(theta=r"$\mu_{ss}$", y=r"$S_a$, revolution 40",
-              title="T twin (2,100 particles, presegregated): small-small Coulomb friction against band mixing"),
-    "d": dict(theta=r"$\gamma_s^{sb}$", y=r"$S_a$, revolution 40",
-              title="T twin (2,100 particles, presegregated): small-big viscous friction against band mixing"),
-}
-
-
 def plot(data, summary, st, path):
     """Per-seed CRN derivatives at h and h/2 with their means and the brute-force slope (left),
     and the brute-force members against the parameter with the fitted slope and the CRN slope
     through their mean (right), for study ``st``."""
     from matplotlib.figure import Figure
-    lab = FIGURE[st]
+    lab = STUDIES[st]["figure"]
     fig = Figure(figsize=(9, 3.4), constrained_layout=True)
     ax1, ax2 = fig.subplots(1, 2)
     res = summary[st]
     ticks, names = [], []
     for k, (kind, c) in enumerate((("crn", "C0"), ("crn_h2", "C1"))):
-        jobs = [v for n, v in data["jobs"].items() if n.startswith(f"{st}:{kind}:")]
+        jobs = _jobs(data, st, kind)
         if not jobs:
             continue
         per = np.concatenate([(np.array(j["hi"]) - np.array(j["lo"])) / (2 * j["h"]) for j in jobs])
@@ -300,10 +310,9 @@ def plot(data, summary, st, path):
     ax1.axhline(0, color="k", lw=0.5)
     ax1.set_xticks(ticks, names)
     ax1.set_ylabel(f"d({lab['y'].split(',')[0]})/d{lab['theta']} (mean ± s.e.)")
-    jobs = [v for n, v in data["jobs"].items() if n.startswith(f"{st}:brute:")]
+    jobs = _jobs(data, st, "brute")
     if jobs:
-        x = np.concatenate([np.repeat(j["values"], len(j["y"][0])) for j in jobs])
-        y = np.concatenate([np.ravel(j["y"]) for j in jobs])
+        x, y = _brute_xy(jobs)
         ax2.plot(x, y, "o", color="C2", alpha=0.6, label="independent seeds")
         xs = np.array([x.min(), x.max()])
         b = res["brute"]
@@ -338,8 +347,8 @@ def main(argv=None):
         tail = rest.split(m1, 1)[1]
         page.write_text(head + m0 + "\n" + markdown(summ) + "\n" + m1 + tail)
         (out.parent / "summary.json").write_text(json.dumps(summ, indent=1))
-        for st in FIGURE:
-            if st in summ:
+        for st in STUDIES:
+            if st in summ and "figure" in STUDIES[st]:
                 plot(data, summ, st, out.parent / f"sensitivity_{st}.png")
         print(markdown(summ))
         return 0
