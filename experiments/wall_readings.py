@@ -20,7 +20,7 @@ big-big values).  The spring reading only tells apart the runs without the
 restoring spring (M): where the pairs have k_s = 500 the two readings are one run,
 so the study runs it once.  Behind a lining of fixed spheres a particle cannot
 reach the curved wall and bump contacts carry no history, so the wall's spring
-does not act there (tests/test_walls.py checks it); "spheres" has one spring reading.
+does not act there (tests/test_walls_named.py checks that no particle reaches it); "spheres" has one spring reading.
 """
 from __future__ import annotations
 

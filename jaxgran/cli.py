@@ -122,8 +122,10 @@ def build_parser():
                                 "(Rapaport, PRE 75, 031301, 2007) in JAX.")
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    r = sub.add_parser("run", help="run a drum experiment (no CONFIG: a small default scene, a few minutes)")
-    r.add_argument("config", nargs="?", help="TOML configuration (see experiments/)")
+    r = sub.add_parser("run", help="run a drum experiment (no CONFIG: the small default scene, "
+                       "714 particles, about 25 s on 2 cores plus a one-time compile)")
+    r.add_argument("config", nargs="?", help="TOML configuration (see experiments/); keys it leaves out take the "
+                   "paper's defaults (the 9,415-particle paper drum), not the small default scene's")
     r.add_argument("--out", help="output directory (default runs/<run.name>)")
     r.add_argument("--revolutions", type=float, help="override run.revolutions")
     r.add_argument("--seed", type=int, help="override initial.seed")

@@ -7,8 +7,10 @@ A configuration has four tables (every key optional; defaults are the paper's)::
                "lammps" | "none")
     [params]   k_n, gamma_n, k_s, u_reset, gravity_y, and per species pair
                gamma_s.{ss,sb,bb}, mu.{ss,sb,bb} (or a scalar for all pairs)
-    [wall]     coefficients ("own" | "big": the reading of the particle-wall values),
-               bumps (diameter of fixed spheres lining the curved wall; 0: none),
+    [wall]     type ("smooth" | "spheres": the curved wall's kind), bumps (the fixed
+               spheres' diameter, with type = "spheres"), spring ("pairs" | "own": the
+               wall's restoring spring follows the pairs' k_s, or keeps its own own_k_s),
+               coefficients ("own" | "big": the reading of the particle-wall values),
                and per species (s, b) overrides of k_n, gamma_n, gamma_s, mu, k_s
                against the wall (-1: from the reading)
     [initial]  fill or N, arrangement ("mixed" | "presegregated"), seed, big_fraction
@@ -31,7 +33,7 @@ import tomllib
 from pathlib import Path
 
 from . import submodels as _sm
-from .scene import ConfigError
+from .scene import BUMPS_DEFAULT, ConfigError, WALL_DEFAULT_TYPE, WALL_TYPES
 
 PAIR_KEYS = ("ss", "sb", "bb")
 # scene.tangential -> the history sub-model ('paper': the restoring spring where k_s > 0, capped
@@ -42,9 +44,10 @@ SPECIES_KEYS = ("s", "b")
 WALL_COEFFS = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
 # the default reading of the particle-wall coefficients (docs/model.md, "Particle-wall coefficients")
 WALL_DEFAULT = "own"
-# the curved wall is lined with fixed spheres of the nominal small diameter 2^(1/6): the only
-# reading measured under which a drum without the restoring spring tumbles (docs/model.md)
-BUMPS_DEFAULT = 2.0 ** (1.0 / 6.0)
+# the wall's restoring spring: 'pairs' (the wall's k_s is the coefficient reading's, i.e. the
+# pairs' k_s) or 'own' (the wall keeps wall.own_k_s where the pairs may have none)
+WALL_SPRINGS = ("pairs", "own")
+WALL_SPRING_DEFAULT = "pairs"
 
 
 @dataclass(frozen=True)
@@ -97,14 +100,21 @@ SCHEMA = {
     "wall": {
         "coefficients": Field(WALL_DEFAULT, *_choice("own", "big"),
                               "particle-wall values: each species' own pair values, or the big-big ones"),
-        "bumps": Field(BUMPS_DEFAULT, lambda v: v == 0 or 0.5 <= v <= 4,
-                       "0 (a smooth curved wall) or a bump diameter in [0.5, 4]",
-                       "diameter of the fixed spheres lining the curved wall"),
+        "type": Field(WALL_DEFAULT_TYPE, *_choice(*WALL_TYPES),
+                      "the curved wall's kind: geometrically smooth, or lined with fixed spheres "
+                      "(both carry the contact law's friction; docs/model.md, 'Wall readings')"),
+        "bumps": Field(BUMPS_DEFAULT, lambda v: 0.5 <= v <= 4, "a sphere diameter in [0.5, 4]",
+                       "diameter of the fixed spheres lining the curved wall (with type = \"spheres\")"),
+        "spring": Field(WALL_SPRING_DEFAULT, *_choice(*WALL_SPRINGS),
+                        "the wall's restoring spring: its k_s follows the pairs' (pairs), or is own_k_s (own)"),
+        "own_k_s": Field(500.0, lambda v: v >= 0, ">= 0", "the wall's k_s with spring = \"own\""),
         **{k: Field(_species(-1.0), lambda v: v == -1 or v >= 0, ">= 0 (or -1: from wall.coefficients)",
                     f"per-species override of {k} against the walls") for k in WALL_COEFFS},
     },
     "initial": {
-        "fill": Field(0.3, lambda v: 0 < v <= 1, "0 < fill <= 1", "filled fraction of the drum volume"),
+        "fill": Field(0.3, lambda v: 0 < v <= 1, "0 < fill <= 1, and within what the initial lattice holds "
+                      "(about 0.8 for D = 30; the limit for D and L is in the message)",
+                      "filled fraction of the drum volume"),
         "N": Field(0, lambda v: v >= 0, ">= 0 (0: from fill)", "particle count"),
         "arrangement": Field("mixed", *_choice("mixed", "presegregated"), "initial arrangement"),
         "seed": Field(0, lambda v: v >= 0, ">= 0", "random seed of sizes, positions and velocities"),
@@ -127,7 +137,8 @@ SCHEMA = {
 DEFAULTS = {sec: {k: copy.deepcopy(f.default) for k, f in fields.items()} for sec, fields in SCHEMA.items()}
 RANGES = {(sec, k): (f.ok, f.allowed) for sec, fields in SCHEMA.items() for k, f in fields.items()}
 
-# the small default scene of `jaxgran run` with no CONFIG (finishes in a few minutes on 2 cores)
+# the small default scene of `jaxgran run` with no CONFIG (about 25 s on 2 cores once compiled); a CONFIG's
+# missing keys take the paper's defaults (DEFAULTS), not these
 SMALL = {
     "scene": {"D": 16.0, "L": 12.0, "ends": "periodic", "omega": 0.2},
     "initial": {"fill": 0.4, "seed": 0},
@@ -229,12 +240,79 @@ def validate(cfg: dict) -> dict:
                 raise ConfigError(f"'{name}' = {x!r} is not allowed: expected a finite number, {allowed}")
             if not ok(x):
                 raise ConfigError(f"'{name}' = {x!r} is not allowed: expected {allowed}")
+    _check_wall(cfg)
+    _check_fits(cfg)
     # rules that tie keys together are the scene's own (one source): build it
     scene_from(cfg)
     if cfg["run"]["measure_every"] > cfg["run"]["revolutions"]:
         raise ConfigError(f"'run.measure_every' = {cfg['run']['measure_every']} is not allowed: expected "
                           f"<= run.revolutions = {cfg['run']['revolutions']}")
     return cfg
+
+
+def _check_fits(cfg: dict):
+    """The drum must hold a big particle and the initial lattice must hold N particles:
+    refused here, before anything of size N is allocated."""
+    from . import initial
+    from .scene import D_SMALL
+    sc = cfg["scene"]
+    d_big = sc["b"] * D_SMALL
+    if sc["D"] <= d_big:
+        raise ConfigError(f"'scene.D' = {sc['D']!r} is not allowed: the drum cannot hold a big particle "
+                          f"(diameter b * 2^(1/6) = {d_big:.3f}); expected D > {d_big:.3f}")
+    if sc["ends"] == "caps" and sc["L"] <= d_big:
+        raise ConfigError(f"'scene.L' = {sc['L']!r} is not allowed: the drum cannot hold a big particle "
+                          f"between its caps (diameter {d_big:.3f}); expected L > {d_big:.3f}")
+    cap = initial.lattice_capacity(sc["D"], sc["L"], sc["ends"], D_SMALL + initial.SITE_GAP)
+    n = n_particles(cfg)
+    if n > cap:
+        fill_max = cap / (initial.TABLE1_DENSITY * math.pi * (sc["D"] / 2) ** 2 * sc["L"])
+        key = "initial.N" if cfg["initial"]["N"] > 0 else "initial.fill"
+        val = cfg["initial"]["N"] if key == "initial.N" else cfg["initial"]["fill"]
+        raise ConfigError(f"'{key}' = {val!r} is not allowed: the initial lattice of a drum with D = {sc['D']:g}, "
+                          f"L = {sc['L']:g} holds at most {cap} particles (N <= {cap}, fill <= {fill_max:.3f})")
+
+
+def _check_wall(cfg: dict):
+    """The [wall] rules that tie keys together: every choice is a name, and a key that
+    the named choice does not use is refused rather than ignored."""
+    w = cfg["wall"]
+    if w["type"] != "spheres" and w["bumps"] != BUMPS_DEFAULT:
+        raise ConfigError(f"'wall.bumps' = {w['bumps']!r} has no effect with wall.type = {w['type']!r}: it is the "
+                          f"diameter of the fixed spheres of wall.type = \"spheres\"")
+    if w["spring"] == "own":
+        set_ks = [f"wall.k_s.{k}" for k in SPECIES_KEYS if w["k_s"][k] != -1]
+        if set_ks:
+            raise ConfigError(f"{', '.join(set_ks)} and wall.spring = \"own\" both set the wall's k_s: "
+                              f"use wall.own_k_s, or wall.spring = \"pairs\" with the per-species entries")
+        if cfg["scene"]["tangential"] == "none":
+            raise ConfigError("wall.spring = \"own\" needs a restoring-spring sub-model, but scene.tangential = "
+                              "\"none\": set scene.tangential = \"paper\" (with params.k_s = 0 the pairs' spring "
+                              "exerts nothing) or wall.spring = \"pairs\"")
+    elif w["own_k_s"] != DEFAULTS["wall"]["own_k_s"]:
+        raise ConfigError(f"'wall.own_k_s' = {w['own_k_s']!r} has no effect with wall.spring = \"pairs\": "
+                          f"set wall.spring = \"own\"")
+
+
+def upgrade_stored(data: dict) -> dict:
+    """A configuration stored by an earlier version, in today's keys, meaning the same run:
+    before ``wall.type`` a smooth wall was ``wall.bumps = 0`` (and before ``wall.bumps``
+    existed every wall was smooth).  Without this, such a run would resume under today's
+    default wall."""
+    data = copy.deepcopy(data)
+    w = data.setdefault("wall", {})
+    if "type" not in w:
+        bumps = w.pop("bumps", 0.0)
+        w["type"] = "spheres" if bumps > 0 else "smooth"
+        if bumps > 0:
+            w["bumps"] = bumps
+    w.setdefault("spring", "pairs")
+    return data
+
+
+def from_stored(text: str) -> dict:
+    """The validated configuration of a run file's ``config`` attribute (any version)."""
+    return validate(merge(DEFAULTS, upgrade_stored(tomllib.loads(text))))
 
 
 def load(path=None, sets=(), small_default=True) -> dict:
@@ -254,6 +332,22 @@ def load(path=None, sets=(), small_default=True) -> dict:
         cfg = merge(cfg, data)
     cfg = apply_sets(cfg, sets)
     return validate(cfg)
+
+
+def differences(a: dict, b: dict, ignore=()) -> list:
+    """[(key, value in a, value in b)] of the entries where two configurations differ."""
+    out = []
+    for sec in a:
+        for k in a[sec]:
+            key = f"{sec}.{k}"
+            if key in ignore:
+                continue
+            x, y = a[sec][k], b.get(sec, {}).get(k)
+            if isinstance(x, dict):
+                out += [(f"{key}.{p}", x[p], (y or {}).get(p)) for p in x if x[p] != (y or {}).get(p)]
+            elif x != y:
+                out.append((key, x, y))
+    return out
 
 
 def dumps(cfg: dict) -> str:
@@ -297,18 +391,21 @@ def scene_from(cfg: dict):
                        contact=ContactModel(normal=sc["normal"], damping=sc["damping"], friction=sc["friction"],
                                             history=TANGENTIAL[sc["tangential"]]),
                        wall=cfg["wall"]["coefficients"], wall_overrides=wall_overrides(cfg),
-                       bumps=cfg["wall"]["bumps"],
+                       wall_type=cfg["wall"]["type"], bumps=cfg["wall"]["bumps"],
                        k_n=pa["k_n"], gamma_n=pa["gamma_n"], k_s=pa["k_s"], u_reset=pa["u_reset"],
                        gravity=(0.0, pa["gravity_y"], 0.0), gamma_s=table("gamma_s"), mu=table("mu"))
 
 
 def wall_overrides(cfg: dict) -> dict:
-    """{coefficient: {species index: value}} of the [wall] entries set explicitly (not -1)."""
+    """{coefficient: {species index: value}} of the [wall] entries set explicitly (not -1),
+    and the wall's own k_s of ``wall.spring = "own"``."""
     out = {}
     for k in WALL_COEFFS:
         vals = {i: v for i, v in enumerate(cfg["wall"][k][s] for s in SPECIES_KEYS) if v != -1}
         if vals:
             out[k] = vals
+    if cfg["wall"]["spring"] == "own":
+        out["k_s"] = {i: cfg["wall"]["own_k_s"] for i in range(len(SPECIES_KEYS))}
     return out
 
 

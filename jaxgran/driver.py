@@ -322,3 +322,10 @@ def simulate(scene, neighbours: str = "auto", kernel: str = "auto"):
 def overflowed(state) -> bool:
     """Whether any capacity of the pair array was exceeded since the state was built."""
     return bool(np.any(np.asarray(state.error) != 0))
+
+
+def chunk_length(chunk: int, left: int) -> int:
+    """Steps of the next chunk: ``chunk``, except that a remainder of less than half a chunk
+    joins the last one, so that a run does not end on a sliver (two samples a few steps
+    apart, and a progress rate measured over a handful of steps)."""
+    return left if left < chunk + chunk // 2 else chunk

@@ -33,7 +33,7 @@ from jax.sharding import NamedSharding, PartitionSpec as P
 
 from . import config as C
 from . import initial, io
-from .driver import Simulation
+from .driver import Simulation, chunk_length
 from .measures import PROFILES, SERIES, append_record, make_measure
 from .scene import ConfigError
 from .precision import x64, x64_class
@@ -50,9 +50,14 @@ def parse_grid(specs) -> dict:
         if "=" not in s:
             raise ConfigError(f"--grid {s!r}: expected KEY=V1,V2,... e.g. params.gamma_s.bb=2,10")
         k, vals = s.split("=", 1)
-        grid[k.strip()] = [C.parse_value(v.strip()) for v in vals.split(",") if v.strip()]
-        if not grid[k.strip()]:
+        k = k.strip()
+        if k in grid:
+            raise ConfigError(f"--grid {k} is given twice: give all its values once, e.g. --grid {k}=V1,V2,V3")
+        grid[k] = [C.parse_value(v.strip()) for v in vals.split(",") if v.strip()]
+        if not grid[k]:
             raise ConfigError(f"--grid {s!r}: no values")
+        if len(set(map(repr, grid[k]))) < len(grid[k]):
+            raise ConfigError(f"--grid {s!r}: a value is repeated (members would be identical)")
     return grid
 
 
@@ -60,16 +65,22 @@ def members(cfg: dict, seeds: int = 4, grid: dict = None, seed0: int = None):
     """List of (config, label dict) for every grid point x seed, validated up front."""
     if int(seeds) < 1:
         raise ConfigError(f"seeds = {seeds}: expected >= 1")
-    grid = grid or {}
+    grid = dict(grid or {})
+    seed_axis = "initial.seed" in grid
+    if seed_axis and int(seeds) != 1:
+        # both would choose the seeds: the grid's values would be overwritten by the seed count's
+        raise ConfigError(f"--grid initial.seed and --seeds {seeds} both choose the seeds: give the seeds as "
+                          f"the grid's values with --seeds 1, or drop the grid axis")
     keys = list(grid)
     s0 = cfg["initial"]["seed"] if seed0 is None else seed0
     out = []
     for combo in itertools.product(*(grid[k] for k in keys)) if keys else [()]:
         sets = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in zip(keys, combo)]
         for s in range(int(seeds)):
-            c = C.validate(C.apply_sets(cfg, sets + [f"initial.seed={s0 + s}"]))
+            extra = [] if seed_axis else [f"initial.seed={s0 + s}"]
+            c = C.validate(C.apply_sets(cfg, sets + extra))
             label = dict(zip(keys, combo))
-            label["initial.seed"] = s0 + s
+            label["initial.seed"] = c["initial"]["seed"]
             out.append((c, label))
     return out
 
@@ -177,7 +188,9 @@ class Ensemble:
         if self.state is None:
             self.settle()
         rev = self.cfg["run"]["revolutions"] if revolutions is None else revolutions
-        total = int(math.ceil(rev * self.spr / self.chunk)) * self.chunk
+        # ends at the configured step exactly, as a Run does: the last chunk is shorter when the
+        # measuring interval does not divide the run (it used to run one interval more)
+        total = max(1, int(round(rev * self.spr)))
         params = self._place(self.params)
         bar = tqdm(total=total, unit="rev", unit_scale=1.0 / self.spr, disable=not progress, mininterval=1.0,
                    bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]")
@@ -185,16 +198,17 @@ class Ensemble:
         done = int(np.max(np.asarray(self.state.step)))
         while done < total:
             t0 = time.perf_counter()
-            self.state = self.sim.run(self.state, self.chunk, params=params, params_batched=True)
+            n = chunk_length(self.chunk, total - done)
+            self.state = self.sim.run(self.state, n, params=params, params_batched=True)
             jax.block_until_ready(self.state.position)
             dt = time.perf_counter() - t0
             self.wall_s += dt
-            done += self.chunk
+            done += n
             m = self._record()
             sa, sr = np.asarray(m["S_a"])[: self.B], np.asarray(m["S_r"])[: self.B]
-            bar.set_postfix_str(f"{N * self.Bp * self.chunk / dt:,.0f} p-steps/s, S_a={sa.mean():.3f}"
+            bar.set_postfix_str(f"{N * self.Bp * n / dt:,.0f} p-steps/s, S_a={sa.mean():.3f}"
                                 f"±{sa.std():.3f}, S_r={sr.mean():.3f}±{sr.std():.3f}", refresh=False)
-            bar.update(self.chunk)
+            bar.update(n)
             if callback:
                 callback(self, m)
         bar.close()

@@ -45,6 +45,22 @@ def n_from_fill(fill: float, D: float, L: float) -> int:
     return int(round(TABLE1_DENSITY * fill * math.pi * (D / 2) ** 2 * L))
 
 
+SITE_GAP = 0.02   # lattice spacing = small diameter + SITE_GAP
+
+
+def lattice_capacity(D: float, L: float, ends: str, spacing: float) -> int:
+    """How many sites :func:`lattice_sites` finds in a drum, without placing any (so that a
+    configuration can be refused before anything of size N is allocated)."""
+    R = 0.5 * D - 0.5 * spacing - 0.05
+    if R < 0:
+        return 0
+    nx = int(math.floor(2 * R / spacing)) + 1
+    xs = (np.arange(nx) - (nx - 1) / 2) * spacing
+    n_xy = int(np.count_nonzero(xs[:, None] ** 2 + xs[None, :] ** 2 <= R ** 2))
+    nz = int(math.floor((L - spacing) / spacing)) + 1 if ends == "caps" else int(math.floor(L / spacing))
+    return n_xy * max(nz, 0)
+
+
 def lattice_sites(scene, spacing: float, z_range=None):
     """Lattice sites inside the cylinder, lowest (most negative y) first.
 
@@ -94,7 +110,7 @@ def drum_initial(scene, n: int, seed: int = 0, big_number_fraction: float | None
     fb = big_fraction(b) if big_number_fraction is None else float(big_number_fraction)
     if not 0 <= fb <= 1:
         raise ConfigError(f"big_fraction = {fb} is not allowed: expected 0 <= big_fraction <= 1")
-    a = sp_small.d + 0.02
+    a = sp_small.d + SITE_GAP
     cyl = scene.cylinder
     n_big = int(round(fb * n)) if scene.n_species > 1 else 0
     rng = np.random.default_rng(seed)

@@ -149,10 +149,10 @@ class Engine:
 
     def cylinder_accumulate_ref(self, params, pos, vel, om, parts, wall_u, t=None):
         """Cylinder, its bumps and caps with the jnp walls: (F, T or None, wall_u or None).
-        ``t``: time (the angle of the bump lattice; only with ``cylinder.bumps``)."""
+        ``t``: time (the angle of the bump lattice; only with a sphere-lined wall)."""
         scene = self.scene
         F, T, u = walls.cylinder_forces(self.law, scene, params, pos, vel, om, parts, wall_u, scene.dt)
-        if scene.cylinder.bumps > 0:
+        if scene.cylinder.lined:
             fb, tb = walls.bump_forces(self.law, scene, params, pos, vel, om, parts, t)
             F = F + fb
             if T is not None and tb is not None:

@@ -95,6 +95,13 @@ def run_job(run_id, seed, out, cap=None, progress=True, log=print, experiments=N
     cfg["run"]["revolutions"] = target
     if (d / "run.h5").is_file():
         run = Run.open(d)
+        # the job's configuration must be the one asked for: resuming it under other values would
+        # report the stored ones as if they were the new
+        diff = C.differences(cfg, run.cfg, ignore=("run.revolutions",))
+        if diff:
+            what = "; ".join(f"{k} = {b!r} there, {a!r} asked for" for k, a, b in diff[:4])
+            raise ConfigError(f"{run_id} seed {seed}: the job in {d} was run with another configuration ({what}): "
+                              f"use another --out for the new values, or delete {d} to start it again")
         want = run.steps_for(target)
         if run.step >= want:
             log(f"jaxgran reproduce: {run_id} seed {seed}: done ({run.revolutions:.1f} revolutions), skipped")

@@ -29,7 +29,7 @@ import jax
 
 from . import config as C
 from . import initial, io
-from .driver import Simulation, SimulationError
+from .driver import Simulation, SimulationError, chunk_length
 from .measures import PROFILES, SERIES, append_record, make_measure
 from .neighbours import Capacity
 from .scene import ConfigError
@@ -145,8 +145,7 @@ class Run:
                                     f"to resume: start it again with the same `jaxgran run ... --out {out}`")
         lock = _lock(out)
         data = io.read_run(out / "run.h5", snapshots=False)
-        import tomllib
-        cfg = C.validate(C.merge(C.DEFAULTS, tomllib.loads(data["attrs"]["config"])))
+        cfg = C.from_stored(data["attrs"]["config"])
         run = cls(cfg, out)
         run._lock = lock
         st = data["checkpoint"]
@@ -247,7 +246,7 @@ class Run:
             while self.step < self.total_steps and (max_chunks is None or n_done < max_chunks):
                 t0 = time.perf_counter()
                 k = len(self.series["step"])
-                n = min(self.chunk, self.total_steps - self.step)
+                n = chunk_length(self.chunk, self.total_steps - self.step)
                 self.state = self.sim.run(self.state, n)
                 jax.block_until_ready(self.state.position)
                 dt = time.perf_counter() - t0

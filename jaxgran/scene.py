@@ -118,6 +118,15 @@ def wall_reading(params: "Params", reading: str) -> dict:
 # ----------------------------------------------------------------------------
 # Boundaries
 # ----------------------------------------------------------------------------
+# the curved wall's kinds (named choices; docs/model.md, "Wall readings")
+WALL_TYPES = ("smooth", "spheres")
+# the fixed spheres' default diameter: the nominal small diameter 2^(1/6)
+BUMPS_DEFAULT = 2.0 ** (1.0 / 6.0)
+# the default kind of a drum's curved wall (scenes.drum, config wall.type): chosen by the
+# wall-reading study, every claim it touches (docs/model.md, "Wall readings")
+WALL_DEFAULT_TYPE = "spheres"
+
+
 @dataclass(frozen=True)
 class Cylinder:
     """Rotating cylinder wall of diameter ``D`` about the z axis, ``0 <= z <= L``.
@@ -126,23 +135,32 @@ class Cylinder:
     ``ends='periodic'``: axial periodicity with period L and no caps.
     ``rough=True``: the curved wall applies the full contact law, using the wall's
     surface velocity Omega z x r_c at the contact point.
-    ``bumps > 0``: the curved wall also carries a square lattice of fixed spheres of
-    diameter ``bumps`` (centres on the wall surface, spacing ``bumps``) turning with
-    it, a geometrically rough wall (walls.bump_forces); the bump contacts use the pair
-    law without the restoring spring.
+    ``wall``: the wall's kind, by name: ``'smooth'`` (geometrically smooth; with
+    ``rough=True`` it still carries the contact law's friction and spring) or ``'spheres'``:
+    the curved wall also carries a square lattice of fixed spheres of diameter ``bumps``
+    (centres on the wall surface, spacing ``bumps``) turning with it, a geometrically rough
+    wall (walls.bump_forces); the bump contacts use the pair law without the restoring
+    spring.  ``bumps`` is only the spheres' diameter, never a switch.
     """
     D: float
     L: float
     ends: str = "caps"
     rough: bool = True
-    bumps: float = 0.0
+    wall: str = "smooth"
+    bumps: float = BUMPS_DEFAULT
 
     def __post_init__(self):
-        _check(_finite(self.bumps) and 0 <= self.bumps <= 4, "cylinder.bumps", self.bumps,
-               "0 (no bumps) or a bump diameter <= 4")
+        _check(self.wall in WALL_TYPES, "cylinder.wall", self.wall, " or ".join(map(repr, WALL_TYPES)))
+        _check(_finite(self.bumps) and 0.5 <= self.bumps <= 4, "cylinder.bumps", self.bumps,
+               "a sphere diameter in [0.5, 4] (a wall without spheres is wall='smooth', not bumps = 0)")
         _check(_finite(self.D) and self.D > 0, "cylinder.D", self.D, "a finite diameter > 0")
         _check(_finite(self.L) and self.L > 0, "cylinder.L", self.L, "a finite length > 0")
         _check(self.ends in ("caps", "periodic"), "cylinder.ends", self.ends, "'caps' or 'periodic'")
+
+    @property
+    def lined(self) -> bool:
+        """Whether the curved wall carries fixed spheres (``wall == 'spheres'``)."""
+        return self.wall == "spheres"
 
     @property
     def R(self) -> float:
@@ -323,7 +341,7 @@ class Scene(_Structure):
                       "lammps": "history_lammps"}[self.history])
         if self.cylinder is not None:
             e.append("cylinder" if self.cylinder.rough else "cylinder_smooth")
-            if self.cylinder.bumps > 0:
+            if self.cylinder.lined:
                 e.append("bumps")
             e.append("caps" if self.caps else "periodic")
         if self.planes:

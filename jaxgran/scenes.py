@@ -3,18 +3,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene import (ContactModel, Cylinder, Plane, Species, D_SMALL, default_params, make_scene, wall_reading)
+from .scene import (BUMPS_DEFAULT, ContactModel, Cylinder, Plane, Species, D_SMALL, WALL_DEFAULT_TYPE, default_params,
+                    make_scene, wall_reading)
 
 
 def drum(D=30.0, L=60.0, omega=0.2, b=1.8, ends="caps", dtype="float32", dt=0.005, skin=0.3,
-         contact=ContactModel(), wall="own", wall_overrides=None, bumps=2.0 ** (1.0 / 6.0), **param_overrides):
+         contact=ContactModel(), wall="own", wall_overrides=None, wall_type=WALL_DEFAULT_TYPE, bumps=BUMPS_DEFAULT,
+         **param_overrides):
     """The paper's rotating drum with its default coefficients (MODEL.md).
 
     ``wall``: the reading of the particle-wall coefficients (``'own'`` or ``'big'``,
     :func:`~jaxgran.scene.wall_reading`); ``wall_overrides`` = {coefficient: {species:
-    value}} then sets single entries of the wall tables; ``bumps``: diameter of the fixed
-    spheres lining the curved wall (default: the small nominal diameter, as in a run
-    configuration; 0: a smooth curved wall)."""
+    value}} then sets single entries of the wall tables; ``wall_type``: the curved wall's
+    kind by name, ``'smooth'`` or ``'spheres'`` (:class:`~jaxgran.scene.Cylinder`; the default
+    is the evidence's, docs/model.md "Wall readings"); ``bumps``: the fixed spheres' diameter
+    (default: the small nominal diameter)."""
     species = (Species("small", D_SMALL), Species("big", b * D_SMALL))
     params = default_params(2, omega=omega, **param_overrides)
     tabs = wall_reading(params, wall)
@@ -25,7 +28,7 @@ def drum(D=30.0, L=60.0, omega=0.2, b=1.8, ends="caps", dtype="float32", dt=0.00
             t[i] = v
         tabs["wall_" + k] = t
     params = default_params(2, omega=omega, **param_overrides, **tabs)   # validates the wall tables
-    return make_scene(species=species, params=params, cylinder=Cylinder(D, L, ends=ends, bumps=bumps), dt=dt,
+    return make_scene(species=species, params=params, cylinder=Cylinder(D, L, ends=ends, wall=wall_type, bumps=bumps), dt=dt,
                       dtype=dtype, skin=skin, contact=contact)
 
 

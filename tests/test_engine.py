@@ -242,16 +242,17 @@ def _lowered_text(sc, n=2):
 
 
 def test_effects_absent_from_traced_step():
-    full = scenes.drum(D=10, L=10, dtype="float32")
+    full = scenes.drum(D=10, L=10, dtype="float32", wall_type="spheres")
     txt_full, st_full = _lowered_text(full)
-    nofric = scenes.drum(D=10, L=10, dtype="float32", contact=jg.ContactModel(friction="none", history="none"))
+    nofric = scenes.drum(D=10, L=10, dtype="float32", wall_type="spheres",
+                         contact=jg.ContactModel(friction="none", history="none"))
     txt_nf, st_nf = _lowered_text(nofric)
     periodic = scenes.drum(D=10, L=10, ends="periodic", dtype="float32")
     txt_p, _ = _lowered_text(periodic)
     assert "friction" not in nofric.effects
     assert full.effects == ("normal", "damping", "friction", "history", "cylinder", "bumps", "caps", "gravity")
     assert nofric.effects == ("normal", "damping", "cylinder", "bumps", "caps", "gravity")
-    smooth = scenes.drum(D=10, L=10, dtype="float32", bumps=0.0)
+    smooth = scenes.drum(D=10, L=10, dtype="float32", wall_type="smooth")
     txt_s, _ = _lowered_text(smooth)
     assert "bumps" not in smooth.effects and "bumps" not in txt_s and "bumps" in txt_full
     for scope in ("friction", "history", "caps", "damping", "cylinder", "bumps"):

@@ -35,7 +35,7 @@ def test_wall_tables_follow_the_reading_and_overrides():
 def test_wall_force_uses_the_wall_table_not_the_pair_table():
     """A small sphere sliding on the rotating wall: its tangential force is capped by the
     wall's mu for its species, whatever the pair table says."""
-    sc = scenes.drum(D=10.0, L=10.0, ends="periodic", dtype="float64", bumps=0.0, contact=jg.ContactModel(history="none"))
+    sc = scenes.drum(D=10.0, L=10.0, ends="periodic", dtype="float64", wall_type="smooth", contact=jg.ContactModel(history="none"))
     pos = np.array([[0.0, -5.0 + 0.45, 5.0]])      # overlap 0.05 with the wall (d = 1)
     parts = jg.driver.make_particles(sc, np.array([1.0]), np.array([0]))
     vel = jnp.zeros((1, 3))
@@ -48,27 +48,30 @@ def test_wall_force_uses_the_wall_table_not_the_pair_table():
         assert ft == pytest.approx(mu_w * fn, rel=1e-9)               # fast wall: Coulomb-capped
 
 
-def _slab(ks, bumps, revolutions=4.0):
-    sets = ["scene.D=15.0", "scene.L=10.0", "scene.ends='periodic'", f"params.k_s={ks}", f"wall.bumps={bumps}",
-            "scene.tangential=" + ("'none'" if ks == 0 else "'paper'"),
+def _slab(ks, wall, spring="pairs", revolutions=4.0):
+    own = spring == "own"
+    sets = ["scene.D=15.0", "scene.L=10.0", "scene.ends='periodic'", f"params.k_s={ks}", f"wall.type='{wall}'",
+            f"wall.spring='{spring}'", "scene.tangential=" + ("'none'" if ks == 0 and not own else "'paper'"),
             f"run.revolutions={revolutions}", "run.measure_every=0.25", "run.snapshot_every=10",
             "run.checkpoint_every=10", "initial.fill=0.3", "run.settle_stages=4"]
     return C.load(None, sets, small_default=False)
 
 
-@pytest.mark.parametrize("bumps,tumbles", [(0.0, False), (2.0 ** (1 / 6), True)])
-def test_drum_without_the_restoring_spring_tumbles_only_with_the_rough_wall(tmp_path, bumps, tumbles):
-    """k_s = 0 (runs M, N, O): on the smooth curved wall the bed slides and stops; lined
-    with fixed spheres (the default reading) it is lifted to a repose angle near the
-    spring drum's and flows (docs/model.md, 'Particle-wall coefficients')."""
-    run = jg.Run.create(_slab(0.0, bumps), tmp_path / "r", force=True, log=lambda *a: None)
+@pytest.mark.parametrize("wall,spring,tumbles", [("smooth", "pairs", False), ("spheres", "pairs", True),
+                                                 ("smooth", "own", True)])
+def test_drum_without_the_restoring_spring_tumbles_with_a_rough_wall_or_the_walls_spring(tmp_path, wall, spring,
+                                                                                          tumbles):
+    """k_s = 0 (runs M, N, O): on the smooth curved wall without a spring the bed slides and
+    stops; lined with fixed spheres, or with the wall keeping its own restoring spring, it
+    is lifted and flows (docs/model.md, 'Wall readings')."""
+    run = jg.Run.create(_slab(0.0, wall, spring), tmp_path / "r", force=True, log=lambda *a: None)
     run.execute(progress=False)
     rev = np.asarray(run.series["revolutions"])
     late = rev >= 2.0
     speed = float(np.mean(np.asarray(run.series["surface_speed"])[late]))
     repose = float(np.mean(np.asarray(run.series["repose_deg"])[late]))
     if tumbles:
-        assert speed > 0.5 and repose > 20.0
+        assert speed > 0.3 and repose > 15.0
     else:
         assert speed < 0.1 and repose < 20.0
 

@@ -111,7 +111,7 @@ def test_native_bump_wall_matches_the_jnp_bumps(ends, friction):
     """The geometrically rough wall (fixed spheres turning with it), at a time when the
     lattice has turned by a non-trivial angle, native against jnp."""
     cm = ContactModel(friction=friction, history="spring")
-    sc = scenes.drum(D=12, L=10, ends=ends, dtype="float64", contact=cm, bumps=1.122)
+    sc = scenes.drum(D=12, L=10, ends=ends, dtype="float64", contact=cm, wall_type="spheres", bumps=1.122)
     st = _dense_state(sc, 900, None, seed=12)
     st = st.replace(step=jnp.asarray(12345, st.step.dtype))
     p = sc.params.astype(sc.jdtype).replace(omega=jnp.asarray(0.2))

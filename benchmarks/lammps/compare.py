@@ -189,7 +189,7 @@ def hold(dt=0.005, D=10.0, omega=0.2, t_end=60.0, window=(20.0, 60.0)):
     every = int(round(0.5 / dt))
     out = {}
     for law, cm in (("lammps", LAMMPS_LAW), ("paper", ContactModel())):
-        sc = scenes.drum(D=D, L=8.0, omega=omega, ends="periodic", dtype="float64", dt=dt, bumps=0.0,
+        sc = scenes.drum(D=D, L=8.0, omega=omega, ends="periodic", dtype="float64", dt=dt, wall_type="smooth",
                          wall="own", contact=cm)
         sim = jg.Simulation(sc, chunk=every)
         parts = jg.make_particles(sc, [d], [0], frozen_spin=[0])
@@ -234,7 +234,7 @@ def bed_angles(pos, diam, R):
 
 
 def drum(N=8000, D=30.0, L=60.0, omega=0.2, dt=0.005, t_end=50.0, window=(30.0, 50.0), seed=0):
-    sc = scenes.drum(D=D, L=L, omega=omega, ends="periodic", dtype="float64", dt=dt, bumps=0.0, wall="big",
+    sc = scenes.drum(D=D, L=L, omega=omega, ends="periodic", dtype="float64", dt=dt, wall_type="smooth", wall="big",
                      contact=LAMMPS_LAW)
     ini = initial.drum_initial(sc, N, seed=seed)
     sim = jg.Simulation(sc, chunk=200)
@@ -254,7 +254,7 @@ def drum(N=8000, D=30.0, L=60.0, omega=0.2, dt=0.005, t_end=50.0, window=(30.0, 
     jax.block_until_ready(st.position)
     rate_j = N * n / (time.perf_counter() - t0)
     # the same bed under the paper's law with the native kernels (the default model, smooth wall)
-    sp = scenes.drum(D=D, L=L, omega=omega, ends="periodic", dtype="float32", dt=dt, bumps=0.0, wall="big")
+    sp = scenes.drum(D=D, L=L, omega=omega, ends="periodic", dtype="float32", dt=dt, wall_type="smooth", wall="big")
     simp = jg.Simulation(sp, chunk=every)
     stp = simp.init_state(pos0, np.zeros_like(pos0), diameter=diam, species=spec)
     stp = simp.run(stp, every)

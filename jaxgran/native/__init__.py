@@ -299,14 +299,14 @@ def wall_kernel(scene):
     attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(flags))
 
     from ..walls import bump_lattice, bump_phase
-    dth, nz, dz = bump_lattice(cyl) if cyl.bumps > 0 else (1.0, 1, 1.0)
+    dth, nz, dz = bump_lattice(cyl) if cyl.lined else (1.0, 1, 1.0)
 
     def native(params, pos, vel, om, parts, wall_u, t):
         dt_ = pos.dtype
         N = pos.shape[0]
         phi0 = bump_phase(params.omega, t, dt_)
         vals = dict(dt=scene.dt, u_reset=params.u_reset, epsilon=params.epsilon, L=cyl.L, R=cyl.R,
-                    omega=params.omega, bumps=cyl.bumps, phi0=phi0, dth=dth, nz=nz, dz=dz)
+                    omega=params.omega, bumps=cyl.bumps if cyl.lined else 0.0, phi0=phi0, dth=dth, nz=nz, dz=dz)
         scal = jnp.stack([jnp.asarray(vals[k], dt_) for k in _sm.WALL_SCALARS])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_cylinder_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
@@ -323,7 +323,7 @@ def wall_kernel(scene):
 def wall_scopes(scene):
     """Named scopes of the native wall call: the walls and sub-models compiled into it."""
     cyl = scene.cylinder
-    names = (["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["bumps"] if cyl.bumps > 0 else [])
+    names = (["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["bumps"] if cyl.lined else [])
              + (["caps"] if scene.caps else []))
     tang = [n for n, on in (("friction", scene.friction), ("history", scene.history != "none")) if on and cyl.rough]
     return names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang
