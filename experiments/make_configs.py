@@ -12,8 +12,10 @@ sqrt(1000/k_n) so the collision time stays the same number of steps; repeats (F,
 N of M) differ only in the seed.  Twins halve D and L and hold exactly N / 8 of Table I's
 particles (same L/D; T and U have 16,800 particles at L = 180, an effective fill of about
 0.18, which N / 8 keeps), and run the revolutions their row's claim needs
-(``TWIN_REVOLUTIONS``): 200 where axial bands must form and coarsen, 100 for the
-presegregated starts, 60 where the claim is radial segregation without bands (high fill).
+(``TWIN_REVOLUTIONS``): 150 where axial bands must form and coarsen, 400 for E and M
+(coarsening against log time), 200 for their repeats and the presegregated starts, 60
+where the claim is radial segregation without bands (high fill).  Every config states
+its wall reading in ``[wall]`` (docs/model.md, "Wall readings").
 """
 import csv
 import math
@@ -23,8 +25,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 DEFAULT_TABLE = HERE / "table1.csv"
 # revolutions of each twin: what its row's claim needs (docs/reproduction.md)
-TWIN_REVOLUTIONS = {**{r: 200.0 for r in "ABCEFGJKLMNPQRS"}, **{r: 100.0 for r in "TUV"},
-                    **{r: 60.0 for r in "DHIO"}}
+# (issue #19: bands rows at least 150, E and M at least 400 for coarsening against log time,
+# presegregated rows at least 200)
+TWIN_REVOLUTIONS = {**{r: 150.0 for r in "ABCJKLPQRS"}, **{r: 200.0 for r in "FGN"}, **{r: 400.0 for r in "EM"},
+                    **{r: 200.0 for r in "TUV"}, **{r: 60.0 for r in "DHIO"}}
 
 
 def toml(row, small):
@@ -43,13 +47,24 @@ def toml(row, small):
              f"# paper's outcome: radial {row['radial'] or 'none'}, axial bands {row['axial_bands']}",
              "[scene]", f"D = {D}", f"L = {L}", 'ends = "caps"', f"b = {float(row['b'])}",
              f"omega = {float(row['omega'])}", f"dt = {dt:.6g}", 'dtype = "float32"']
-    if float(row["k_s"]) == 0:   # named, not inferred from the zero: the spring is left out of the step
-        lines.append('tangential = "none"')
+    no_spring = float(row["k_s"]) == 0
+    if no_spring:
+        # the wall keeps its restoring spring (below), so the history sub-model is on; with k_s = 0
+        # the pairs' spring exerts nothing
+        lines.append('tangential = "paper"')
     lines += ["",
              "[params]", f"k_n = {k_n}", f"k_s = {float(row['k_s'])}"]
     if row["gamma_s_all"]:
         g = float(row["gamma_s_all"])
         lines += [f"gamma_s = {g}", "mu = 0.5"]
+    lines += ["", "[wall]", "# the wall reading chosen by the wall-reading study (docs/model.md, 'Wall readings')",
+              'type = "smooth"', 'coefficients = "own"']
+    if no_spring:
+        lines += ["# no restoring spring between particles (Table I: k_s = 0), but the wall keeps its own:",
+                  "# the reading under which the bed tumbles, inverts and forms bands (docs/model.md)",
+                  'spring = "own"', "own_k_s = 500.0"]
+    else:
+        lines += ['spring = "pairs"']
     lines += ["", "[initial]", f"fill = {float(row['fill'])}", f"N = {n}",
               f'arrangement = "{row["initial"]}"', f"seed = {seed}", "",
               "[run]", f"revolutions = {rev}", "measure_every = 0.1",

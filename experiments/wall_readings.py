@@ -229,6 +229,52 @@ def markdown(rows):
     return "\n".join(lines) + "\n"
 
 
+def best(rows):
+    """The reading that meets the most claims (ties: the order of :data:`READINGS`)."""
+    sc = scores(rows)
+    return max(READINGS, key=lambda r: (sc[r][0] / max(sc[r][1], 1), -list(READINGS).index(r)))
+
+
+def verdict(rows):
+    """The decision, in words generated from the table (docs/model.md)."""
+    sc = scores(rows)
+    win = best(rows)
+    kind, spring, coeffs = READINGS[win]
+
+    def runs_of(reading, ok):
+        mine = [r for r in rows if r["reading"] == reading or
+                (reading == "smooth_ks500" and r["reading"] == "smooth" and r["run"] != "M")]
+        return sorted({f"{r['run']} s{r['seed']}" for r in mine if r["claim"] == ok})
+
+    lines = [f"**Chosen: `{win}`** ({kind} wall, wall spring {spring!r}, {coeffs!r} coefficients): "
+             f"{sc[win][0]} of {sc[win][1]} jobs meet their run's claim."]
+    missed = runs_of(win, False)
+    if missed:
+        lines.append(f"It misses {', '.join(missed)}.")
+    for reading in READINGS:
+        if reading == win:
+            continue
+        k, n = sc[reading]
+        miss = runs_of(reading, False)
+        lines.append(f"Rejected `{reading}`: {k} of {n}" + (f" (misses {', '.join(miss)})" if miss else "") + ".")
+    ms = [r for r in rows if r["run"] == "M"]
+    for reading in READINGS:
+        mine = [r for r in ms if r["reading"] == reading]
+        if mine:
+            speed = ", ".join("%.2f" % r["speed"] for r in mine)
+            s_r = ", ".join("%+.3f" % r["S_r_end"] for r in mine)
+            bands = ", ".join(r["bands"] for r in mine)
+            lines.append(f"M under `{reading}`: surface speed {speed}, S_r at the end {s_r}, bands {bands}.")
+    return " ".join(lines[:1 + bool(missed)]) + "\n\n" + "\n".join(f"* {x}" for x in lines[1 + bool(missed):]) + "\n"
+
+
+def _splice(text, tag, body):
+    head = text.index(f"<!-- {tag}")
+    head = text.index("\n", head) + 1
+    tail = text.index(f"<!-- /{tag} -->")
+    return text[:head] + body + text[tail:]
+
+
 def figure(data, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -242,9 +288,8 @@ def figure(data, path):
         c = RUNS.index(m["run"])
         rev = np.asarray(s["revolutions"], float)
         ls = "-" if m["seed"] == 0 else "--"
-        lab = m["reading"] if m["seed"] == 0 else None
         ax[0, c].plot(rev, O.smooth(rev, np.asarray(s["S_a"], float) - np.asarray(s["S_a_mixed"], float)),
-                      ls, color=colours[m["reading"]], lw=1, label=lab)
+                      ls, color=colours[m["reading"]], lw=1)
         ax[1, c].plot(rev, O.smooth(rev, np.asarray(s["S_r"], float)), ls, color=colours[m["reading"]], lw=1)
     for c, run_id in enumerate(RUNS):
         ax[0, c].set_title(f"{run_id}: {CLAIMS[run_id]}", fontsize=9)
@@ -253,8 +298,11 @@ def figure(data, path):
         ax[1, c].set_xlabel("revolutions")
     ax[0, 0].set_ylabel("S_a − shuffled (2-rev mean)")
     ax[1, 0].set_ylabel("S_r (2-rev mean)")
-    ax[0, 0].legend(fontsize=7, title="reading (— seed 0, -- seed 1)", title_fontsize=7)
-    fig.tight_layout()
+    from matplotlib.lines import Line2D
+    handles = [Line2D([], [], color=colours[r], label=r) for r in READINGS]
+    handles += [Line2D([], [], color="k", ls="-", label="seed 0"), Line2D([], [], color="k", ls="--", label="seed 1")]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -262,14 +310,13 @@ def figure(data, path):
 def cmd_report(a):
     rows = table(a.data)
     page = Path(a.page)
-    text = page.read_text()
-    head = text.index("<!-- wall-table")
-    head = text.index("\n", head) + 1
-    tail = text.index("<!-- /wall-table -->")
-    page.write_text(text[:head] + markdown(rows) + text[tail:])
+    text = _splice(page.read_text(), "wall-table", markdown(rows))
+    page.write_text(_splice(text, "wall-verdict", verdict(rows)))
     figure(a.data, Path(a.figure))
-    (Path(a.data) / "table.json").write_text(json.dumps(dict(rows=rows, scores=scores(rows)), indent=1))
+    (Path(a.data) / "table.json").write_text(json.dumps(dict(rows=rows, scores=scores(rows), best=best(rows)),
+                                                       indent=1))
     print(markdown(rows))
+    print(verdict(rows))
 
 
 def main(argv=None):

@@ -124,7 +124,7 @@ WALL_TYPES = ("smooth", "spheres")
 BUMPS_DEFAULT = 2.0 ** (1.0 / 6.0)
 # the default kind of a drum's curved wall (scenes.drum, config wall.type): chosen by the
 # wall-reading study, every claim it touches (docs/model.md, "Wall readings")
-WALL_DEFAULT_TYPE = "spheres"
+WALL_DEFAULT_TYPE = "smooth"
 
 
 @dataclass(frozen=True)

@@ -144,3 +144,42 @@ def test_reproduce_refuses_to_resume_a_job_under_other_values(tmp_path):
     with pytest.raises(ConfigError, match=r"params.gamma_s.bb = 10.0 there, 2.0 asked for"):
         R.run_job("E", 0, out, sets=["params.gamma_s.bb=2"], **quiet)
     assert R.run_job("E", 0, out, **quiet)["status"] == "done"     # the same values: skipped as before
+
+
+def test_every_table1_config_states_its_wall_reading():
+    """Each of the 44 configurations (paper size and twin) names the chosen wall reading;
+    the rows without the restoring spring (M, N, O) keep the wall's own spring."""
+    import csv
+    import tomllib
+    rows = {r["id"]: r for r in csv.DictReader(open(R.EXPERIMENTS / "table1.csv"))}
+    seen = 0
+    for rid, row in rows.items():
+        for name in (f"{rid}.toml", f"{rid}_small.toml"):
+            path = R.EXPERIMENTS / name
+            raw = tomllib.loads(path.read_text())
+            assert raw["wall"]["type"] == "smooth" and raw["wall"]["coefficients"] == "own", name
+            cfg = C.load(path)
+            no_spring = float(row["k_s"]) == 0
+            assert cfg["wall"]["spring"] == ("own" if no_spring else "pairs"), name
+            sc = C.scene_from(cfg)
+            wall_ks = np.asarray(sc.params.wall_table("k_s"))
+            np.testing.assert_allclose(wall_ks, 500.0)               # the wall always has its spring
+            assert np.all(np.asarray(sc.params.k_s) == float(row["k_s"])), name
+            assert sc.history == "spring" and not sc.cylinder.lined, name
+            seen += 1
+    assert seen == 44
+
+
+@pytest.mark.slow
+def test_a_small_mixed_drum_under_the_default_wall_forms_bands(tmp_path):
+    """The paper's central phenomenon under the default model: the E twin from a mixed start
+    forms axial bands (S_a well above its shuffled level for 5 revolutions) within 30
+    revolutions (docs/model.md, 'Wall readings'; about 3 minutes on 2 cores)."""
+    from jaxgran import outcomes as O
+    cfg = C.load(R.EXPERIMENTS / "E_small.toml", ["run.revolutions=30", "run.snapshot_every=10",
+                                                   "run.checkpoint_every=10"])
+    run = jg.Run.create(cfg, tmp_path / "E", force=True, log=lambda *a: None)
+    run.execute(progress=False)
+    band = O.band_outcome({k: np.asarray(v) for k, v in run.series.items()})
+    assert band["onset"] is not None and band["onset"] < 25, band
+    assert band["bands_end"] >= 2
