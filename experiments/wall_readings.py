@@ -48,7 +48,13 @@ READINGS = {
     "spheres": ("spheres", "pairs", "own"),
     "smooth_big": ("smooth", "own", "big"),
 }
-SLIP_BAND = 1.8   # the near-wall layer for the slip: centres within one big diameter of the wall
+SLIP_BAND = 1.8
+O_BAND_EXCESS = 0.1   # jaxgran.outcomes.BAND_EXCESS (a mixing presegregated bed loses more than this)
+# the fixed-sphere wall was the default of the landed Table I study (docs/reproduction_spheres/:
+# E x3, M x2, H x2, U x2, Q x2 at 100-200 revolutions): this study runs its seed 0 (for the wall
+# slip, which needs snapshots) and takes the other seeds' first 60 revolutions from there
+SPHERES_SEEDS = 1
+SPHERES_STUDY = Path(__file__).resolve().parent.parent / "docs" / "reproduction_spheres"   # the near-wall layer for the slip: centres within one big diameter of the wall
 
 
 def no_spring(run_id, experiments="experiments"):
@@ -78,6 +84,8 @@ def jobs(seeds=2, experiments="experiments"):
         for run_id in RUNS:
             for reading in READINGS:
                 sets = reading_sets(reading, run_id, experiments)
+                if reading == "spheres" and seed >= SPHERES_SEEDS:
+                    continue   # its other seeds: the landed Table I study on that wall (load())
                 if sets is not None:
                     out.append((run_id, reading, seed, sets))
     # the fixed-sphere reading last: the landed Table I study already ran it (docs/reproduction.md)
@@ -136,7 +144,36 @@ def cmd_collect(a):
                           wall_s=float(r["attrs"].get("wall_s", 0.0)),
                           revolutions=float(np.asarray(s["revolutions"])[-1]))
         print(f"wall_readings: collected {key} ({index[key]['revolutions']:.1f} revolutions)")
+    index.update(import_spheres_study(data, a.revolutions))
     index_path.write_text(json.dumps(index, indent=1, sort_keys=True))
+
+
+def import_spheres_study(data, revolutions, study=SPHERES_STUDY):
+    """The fixed-sphere reading's other seeds from the landed Table I study (its compact
+    results), cut at ``revolutions``; no snapshots were kept there, so no wall slip."""
+    study = Path(study)
+    if not (study / "index.json").exists():
+        return {}
+    index = json.loads((study / "index.json").read_text())
+    out = {}
+    for key, meta in index.items():
+        if meta["run"] not in RUNS or meta["seed"] < SPHERES_SEEDS:
+            continue
+        z = np.load(study / f"{key}.npz")
+        rev = np.asarray(z["series_revolutions"], np.float64)
+        keep = rev <= revolutions + 1e-9
+        arrays = {f"series_{k}": np.asarray(z[f"series_{k}"])[keep].astype(np.float32)
+                  for k in ("S_a", "S_a_mixed", "S_r", "S_r_mixed", "bands", "repose_deg", "surface_speed")}
+        arrays["series_revolutions"] = rev[keep]
+        arrays["slip_revolutions"] = np.zeros(0)
+        arrays["slip"] = np.zeros(0)
+        new = f"{meta['run']}_spheres_s{meta['seed']}"
+        np.savez_compressed(Path(data) / f"{new}.npz", **arrays)
+        out[new] = dict(run=meta["run"], reading="spheres", seed=meta["seed"], config=meta["config"], n=meta["n"],
+                        wall_s=meta["wall_s"] * float(rev[keep][-1] / rev[-1]), revolutions=float(rev[keep][-1]),
+                        source=f"{study.name}/{key}.npz (first {revolutions:g} revolutions)")
+        print(f"wall_readings: imported {new} from {out[new]['source']}")
+    return out
 
 
 def load(data):
@@ -160,7 +197,11 @@ def claim_met(run_id, o):
     if run_id == "H":
         return o["radial"] == "P" and not banded
     if run_id == "U":
-        return not banded
+        # the paper's U mixes over 2,440 revolutions: at 60 twin revolutions its bands mixing
+        # (S_a falling by more than BAND_EXCESS) is not yet the claim, so it is undecided, not met
+        if not banded:
+            return True
+        return None if o["S_a_start"] - o["S_a_end"] > O_BAND_EXCESS else False
     if run_id == "Q":
         return o["radial"] == "none" and banded
     raise KeyError(run_id)
@@ -176,13 +217,16 @@ def row(job):
     band = O.band_outcome(s, presegregated=pre)
     rad = O.radial_class(s)
     o = dict(**rad, **band, bands=O.band_label(band))
+    sa = np.asarray(s["S_a"], float)
+    o["S_a_start"] = float(np.mean(sa[rev <= rev[0] + O.SMOOTH_REV]))
     slate = job["slip_revolutions"] >= rev[-1] / 2
     return dict(run=meta["run"], reading=meta["reading"], seed=meta["seed"], revolutions=float(rev[-1]),
                 repose=float(np.nanmean(np.asarray(s["repose_deg"], float)[late])),
                 slip=float(np.nanmean(job["slip"][slate])) if np.any(slate) else math.nan,
                 speed=float(np.nanmean(np.asarray(s["surface_speed"], float)[late])),
                 radial=o["radial"], S_r_peak=o["peak"], S_r_end=o["end"], onset=o["onset"], bands=o["bands"],
-                S_a_end=o["S_a_end"], S_a_mixed=o["S_a_mixed"], claim=claim_met(meta["run"], o))
+                S_a_start=o["S_a_start"], S_a_end=o["S_a_end"], S_a_mixed=o["S_a_mixed"],
+                claim=claim_met(meta["run"], o))
 
 
 def table(data):
@@ -203,12 +247,19 @@ def scores(rows):
                 mine.append(r)
             elif reading == "smooth_ks500" and r["reading"] == "smooth" and r["run"] != "M":
                 mine.append(r)
-        out[reading] = (sum(r["claim"] for r in mine), len(mine))
+        decided = [r for r in mine if r["claim"] is not None]
+        out[reading] = (sum(bool(r["claim"]) for r in decided), len(decided))
     return out
 
 
 def _f(x, fmt):
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt % x
+
+
+def _claim_word(r):
+    if r["claim"] is None:
+        return f"undecided (S_a {r['S_a_start']:.2f} → {r['S_a_end']:.2f}: mixing)"
+    return "yes" if r["claim"] else "no"
 
 
 def markdown(rows):
@@ -221,8 +272,8 @@ def markdown(rows):
                      f"{_f(r['repose'], '%.1f')} | {_f(r['slip'], '%.2f')} | {_f(r['speed'], '%.2f')} | "
                      f"{r['radial']} ({_f(r['S_r_peak'], '%+.3f')}, {_f(r['S_r_end'], '%+.3f')}) | "
                      f"{_f(r['onset'], '%.0f')} | {r['bands']} | {r['S_a_end']:.2f} / {r['S_a_mixed']:.2f} | "
-                     f"{'yes' if r['claim'] else 'no'} |")
-    lines += ["", "| reading (wall kind, wall spring, coefficients) | claims met |", "|---|---|"]
+                     f"{_claim_word(r)} |")
+    lines += ["", "| reading (wall kind, wall spring, coefficients) | claims met (of the decided jobs) |", "|---|---|"]
     for reading, (k, n) in sc.items():
         kind, spring, coeffs = READINGS[reading]
         lines.append(f"| {reading} ({kind}, {spring}, {coeffs}) | {k} of {n} |")
@@ -244,7 +295,7 @@ def verdict(rows):
     def runs_of(reading, ok):
         mine = [r for r in rows if r["reading"] == reading or
                 (reading == "smooth_ks500" and r["reading"] == "smooth" and r["run"] != "M")]
-        return sorted({f"{r['run']} s{r['seed']}" for r in mine if r["claim"] == ok})
+        return sorted({f"{r['run']} s{r['seed']}" for r in mine if r["claim"] is ok})
 
     lines = [f"**Chosen: `{win}`** ({kind} wall, wall spring {spring!r}, {coeffs!r} coefficients): "
              f"{sc[win][0]} of {sc[win][1]} jobs meet their run's claim."]
@@ -331,6 +382,7 @@ def main(argv=None):
     r.set_defaults(fn=cmd_run)
     c = sub.add_parser("collect")
     c.add_argument("--out", default="runs/wall_readings")
+    c.add_argument("--revolutions", type=float, default=60.0, help="where imported series are cut")
     c.add_argument("--data", default="docs/wall_readings")
     c.set_defaults(fn=cmd_collect)
     g = sub.add_parser("report")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 import jax
 import sys
@@ -87,8 +88,21 @@ def cmd_bench(a):
     from .harness import bench
     cases = bench.default_cases(quick=a.quick)
     if a.case:
+        names = sorted({f"{c['name']}:{c['effects']}:{c['dtype']}" for c in cases} | {c["effects"] for c in cases}
+                       | {c["name"] for c in cases})
+        bad = [k for k in a.case if k not in names]
+        if bad:
+            raise ConfigError(f"--case {bad[0]!r} is not allowed: expected one of {', '.join(names)}")
         cases = [c for c in cases if f"{c['name']}:{c['effects']}:{c['dtype']}" in a.case
                  or c["effects"] in a.case or c["name"] in a.case]
+    for flag in ("steps", "batch", "repeat"):
+        v = getattr(a, flag)
+        if v is not None and v < 1:
+            raise ConfigError(f"--{flag} {v} is not allowed: expected an integer >= 1")
+    for flag in ("D", "L"):
+        v = getattr(a, flag)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"--{flag} {v} is not allowed: expected a finite number > 0")
     common = {}
     if a.steps:
         common["steps"] = a.steps
@@ -113,8 +127,13 @@ def cmd_sweep(a):
 
 def cmd_accuracy(a):
     from .harness import accuracy
+    parts = tuple(p.strip() for p in a.parts.split(",") if p.strip())
+    known = ("collisions", "energy", "drum")
+    bad = [p for p in parts if p not in known] or ([] if parts else [a.parts])
+    if bad:   # before any work or any file is written
+        raise ConfigError(f"--parts {bad[0]!r} is not allowed: expected some of {', '.join(known)} (comma-separated)")
     Path(a.out).mkdir(parents=True, exist_ok=True)
-    accuracy.main(quick=a.quick, out=a.out, parts=tuple(a.parts.split(",")))
+    accuracy.main(quick=a.quick, out=a.out, parts=parts)
 
 
 def build_parser():

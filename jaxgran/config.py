@@ -269,7 +269,7 @@ def _check_fits(cfg: dict):
         fill_max = cap / (initial.TABLE1_DENSITY * math.pi * (sc["D"] / 2) ** 2 * sc["L"])
         key = "initial.N" if cfg["initial"]["N"] > 0 else "initial.fill"
         val = cfg["initial"]["N"] if key == "initial.N" else cfg["initial"]["fill"]
-        raise ConfigError(f"'{key}' = {val!r} is not allowed: the initial lattice of a drum with D = {sc['D']:g}, "
+        raise ConfigError(f"'{key}' = {val!r} does not fit: the initial lattice of a drum with D = {sc['D']:g}, "
                           f"L = {sc['L']:g} holds at most {cap} particles (N <= {cap}, fill <= {fill_max:.3f})")
 
 
@@ -310,9 +310,18 @@ def upgrade_stored(data: dict) -> dict:
     return data
 
 
-def from_stored(text: str) -> dict:
-    """The validated configuration of a run file's ``config`` attribute (any version)."""
-    return validate(merge(DEFAULTS, upgrade_stored(tomllib.loads(text))))
+def from_stored(text: str, where="the run file") -> dict:
+    """The validated configuration of a run file's ``config`` attribute (any version); a
+    damaged one is a one-line refusal, not a traceback."""
+    try:
+        data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, TypeError) as e:
+        raise ConfigError(f"{where}: its stored configuration is damaged ({str(e).splitlines()[0]}); the run "
+                          f"cannot be resumed: start it again with --force, or restore a copy") from None
+    try:
+        return validate(merge(DEFAULTS, upgrade_stored(data)))
+    except ConfigError as e:
+        raise ConfigError(f"{where}: its stored configuration is not valid ({e})") from None
 
 
 def load(path=None, sets=(), small_default=True) -> dict:
@@ -326,9 +335,13 @@ def load(path=None, sets=(), small_default=True) -> dict:
         if not p.is_file():
             raise ConfigError(f"config file {str(p)!r} does not exist")
         try:
-            data = tomllib.loads(p.read_text())
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{p}: not valid TOML: {e}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{p}: not a text file (a TOML configuration is UTF-8 text)") from None
+        except OSError as e:
+            raise ConfigError(f"{p}: cannot be read ({e.strerror or e})") from None
         cfg = merge(cfg, data)
     cfg = apply_sets(cfg, sets)
     return validate(cfg)

@@ -105,8 +105,11 @@ def write_atomic(path, data: dict):
         if isinstance(e, (KeyboardInterrupt, SystemExit)):
             raise
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise RunFileError(f"{path}: could not write the checkpoint ({type(e).__name__}: {why}; is the disk "
-                           f"full?); the last good {path.name} is kept and resumable") from None
+        kept = (f"the last good {path.name} is kept and resumable" if path.exists() else
+                f"no earlier {path.name} exists, so there is nothing to resume: run the same command again once "
+                f"there is room")
+        raise RunFileError(f"{path}: could not write {path.name} ({type(e).__name__}: {why}; is the disk "
+                           f"full?); {kept}") from None
     os.replace(tmp, path)
     try:
         dfd = os.open(path.parent, os.O_RDONLY)
@@ -230,6 +233,10 @@ def _read_run(path, checkpoint, snapshots=True):
     with h5py.File(path, "r") as f:
         if f.attrs.get("format") != FORMAT:
             raise RunFileError(f"{path}: not a jaxgran run file (format = {f.attrs.get('format')!r}); it was not changed")
+        kind = f.attrs.get("kind")
+        if kind in ("snapshot", "records"):
+            raise RunFileError(f"{path}: a jaxgran {kind} file, not a run's run.h5 (the run is the run.h5 in "
+                               f"the folder above); it was not changed")
         out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
         for grp in GROUPS:
             out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}

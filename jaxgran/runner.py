@@ -145,9 +145,21 @@ class Run:
                                     f"to resume: start it again with the same `jaxgran run ... --out {out}`")
         lock = _lock(out)
         data = io.read_run(out / "run.h5", snapshots=False)
-        cfg = C.from_stored(data["attrs"]["config"])
+        if data["attrs"].get("kind") == "ensemble":
+            raise io.RunFileError(f"{out / 'run.h5'}: an ensemble file (jaxgran sweep), which has no checkpoint to "
+                                  f"resume; jaxgran plot reads it")
+        cfg = C.from_stored(data["attrs"].get("config"), where=str(out / "run.h5"))
         run = cls(cfg, out)
         run._lock = lock
+        was = (data["attrs"].get("kernel"), data["attrs"].get("builder"))
+        now = (run.sim.engine.kernel, run.sim.engine.nb.method)
+        if all(was) and was != now:
+            # another kernel rounds differently: the resumed trajectory is valid, but not the one an
+            # uninterrupted run would have followed
+            print(f"jaxgran: warning: {out} was run with the {was[0]} kernels ({was[1]} neighbour builder) and "
+                  f"resumes with the {now[0]} kernels ({now[1]}): the trajectory will differ from an "
+                  f"uninterrupted run's (not bit-identical); set JAXGRAN_NATIVE or run.kernel to match",
+                  file=sys.stderr)
         st = data["checkpoint"]
         ca = data["checkpoint_attrs"]
         cap = Capacity(pairs=int(ca["capacity_pairs"]), window=int(ca["capacity_window"]),

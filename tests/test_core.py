@@ -77,6 +77,6 @@ def test_the_static_model_is_hashable_and_apart_from_the_coefficients():
     assert a.model == b.model and hash(a.model) == hash(b.model)
     assert {a.model: 1}[b.model] == 1
     for other in (scenes.drum(D=8.0, L=8.0, contact=jg.ContactModel(history="none")),
-                  scenes.drum(D=8.0, L=8.0, wall_type="smooth"), scenes.drum(D=8.0, L=8.0, dtype="float64"),
+                  scenes.drum(D=8.0, L=8.0, wall_type="spheres"), scenes.drum(D=8.0, L=8.0, dtype="float64"),
                   scenes.drum(D=8.0, L=8.0, wall="big")):
         assert other.model != a.model

@@ -206,7 +206,7 @@ def test_full_disk_stops_with_one_line_and_keeps_the_last_good_file(tmp_path, go
                         "--no-plots"], env=env, capture_output=True, text=True, timeout=600)
     assert q.returncode not in (0, -11, 139), q.stderr
     err = [ln for ln in q.stderr.splitlines() if ln.startswith("jaxgran: error")]
-    assert len(err) == 1 and "could not write the checkpoint" in err[0] and "Traceback" not in q.stderr, q.stderr
+    assert len(err) == 1 and "could not write run.h5" in err[0] and "kept and resumable" in err[0] and "Traceback" not in q.stderr, q.stderr
     assert (out / "run.h5").read_bytes() == old
     assert not (out / "run.h5.tmp").exists()
     q = subprocess.run(_cli("resume", str(out), "--revolutions", "0.06", "--quiet", "--no-plots"), env=env,

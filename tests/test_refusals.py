@@ -1,0 +1,67 @@
+"""Inputs refused in one line before any work (issue #21): each case failed on the earlier
+code with a traceback, a silent default or a late allocation."""
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from jaxgran import config as C
+from jaxgran import io
+from jaxgran.cli import main
+from jaxgran.scene import ConfigError
+
+
+def _err(capsys, argv):
+    rc = main(argv)
+    return rc, capsys.readouterr().err
+
+
+def test_bench_refuses_an_unknown_case_and_zero_steps(capsys):
+    rc, err = _err(capsys, ["bench", "--quick", "--case", "nosuch"])
+    assert rc == 2 and "--case 'nosuch' is not allowed" in err and "full" in err
+    rc, err = _err(capsys, ["bench", "--quick", "--steps", "0"])
+    assert rc == 2 and "--steps 0 is not allowed" in err
+
+
+def test_accuracy_refuses_an_unknown_part_before_writing(tmp_path, capsys):
+    rc, err = _err(capsys, ["accuracy", "--parts", "nosuch", "--out", str(tmp_path / "acc")])
+    assert rc == 2 and "--parts 'nosuch'" in err and "collisions" in err
+    assert not (tmp_path / "acc").exists()
+
+
+def test_a_binary_config_and_an_unreadable_one_are_refused(tmp_path, capsys):
+    p = tmp_path / "c.toml"
+    p.write_bytes(bytes(range(256)))
+    rc, err = _err(capsys, ["run", str(p), "--out", str(tmp_path / "o")])
+    assert rc == 2 and "not a text file" in err and "Traceback" not in err
+    d = tmp_path / "dir.toml"
+    d.mkdir()
+    rc, err = _err(capsys, ["run", str(d), "--out", str(tmp_path / "o")])
+    assert rc == 2 and "jaxgran: error:" in err
+
+
+def test_geometry_that_cannot_hold_a_particle_or_n_particles_is_refused_at_once():
+    with pytest.raises(ConfigError, match=r"scene.D.*cannot hold a big particle"):
+        C.load(None, ["scene.D=2.01"])
+    with pytest.raises(ConfigError, match=r"scene.L.*between its caps"):
+        C.load(None, ["scene.L=1.5", "scene.ends='caps'"])
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"initial.N' = 10000000000 does not fit.*holds at most \d+"):
+        C.load(None, ["initial.N=1e10"])
+    assert time.perf_counter() - t0 < 5.0          # refused from the geometry, nothing of size N allocated
+    with pytest.raises(ConfigError, match=r"initial.fill' = 0.95 does not fit.*fill <= 0\.\d+"):
+        C.load(None, ["initial.fill=0.95"])
+    C.load(None, ["initial.fill=0.5"])              # the paper's highest fill is fine
+
+
+def test_a_snapshot_file_or_a_damaged_config_attribute_is_a_one_line_refusal(tmp_path):
+    io.write_snapshot(tmp_path, 0, dict(revolutions=np.float64(0.0), step=np.int64(0),
+                                        position=np.zeros((2, 3), np.float32)))
+    snap = io.snapshot_path(tmp_path, 0)
+    with pytest.raises(io.RunFileError, match="a jaxgran snapshot file, not a run's run.h5"):
+        io.read_run(snap)
+    with pytest.raises(ConfigError, match="stored configuration is damaged"):
+        C.from_stored("[scene\nD = ", where="x/run.h5")
+    with pytest.raises(ConfigError, match="stored configuration is not valid.*scene.D"):
+        C.from_stored("[scene]\nD = -1.0\n", where="x/run.h5")
