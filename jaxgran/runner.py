@@ -306,19 +306,46 @@ def _lock(out: Path):
     """An exclusive lock on the run ``out`` (a hidden file beside it, so that it survives the
     folder's replacement), held until the process ends; a second process writing the same run
     gets a clear error (within one process the lock is shared)."""
+    import atexit
     import fcntl
     path = (out.parent / f".{out.name}.lock").resolve()
     if str(path) in _LOCKS:
         return _LOCKS[str(path)]
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise ConfigError(f"{out}: another jaxgran process is writing this run (lock {path}); "
+                              f"wait for it to finish or stop it first") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        # the holder removed the file between our open and our lock: lock the new one instead
         os.close(fd)
-        raise ConfigError(f"{out}: another jaxgran process is writing this run (lock {path}); "
-                          f"wait for it to finish or stop it first") from None
+    if not _LOCKS:
+        atexit.register(_release_locks)
     _LOCKS[str(path)] = fd
     return fd
+
+
+def _release_locks():
+    """At exit: remove the lock files this process holds (while still holding them, so that
+    no other process can lock the removed file; see the inode check in :func:`_lock`)."""
+    for path, fd in list(_LOCKS.items()):
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _LOCKS.clear()
 
 
 def _version():
