@@ -13,7 +13,9 @@ from jaxgran import initial, measures, scenes, sensitivity as S
 
 @pytest.fixture(scope="module")
 def small_drum():
-    sc = scenes.drum(D=8.0, L=8.0, ends="periodic", omega=0.2, dtype="float64")
+    # the sphere-lined wall lifts this tiny bed into a dense flow within 400 steps (on the smooth
+    # wall it still slips then), which the chaos diagnostic below needs
+    sc = scenes.drum(D=8.0, L=8.0, ends="periodic", omega=0.2, dtype="float64", wall_type="spheres")
     sim = jg.Simulation(sc, chunk=200)
     init = initial.drum_initial(sc, 80, seed=2)
     st = initial.settle(sim, init, stages=1, steps_per_stage=200, final_steps=200)
