@@ -242,12 +242,28 @@ def validate(cfg: dict) -> dict:
                 raise ConfigError(f"'{name}' = {x!r} is not allowed: expected {allowed}")
     _check_wall(cfg)
     _check_fits(cfg)
-    # rules that tie keys together are the scene's own (one source): build it
-    scene_from(cfg)
+    # rules that tie keys together are the scene's own (one source): build it, and say what went
+    # wrong in the configuration's own words (the scene names its fields, e.g. 'cylinder.L')
+    try:
+        scene_from(cfg)
+    except ConfigError as e:
+        msg = str(e)
+        for internal, key in SCENE_NAMES.items():
+            if msg.startswith(internal + " ="):
+                msg = f"'{key}'" + msg[len(internal):]
+            elif "." in internal:
+                msg = msg.replace(internal, key)
+        raise ConfigError(msg) from None
     if cfg["run"]["measure_every"] > cfg["run"]["revolutions"]:
         raise ConfigError(f"'run.measure_every' = {cfg['run']['measure_every']} is not allowed: expected "
                           f"<= run.revolutions = {cfg['run']['revolutions']}")
     return cfg
+
+
+# the scene's field names -> the configuration keys that set them (for messages)
+SCENE_NAMES = {"cylinder.D": "scene.D", "cylinder.L": "scene.L", "cylinder.ends": "scene.ends",
+               "cylinder.wall": "wall.type", "cylinder.bumps": "wall.bumps", "dt": "scene.dt", "skin": "scene.skin",
+               "dtype": "scene.dtype", "params.u_reset": "params.u_reset", "params.omega": "scene.omega"}
 
 
 def _check_fits(cfg: dict):

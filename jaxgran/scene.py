@@ -516,6 +516,11 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
         if cylinder.ends == "caps":
             _check(cylinder.L > 2 * max(s.d for s in species), "cylinder.L", cylinder.L,
                    "longer than two particle diameters")
+        else:
+            # minimum image: a particle must not reach two images of one partner
+            reach = 2 * (max(s.d for s in species) + skin)
+            _check(cylinder.L >= reach, "cylinder.L", cylinder.L,
+                   f">= {reach:.3f} with periodic ends (twice the largest diameter plus the skin)")
         domain_lo = lo if domain_lo is None else domain_lo
         domain_hi = hi if domain_hi is None else domain_hi
         g = float(np.linalg.norm(params.gravity))

@@ -105,3 +105,13 @@ def test_no_lock_file_is_left_and_resuming_with_another_kernel_says_so(tmp_path)
     q = _cli("resume", str(out), "--revolutions", "0.04", "--quiet", "--no-plots", env=dict(JAXGRAN_NATIVE="0"))
     assert "not bit-identical" not in q.stderr          # the same kernel as its last leg: no warning
     assert not (tmp_path / ".r.lock").exists()
+
+
+def test_messages_name_the_configuration_keys_and_a_too_short_periodic_drum_is_refused():
+    with pytest.raises(ConfigError, match=r"^'scene.L' = 2.5 is not allowed: expected >= 4.6\d+ with periodic ends"):
+        C.load(None, ["scene.ends='periodic'", "scene.L=2.5", "scene.D=8", "initial.N=10"])
+    with pytest.raises(ConfigError, match=r"^'scene.dt' = 0.04"):
+        C.load(None, ["scene.dt=0.04"])
+    with pytest.raises(ConfigError) as e:
+        C.load(None, ["scene.L=3.0", "initial.N=10"])           # caps: the scene's rule, in the config's words
+    assert "cylinder" not in str(e.value) and "scene.L" in str(e.value)
