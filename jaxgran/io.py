@@ -37,6 +37,7 @@ the previous complete run or the new one.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 from pathlib import Path
 
@@ -138,11 +139,60 @@ def _write(tmp, data):
             for k, v in data.get("checkpoint_attrs", {}).items():
                 g.attrs[k] = v
         f.flush()
+        # one digest of everything the file holds (attributes included), computed from what was
+        # written, so that any later change to any byte that a reader uses is seen
+        f.attrs[DIGEST] = digest(f)
+        f.flush()
     fd = os.open(tmp, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+DIGEST = "digest"
+
+
+def _canonical(v) -> bytes:
+    if isinstance(v, bytes):
+        return b"b" + v
+    if isinstance(v, str):
+        return b"s" + v.encode("utf-8", "surrogatepass")
+    a = np.asarray(v)
+    if a.dtype.kind in "OUS":
+        return b"o" + repr(a.tolist()).encode()
+    return a.dtype.str.encode() + repr(a.shape).encode() + np.ascontiguousarray(a).tobytes()
+
+
+def digest(f) -> str:
+    """SHA-256 over every attribute and dataset of an open HDF5 file (but the digest itself)."""
+    h = hashlib.sha256()
+    names = [""]
+    f.visit(names.append)
+    for name in sorted(names):
+        obj = f[name] if name else f
+        h.update(b"\0" + name.encode())
+        for k in sorted(obj.attrs):
+            if name == "" and k == DIGEST:
+                continue
+            h.update(b"\1" + k.encode() + _canonical(obj.attrs[k]))
+        if isinstance(obj, h5py.Dataset):
+            h.update(b"\2" + _canonical(obj[()]))
+    return h.hexdigest()
+
+
+def verify(f, path, what="run file", advice=None):
+    """Refuse a file whose digest does not match its contents (files of earlier versions carry
+    none and are read as before)."""
+    want = f.attrs.get(DIGEST)
+    if want is None:
+        return
+    if isinstance(want, bytes):
+        want = want.decode()
+    if digest(f) != str(want):
+        raise RunFileError(f"{path}: this {what} is damaged (its contents do not match their checksum); it was not "
+                           f"changed. " + (advice or "A damaged run file cannot be resumed: start again with --force, "
+                                                     "or restore a copy"))
 
 
 class RunFileError(ConfigError):
@@ -182,7 +232,15 @@ def _counted(run_path: Path, path_of, count: int, what: str):
         if not p.exists():
             raise RunFileError(f"{p}: {what} {k} of {count} that {run_path.name} counts is missing; the run "
                                f"file was not changed")
-        with h5py.File(p, "r") as f:
+        try:
+            f = h5py.File(p, "r")
+        except (OSError, RuntimeError) as e:
+            raise RunFileError(f"{p}: {what} {k} of the run cannot be read ({type(e).__name__}); {run_path.name} "
+                               f"and its checkpoint are not affected, but the run's {what}s are incomplete: restore "
+                               f"a copy of this file") from None
+        with f:
+            verify(f, p, what, advice=f"{run_path.name} and its checkpoint are not affected, but the run's {what}s "
+                                      f"are incomplete: restore a copy of this file")
             yield f
 
 
@@ -222,7 +280,7 @@ def read_run(path, checkpoint=True, snapshots=True) -> dict:
         return _read_run(path, checkpoint, snapshots)
     except RunFileError:
         raise
-    except (OSError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise RunFileError(f"{path}: not a readable jaxgran run file ({type(e).__name__}: {why}); it was not "
                            f"changed. A damaged file cannot be resumed: start again with --force, or restore a copy")
@@ -237,6 +295,7 @@ def _read_run(path, checkpoint, snapshots=True):
         if kind in ("snapshot", "records"):
             raise RunFileError(f"{path}: a jaxgran {kind} file, not a run's run.h5 (the run is the run.h5 in "
                                f"the folder above); it was not changed")
+        verify(f, path)
         out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
         for grp in GROUPS:
             out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}

@@ -1,0 +1,251 @@
+"""Fault injection: damage a run's files at random and check that nothing is read wrong.
+
+    python -m jaxgran.harness.faults [--cases 200] [--kills 4] [--seed 0] [--out runs/faults]
+
+Makes a tiny run (a few checkpoints, records segments and snapshots), then tries
+``--cases`` random faults on copies of it, each one of: a flipped byte at a random offset
+of a random file of the run (``run.h5``, a records segment, a snapshot), a truncation at a
+random length, a zeroed block, a deleted file.  Each damaged copy is read as ``jaxgran
+resume`` and ``plot`` read it (:func:`jaxgran.io.read_run`, checkpoint included), and the
+outcome is one of:
+
+* ``refused``: a one-line :class:`~jaxgran.io.RunFileError` naming the damaged file;
+* ``unchanged``: the byte was one no reader uses (padding, free space): every array and
+  attribute read equals the undamaged run's;
+* ``SILENT``: different data came back without an error (the worst bug: the suite fails);
+* ``CRASH``: any other exception (a traceback where one line is due: the suite fails).
+
+``--kills`` more cases run the tiny run in a subprocess, kill it (SIGKILL) at a random
+moment, resume it, and compare the final series and state with an uninterrupted run's
+(bit for bit).  The cases are drawn from ``--seed``, so a new seed finds new cases.
+Prints a table of outcomes and writes it as JSON and Markdown under ``--out``
+(docs/reliability.md holds the committed figures).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+TINY = """
+[scene]
+D = 8.0
+L = 8.0
+ends = "periodic"
+dtype = "float64"
+[initial]
+N = 100
+seed = 3
+[run]
+revolutions = 0.06
+measure_every = 0.005
+checkpoint_every = 0.01
+snapshot_every = 0.01
+settle_stages = 1
+name = "faults"
+"""
+KINDS = ("flip", "truncate", "zero", "delete")
+
+
+def make_run(out: Path, revolutions=None) -> Path:
+    """The undamaged run, made in this process."""
+    from jaxgran import config as C
+    from jaxgran.runner import Run
+    cfg_path = out.parent / "faults.toml"
+    cfg_path.write_text(TINY)
+    sets = [f"run.revolutions={revolutions}"] if revolutions else []
+    run = Run.create(C.load(cfg_path, sets), out, force=True, log=lambda *a: None)
+    run.execute(progress=False)
+    return out
+
+
+def _flat(run: dict) -> dict:
+    """Every array and attribute a reader gets, flattened for comparison."""
+    out = {f"attrs/{k}": v for k, v in run["attrs"].items()}
+    for grp in ("particles", "series", "spacetime", "snapshots"):
+        for k, v in run.get(grp, {}).items():
+            out[f"{grp}/{k}"] = np.asarray(v)
+    st = run.get("checkpoint")
+    if st is not None:
+        import dataclasses
+        import jax
+        for path, leaf in jax.tree_util.tree_leaves_with_path(st):
+            out["checkpoint/" + jax.tree_util.keystr(path)] = np.asarray(leaf)
+    for k, v in (run.get("checkpoint_attrs") or {}).items():
+        out[f"checkpoint_attrs/{k}"] = v
+    return out
+
+
+def _equal(a: dict, b: dict) -> bool:
+    if a.keys() != b.keys():
+        return False
+    for k in a:
+        x, y = a[k], b[k]
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            x, y = np.asarray(x), np.asarray(y)
+            if x.shape != y.shape or x.dtype != y.dtype or x.tobytes() != y.tobytes():
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def damage(run_dir: Path, rng: random.Random, kind: str):
+    """Damage one random file of ``run_dir`` in place; returns (file, what was done)."""
+    files = sorted(p for p in run_dir.rglob("*.h5"))
+    groups = {}
+    for p in files:   # each kind of file as likely as another, whatever their numbers
+        groups.setdefault(file_kind(p.relative_to(run_dir).as_posix()), []).append(p)
+    f = rng.choice(groups[rng.choice(sorted(groups))])
+    size = f.stat().st_size
+    rel = f.relative_to(run_dir).as_posix()
+    if kind == "delete":
+        f.unlink()
+        return rel, "deleted"
+    data = bytearray(f.read_bytes())
+    if kind == "flip":
+        at = rng.randrange(size)
+        data[at] ^= 1 << rng.randrange(8)
+        what = f"bit flipped at byte {at} of {size}"
+    elif kind == "truncate":
+        at = rng.randrange(size)
+        data = data[:at]
+        what = f"truncated to {at} of {size} bytes"
+    else:
+        at = rng.randrange(size)
+        n = min(rng.choice((8, 64, 512, 4096)), size - at)
+        data[at:at + n] = bytes(n)
+        what = f"{n} bytes zeroed at {at} of {size}"
+    f.write_bytes(bytes(data))
+    return rel, what
+
+
+def file_kind(rel: str) -> str:
+    return "run.h5" if rel == "run.h5" else rel.split("/")[0]
+
+
+def damage_cases(ref_dir: Path, n: int, rng: random.Random, work: Path, log=print) -> list:
+    from jaxgran import io
+    ref = _flat(io.read_run(ref_dir))
+    rows = []
+    for k in range(n):
+        kind = rng.choice(KINDS)
+        d = work / f"case{k:04d}"
+        shutil.rmtree(d, ignore_errors=True)
+        shutil.copytree(ref_dir, d)
+        rel, what = damage(d, rng, kind)
+        try:
+            got = _flat(io.read_run(d))
+            outcome = "unchanged" if _equal(got, ref) else "SILENT"
+            msg = ""
+        except (io.RunFileError, FileNotFoundError) as e:   # both are one line from the command line
+            msg = str(e)
+            outcome = "refused" if ("\n" not in msg and str(d) in msg) else "CRASH"
+        except Exception as e:   # noqa: BLE001 - the harness reports whatever escapes
+            outcome, msg = "CRASH", f"{type(e).__name__}: {e}"
+        rows.append(dict(case=k, kind=kind, file=rel, file_kind=file_kind(rel), what=what, outcome=outcome,
+                         message=msg.replace(str(d), "<run>")[:300]))
+        if outcome in ("SILENT", "CRASH"):
+            log(f"faults: case {k}: {kind} {rel} ({what}): {outcome} {msg[:200]}")
+        shutil.rmtree(d, ignore_errors=True)
+    return rows
+
+
+def _cli(*args, env=None):
+    return [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", *args]
+
+
+def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
+    """Kill a run at random moments, resume it, compare with an uninterrupted run (bit for bit)."""
+    from jaxgran import io
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    cfg = work / "faults.toml"
+    cfg.write_text(TINY)
+    ref_dir = work / "kill_ref"
+    q = subprocess.run(_cli("run", str(cfg), "--out", str(ref_dir), "--quiet", "--no-plots", "--force"), env=env,
+                       capture_output=True, text=True, timeout=900)
+    if q.returncode != 0:
+        raise RuntimeError(f"the reference run failed: {q.stderr[-500:]}")
+    ref = _flat(io.read_run(ref_dir))
+    rows = []
+    for k in range(n):
+        d = work / f"kill{k:03d}"
+        shutil.rmtree(d, ignore_errors=True)
+        p = subprocess.Popen(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"), env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        delay = rng.uniform(2.0, 25.0)
+        time.sleep(delay)
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        started = (d / "run.h5").exists()
+        cmd = (_cli("resume", str(d), "--quiet", "--no-plots") if started else
+               _cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"))
+        q = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+        if q.returncode != 0:
+            outcome, msg = "CRASH", q.stderr.strip().splitlines()[-1] if q.stderr.strip() else f"rc {q.returncode}"
+        else:
+            got = _flat(io.read_run(d))
+            # wall-clock attributes and series differ between any two runs; everything else must not
+            skip = ("attrs/wall_s", "series/wall_s")
+            same = _equal({a: b for a, b in got.items() if a not in skip}, {a: b for a, b in ref.items() if a not in skip})
+            outcome, msg = ("bit-identical" if same else "SILENT"), ""
+        rows.append(dict(case=k, kind="kill", file="(process)", file_kind="process",
+                         what=f"SIGKILL after {delay:.1f} s ({'resumed' if started else 'rerun: before the first checkpoint'})",
+                         outcome=outcome, message=msg[:300]))
+        log(f"faults: kill {k}: after {delay:.1f} s: {outcome}")
+        shutil.rmtree(d, ignore_errors=True)
+    return rows
+
+
+def table(rows) -> str:
+    outcomes = ("refused", "unchanged", "bit-identical", "SILENT", "CRASH")
+    keys = sorted({(r["kind"], r["file_kind"]) for r in rows})
+    lines = ["| fault | file | cases | " + " | ".join(outcomes) + " |", "|---|---|---|" + "---|" * len(outcomes)]
+    for kind, fk in keys:
+        sel = [r for r in rows if (r["kind"], r["file_kind"]) == (kind, fk)]
+        lines.append(f"| {kind} | {fk} | {len(sel)} | " + " | ".join(str(sum(r["outcome"] == o for r in sel))
+                                                                     for o in outcomes) + " |")
+    tot = [sum(r["outcome"] == o for r in rows) for o in outcomes]
+    lines.append(f"| all | | {len(rows)} | " + " | ".join(map(str, tot)) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--cases", type=int, default=200, help="random damage cases")
+    p.add_argument("--kills", type=int, default=4, help="random kill-and-resume cases (subprocesses)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/faults")
+    a = p.parse_args(argv)
+    if a.cases < 0 or a.kills < 0:
+        print("jaxgran faults: error: --cases and --kills must be >= 0", file=sys.stderr)
+        return 2
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = random.Random(a.seed)
+    t0 = time.perf_counter()
+    ref_dir = make_run(out / "reference")
+    rows = damage_cases(ref_dir, a.cases, rng, out)
+    rows += kill_cases(a.kills, rng, out) if a.kills else []
+    bad = [r for r in rows if r["outcome"] in ("SILENT", "CRASH")]
+    md = table(rows)
+    (out / "faults.json").write_text(json.dumps(dict(seed=a.seed, seconds=round(time.perf_counter() - t0, 1),
+                                                     rows=rows), indent=1))
+    (out / "faults.md").write_text(md)
+    print(md)
+    print(f"jaxgran faults: {len(rows)} cases, {len(bad)} silent or crashed, "
+          f"{time.perf_counter() - t0:.0f} s; {out / 'faults.json'}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

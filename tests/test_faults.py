@@ -1,0 +1,33 @@
+"""The fault-injection suite finds no silent wrong read and no traceback on a few random
+cases (the full suite: python -m jaxgran.harness.faults, docs/reliability.md)."""
+import random
+
+from jaxgran.harness import faults as F
+
+
+def test_random_damage_is_refused_in_one_line_or_changes_nothing(tmp_path):
+    ref = F.make_run(tmp_path / "reference", revolutions=0.03)
+    rows = F.damage_cases(ref, 30, random.Random(11), tmp_path)
+    bad = [r for r in rows if r["outcome"] not in ("refused", "unchanged")]
+    assert not bad, bad
+    refused = {r["file_kind"] for r in rows if r["outcome"] == "refused"}
+    assert refused == {"run.h5", "records", "snapshots"}, rows     # damage to every kind of file is seen
+
+
+def test_a_flipped_byte_in_the_data_is_caught_by_the_digest(tmp_path):
+    """The worst case, made on purpose: one bit of one series value (not HDF5 metadata)."""
+    import h5py
+    import numpy as np
+    from jaxgran import io
+    ref = F.make_run(tmp_path / "r", revolutions=0.02)
+    seg = io.records_path(ref, 0)
+    with h5py.File(seg, "r+") as f:          # an in-place edit that keeps the file valid HDF5
+        a = f["series/S_a"][()]
+        a[0] = np.nextafter(a[0], np.inf)
+        f["series/S_a"][...] = a
+    try:
+        io.read_run(ref)
+    except io.RunFileError as e:
+        assert "records" in str(e) and "checksum" in str(e) and "checkpoint are not affected" in str(e)
+    else:
+        raise AssertionError("a changed series value was read without a word")
