@@ -29,6 +29,12 @@ its checkpoint (later ones, written before a crash, are ignored and rewritten on
 So a checkpoint rewrites the series and the state, not every snapshot so far: the bytes
 written over a run grow linearly with its snapshots, not with their square.
 
+Integrity: every file (``run.h5``, each records segment, each snapshot) carries the attribute
+``digest``, a SHA-256 over all its attributes and datasets, computed from what was written; every
+read recomputes it, and a mismatch is a one-line :class:`RunFileError` naming the file (files of
+earlier versions carry none and are read as before).  The checkpoint's arrays also carry HDF5's
+Fletcher-32 checksums.
+
 Atomicity: every file is written to ``NAME.tmp``, flushed and fsynced, and then renamed
 over ``NAME`` with ``os.replace`` (atomic on POSIX); the snapshot files are on disk
 before the ``run.h5`` that counts them.  A process killed at any moment leaves either

@@ -182,11 +182,15 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
         shutil.rmtree(d, ignore_errors=True)
         p = subprocess.Popen(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"), env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        delay = rng.uniform(2.0, 25.0)
+        delay = rng.uniform(2.0, 20.0)
         time.sleep(delay)
         p.send_signal(signal.SIGKILL)
         p.wait()
         started = (d / "run.h5").exists()
+        try:
+            done = started and bool(io.read_run(d, checkpoint=False, snapshots=False)["attrs"].get("complete"))
+        except io.RunFileError:
+            done = False
         cmd = (_cli("resume", str(d), "--quiet", "--no-plots") if started else
                _cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"))
         q = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
@@ -194,12 +198,15 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
             outcome, msg = "CRASH", q.stderr.strip().splitlines()[-1] if q.stderr.strip() else f"rc {q.returncode}"
         else:
             got = _flat(io.read_run(d))
-            # wall-clock attributes and series differ between any two runs; everything else must not
-            skip = ("attrs/wall_s", "series/wall_s")
-            same = _equal({a: b for a, b in got.items() if a not in skip}, {a: b for a, b in ref.items() if a not in skip})
-            outcome, msg = ("bit-identical" if same else "SILENT"), ""
+            # the wall-clock (and so the digest over it) differs between any two runs; nothing else may
+            skip = ("attrs/wall_s", "series/wall_s", "attrs/digest")
+            g = {a: b for a, b in got.items() if a not in skip}
+            r = {a: b for a, b in ref.items() if a not in skip}
+            differ = sorted(k for k in set(g) | set(r) if k not in g or k not in r or not _equal({k: g[k]}, {k: r[k]}))
+            outcome, msg = ("bit-identical", "") if not differ else ("SILENT", "differ: " + ", ".join(differ[:8]))
         rows.append(dict(case=k, kind="kill", file="(process)", file_kind="process",
-                         what=f"SIGKILL after {delay:.1f} s ({'resumed' if started else 'rerun: before the first checkpoint'})",
+                         what=f"SIGKILL after {delay:.1f} s (" + ("it had finished" if done else "resumed" if started
+                                                              else "rerun: killed before the first checkpoint") + ")",
                          outcome=outcome, message=msg[:300]))
         log(f"faults: kill {k}: after {delay:.1f} s: {outcome}")
         shutil.rmtree(d, ignore_errors=True)
