@@ -168,13 +168,23 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
     """Kill a run at random moments, resume it, compare with an uninterrupted run (bit for bit)."""
     from jaxgran import io
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    cfg = work / "faults.toml"
-    cfg.write_text(TINY)
+    cfg = work / "faults_kill.toml"
+    # long enough (many checkpoints) that a kill at a random moment mostly falls mid-run
+    cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 0.4").replace("checkpoint_every = 0.01",
+                                                                                   "checkpoint_every = 0.02"))
     ref_dir = work / "kill_ref"
-    q = subprocess.run(_cli("run", str(cfg), "--out", str(ref_dir), "--quiet", "--no-plots", "--force"), env=env,
-                       capture_output=True, text=True, timeout=900)
-    if q.returncode != 0:
-        raise RuntimeError(f"the reference run failed: {q.stderr[-500:]}")
+    t0 = time.perf_counter()
+    p = subprocess.Popen(_cli("run", str(cfg), "--out", str(ref_dir), "--quiet", "--no-plots", "--force"), env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    t_first = None
+    while p.poll() is None:
+        if t_first is None and (ref_dir / "run.h5").exists():
+            t_first = time.perf_counter() - t0
+        time.sleep(0.05)
+    t_ref = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"the reference run failed: {p.stderr.read()[-500:]}")
+    t_first = t_first or 0.5 * t_ref
     ref = _flat(io.read_run(ref_dir))
     rows = []
     for k in range(n):
@@ -182,8 +192,14 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
         shutil.rmtree(d, ignore_errors=True)
         p = subprocess.Popen(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"), env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        delay = rng.uniform(2.0, 20.0)
-        time.sleep(delay)
+        t0 = time.perf_counter()
+        if rng.random() < 0.8:   # mostly mid-run: after the first checkpoint, before the last
+            while not (d / "run.h5").exists() and p.poll() is None and time.perf_counter() - t0 < 600:
+                time.sleep(0.02)
+            time.sleep(rng.uniform(0.0, 0.9) * max(t_ref - t_first, 0.1))
+        else:                    # while importing or settling
+            time.sleep(rng.uniform(0.1, 1.0) * t_first)
+        delay = time.perf_counter() - t0
         p.send_signal(signal.SIGKILL)
         p.wait()
         started = (d / "run.h5").exists()
