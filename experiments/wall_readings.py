@@ -177,14 +177,9 @@ def import_spheres_study(data, revolutions, study=SPHERES_STUDY):
 
 
 def load(data):
-    data = Path(data)
-    index = json.loads((data / "index.json").read_text())
-    out = {}
-    for key, meta in index.items():
-        z = np.load(data / f"{key}.npz")
-        series = {k[7:]: z[k] for k in z.files if k.startswith("series_")}
-        out[key] = dict(meta=meta, series=series, slip_revolutions=z["slip_revolutions"], slip=z["slip"])
-    return out
+    """The compact jobs under ``data``: dicts with meta, series, slip_revolutions and slip."""
+    from jaxgran.report import load as load_compact
+    return load_compact(data)
 
 
 def claim_met(run_id, o):

@@ -67,21 +67,7 @@ def test_a_snapshot_file_or_a_damaged_config_attribute_is_a_one_line_refusal(tmp
         C.from_stored("[scene]\nD = -1.0\n", where="x/run.h5")
 
 
-TINY_RUN = """
-[scene]
-D = 8.0
-L = 8.0
-ends = "periodic"
-dtype = "float64"
-[initial]
-N = 100
-[run]
-revolutions = 0.02
-measure_every = 0.01
-checkpoint_every = 0.01
-snapshot_every = 0.02
-settle_stages = 1
-"""
+from jaxgran.harness.faults import TINY as TINY_RUN  # noqa: E402  (0.06 revolutions, 100 particles)
 
 
 def _cli(*args, env=None):
@@ -100,9 +86,9 @@ def test_no_lock_file_is_left_and_resuming_with_another_kernel_says_so(tmp_path)
     q = _cli("run", str(cfg), "--out", str(out), "--quiet", "--no-plots")
     assert q.returncode == 0, q.stderr
     assert not (tmp_path / ".r.lock").exists()
-    q = _cli("resume", str(out), "--revolutions", "0.03", "--quiet", "--no-plots", env=dict(JAXGRAN_NATIVE="0"))
+    q = _cli("resume", str(out), "--revolutions", "0.07", "--quiet", "--no-plots", env=dict(JAXGRAN_NATIVE="0"))
     assert "warning" in q.stderr and "not bit-identical" in q.stderr, q.stderr
-    q = _cli("resume", str(out), "--revolutions", "0.04", "--quiet", "--no-plots", env=dict(JAXGRAN_NATIVE="0"))
+    q = _cli("resume", str(out), "--revolutions", "0.08", "--quiet", "--no-plots", env=dict(JAXGRAN_NATIVE="0"))
     assert "not bit-identical" not in q.stderr          # the same kernel as its last leg: no warning
     assert not (tmp_path / ".r.lock").exists()
 

@@ -170,7 +170,7 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     cfg = work / "faults_kill.toml"
     # long enough (many checkpoints) that a kill at a random moment mostly falls mid-run
-    cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 0.4").replace("checkpoint_every = 0.01",
+    cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 1.0").replace("checkpoint_every = 0.01",
                                                                                    "checkpoint_every = 0.02"))
     ref_dir = work / "kill_ref"
     t0 = time.perf_counter()
@@ -196,7 +196,7 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
         if rng.random() < 0.8:   # mostly mid-run: after the first checkpoint, before the last
             while not (d / "run.h5").exists() and p.poll() is None and time.perf_counter() - t0 < 600:
                 time.sleep(0.02)
-            time.sleep(rng.uniform(0.0, 0.9) * max(t_ref - t_first, 0.1))
+            time.sleep(rng.uniform(0.0, 0.6) * max(t_ref - t_first, 0.1))
         else:                    # while importing or settling
             time.sleep(rng.uniform(0.1, 1.0) * t_first)
         delay = time.perf_counter() - t0
