@@ -343,14 +343,25 @@ def export_xyz(run: dict, path, every: int = 1):
     pbc = "F F T" if cfg["scene"].get("ends") == "periodic" else "F F F"
     lattice = f'Lattice="{D + 2} 0 0 0 {D + 2} 0 0 0 {L}" Origin="{-(D + 2) / 2} {-(D + 2) / 2} 0"'
     pos, vel = snaps["position"], snaps["velocity"]
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"-o {path}: is a directory; give a file name, e.g. {path / 'snapshots.xyz'}")
     tmp = Path(str(path) + ".tmp")
-    with open(tmp, "w") as fh:
-        for k in range(0, pos.shape[0], every):
-            fh.write(f"{len(d)}\n")
-            fh.write(f'{lattice} Properties=type:S:1:pos:R:3:radius:R:1:velo:R:3:masses:R:1:momenta:R:3 '
-                     f'Time={snaps["revolutions"][k]:.6f} pbc="{pbc}"\n')
-            rows = np.column_stack([pos[k], 0.5 * d, vel[k], m, m[:, None] * vel[k]])
-            for name, r in zip(names, rows):
-                fh.write(name + " " + " ".join(f"{x:.7g}" for x in r) + "\n")
-    os.replace(tmp, path)
-    return Path(path)
+    try:
+        with open(tmp, "w") as fh:
+            for k in range(0, pos.shape[0], every):
+                fh.write(f"{len(d)}\n")
+                fh.write(f'{lattice} Properties=type:S:1:pos:R:3:radius:R:1:velo:R:3:masses:R:1:momenta:R:3 '
+                         f'Time={snaps["revolutions"][k]:.6f} pbc="{pbc}"\n')
+                rows = np.column_stack([pos[k], 0.5 * d, vel[k], m, m[:, None] * vel[k]])
+                for name, r in zip(names, rows):
+                    fh.write(name + " " + " ".join(f"{x:.7g}" for x in r) + "\n")
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise ConfigError(f"{path}: could not write the export ({e.strerror or type(e).__name__}; a read-only "
+                          f"folder or a full disk?): choose another place with -o FILE") from None
+    return path

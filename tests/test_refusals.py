@@ -101,3 +101,16 @@ def test_messages_name_the_configuration_keys_and_a_too_short_periodic_drum_is_r
     with pytest.raises(ConfigError) as e:
         C.load(None, ["scene.L=3.0", "initial.N=10"])           # caps: the scene's rule, in the config's words
     assert "cylinder" not in str(e.value) and "scene.L" in str(e.value)
+
+
+def test_export_refuses_a_directory_and_an_unwritable_place_in_one_line(tmp_path, capsys):
+    from jaxgran.harness import faults as F
+    run_dir = F.make_run(tmp_path / "r", revolutions=0.02)
+    (tmp_path / "outdir").mkdir()
+    rc, err = _err(capsys, ["export", str(run_dir), "-o", str(tmp_path / "outdir")])
+    assert rc == 2 and "is a directory" in err
+    rc, err = _err(capsys, ["export", str(run_dir), "-o", str(tmp_path / "nosuch" / "x.xyz")])
+    assert rc == 2 and "could not write the export" in err and "Traceback" not in err
+    assert not list((tmp_path / "outdir").iterdir())
+    rc, _ = _err(capsys, ["export", str(run_dir), "-o", str(tmp_path / "ok.xyz")])
+    assert rc == 0 and (tmp_path / "ok.xyz").stat().st_size > 1000 and not (tmp_path / "ok.xyz.tmp").exists()
