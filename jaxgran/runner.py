@@ -125,12 +125,15 @@ class Run:
         run.save()
         (tmp / "config.toml").write_text(C.dumps(cfg))
         if out.exists():   # --force: the old results go only now that the new run has its first checkpoint
-            old = out.parent / f".{out.name}.old"
-            if old.exists():
+            if exchange(tmp, out):      # one atomic step: ``out`` is never missing
+                shutil.rmtree(tmp)
+            else:
+                old = out.parent / f".{out.name}.old"
+                if old.exists():
+                    shutil.rmtree(old)
+                os.replace(out, old)
+                os.replace(tmp, out)
                 shutil.rmtree(old)
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old)
         else:
             os.replace(tmp, out)
         run.out = out
@@ -293,6 +296,22 @@ def _native_library() -> str:
     """The native kernels' library file (its name carries the hash of sources, jaxlib and CPU)."""
     from . import native
     return native.library_path().name
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where the system
+    cannot (then the caller falls back on two renames)."""
+    import ctypes
+    import ctypes.util
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    rc = fn(AT_FDCWD, os.fsencode(str(a)), AT_FDCWD, os.fsencode(str(b)), RENAME_EXCHANGE)
+    return rc == 0
 
 
 def _staging(out: Path) -> Path:

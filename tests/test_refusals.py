@@ -114,3 +114,20 @@ def test_export_refuses_a_directory_and_an_unwritable_place_in_one_line(tmp_path
     assert not list((tmp_path / "outdir").iterdir())
     rc, _ = _err(capsys, ["export", str(run_dir), "-o", str(tmp_path / "ok.xyz")])
     assert rc == 0 and (tmp_path / "ok.xyz").stat().st_size > 1000 and not (tmp_path / "ok.xyz.tmp").exists()
+
+
+def test_force_swaps_the_new_run_in_without_a_moment_when_the_folder_is_missing(tmp_path):
+    from jaxgran.runner import exchange
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (a / "x").write_text("new")
+    (b / "x").write_text("old")
+    assert exchange(a, b)                                  # Linux: one atomic step
+    assert (b / "x").read_text() == "new" and (a / "x").read_text() == "old"
+    from jaxgran.harness import faults as F
+    out = F.make_run(tmp_path / "r", revolutions=0.02)
+    first = (out / "run.h5").read_bytes()
+    F.make_run(tmp_path / "r", revolutions=0.03)            # --force over it
+    assert (out / "run.h5").read_bytes() != first
+    assert not (tmp_path / ".r.new").exists() and not (tmp_path / ".r.old").exists()   # nothing left beside it
