@@ -234,5 +234,25 @@ def main(argv=None):
     return 0
 
 
+def console():
+    """The ``jaxgran`` command: :func:`main` in a process of its own.  SIGTERM is an interrupt
+    like Ctrl-C (the last checkpoint is kept), and an interrupted process ends at once once it
+    has said so: tearing the interpreter down while XLA's threads are still in a kernel could
+    crash after the message (every file is closed and on disk by then)."""
+    import os
+    import signal
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    rc = main()
+    if rc == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    return rc
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

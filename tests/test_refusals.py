@@ -131,3 +131,29 @@ def test_force_swaps_the_new_run_in_without_a_moment_when_the_folder_is_missing(
     F.make_run(tmp_path / "r", revolutions=0.03)            # --force over it
     assert (out / "run.h5").read_bytes() != first
     assert not (tmp_path / ".r.new").exists() and not (tmp_path / ".r.old").exists()   # nothing left beside it
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_says_so_exits_130_and_resumes(tmp_path, sig):
+    import os
+    import signal
+    import subprocess
+    import sys
+    from jaxgran.harness import faults as F
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(F.TINY.replace("revolutions = 0.06", "revolutions = 2.0"))
+    out = tmp_path / "r"
+    p = subprocess.Popen([sys.executable, "-c", "import sys; from jaxgran.cli import console; sys.exit(console())",
+                          "run", str(cfg), "--out", str(out), "--quiet", "--no-plots"],
+                         env=dict(os.environ, JAX_PLATFORMS="cpu"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    t0 = time.time()
+    while not (out / "run.h5").exists() and p.poll() is None and time.time() - t0 < 300:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 130, err
+    assert "interrupted; the last checkpoint is kept" in err and "Traceback" not in err
+    q = _cli("resume", str(out), "--quiet", "--no-plots")
+    assert q.returncode == 0, q.stderr
