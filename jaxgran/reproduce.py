@@ -10,6 +10,10 @@ checkpoint, one killed before its first checkpoint starts again; ``--max-revolut
 caps every job (a later call with a larger cap extends them).  Ctrl-C stops at any
 time; run the same command again to go on.
 
+``--jobs K`` runs the jobs in K processes side by side, each pinned to its share of the cores
+with as many native threads (the queues balanced by cost); whether that beats one process on
+all cores depends on the machine (issue #23 measures it).
+
 The repeats of Table I (F and G of E, N of M) are seeds of their parent twin: ``E``
 with ``--seeds 3`` runs E's seeds 0, 1, 2, which are E, F and G.
 
@@ -148,6 +152,54 @@ def reproduce(runs=None, seeds=1, out="runs/reproduce", cap=None, progress=True,
     return results
 
 
+def split(todo, costs, k):
+    """Share jobs among ``k`` queues, the costliest first onto the lightest queue (greedy)."""
+    queues = [[] for _ in range(k)]
+    load = [0.0] * k
+    for job, c in sorted(zip(todo, costs), key=lambda jc: -jc[1]):
+        i = load.index(min(load))
+        queues[i].append(job)
+        load[i] += c
+    return queues, load
+
+
+def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, log=print, experiments=None, sets=()):
+    """Run the jobs in ``n_proc`` processes side by side, the cores split between them (each
+    process pinned to its share, its native kernels given that many threads); each process
+    runs its queue as :func:`reproduce` does (resumable, finished jobs skipped)."""
+    import os
+    import subprocess
+    import sys
+    from . import config as C
+    todo = jobs(runs, seeds, experiments)
+    costs = []
+    for r, s in todo:
+        cfg = C.load(twin_config(r, experiments), [f"initial.seed={s}", *sets])
+        costs.append(C.n_particles(cfg) * _target(cfg, cap) * C.steps_per_revolution(cfg))
+    k = max(1, min(int(n_proc), len(todo)))
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+    per = max(1, len(cores) // k)
+    queues, load = split(todo, costs, k)
+    procs = []
+    for i, q in enumerate(queues):
+        mine = cores[i * per:(i + 1) * per] or cores[-per:]
+        args = [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", "reproduce",
+                "--out", str(out), "--quiet", *(["--max-revolutions", str(cap)] if cap else []),
+                *(["--experiments", str(experiments)] if experiments else []),
+                *[x for s_ in sets for x in ("--set", s_)], *[x for r, s in q for x in ("--job", f"{r}:{s}")]]
+        env = dict(os.environ, JAXGRAN_NATIVE_THREADS=str(len(mine)))
+        log(f"jaxgran reproduce: process {i + 1}/{k} on cores {mine}: "
+            + ", ".join(f"{r} seed {s}" for r, s in q) + f" ({load[i] / 1e9:.1f} G particle-steps)")
+        pre = (lambda m=tuple(mine): os.sched_setaffinity(0, m)) if hasattr(os, "sched_setaffinity") else None
+        procs.append(subprocess.Popen(args, env=env, preexec_fn=pre))
+    rcs = [p.wait() for p in procs]
+    bad = [i + 1 for i, rc in enumerate(rcs) if rc != 0]
+    if bad:
+        raise ConfigError(f"reproduce --jobs {k}: process(es) {bad} failed (their messages are above); "
+                          f"run the same command again to resume")
+    log(f"jaxgran reproduce: {len(todo)} jobs done in {k} processes")
+
+
 def cli(a):
     if a.report:
         from . import report
@@ -156,7 +208,23 @@ def cli(a):
     cap = a.max_revolutions
     if cap is not None and not (math.isfinite(cap) and cap > 0):
         raise ConfigError(f"--max-revolutions {cap!r} is not allowed: expected a finite number > 0")
+    if a.jobs is not None and a.jobs < 1:
+        raise ConfigError(f"--jobs {a.jobs} is not allowed: expected an integer >= 1")
+    if a.job:
+        for spec in a.job:
+            rid, _, seed = spec.partition(":")
+            jobs([rid], 1, a.experiments)          # validates the run id and its twin
+            run_job(rid, int(seed), a.out, cap, progress=not a.quiet, experiments=a.experiments, sets=a.set)
+        return
+    if a.jobs and a.jobs > 1:
+        side_by_side(a.runs or None, a.seeds, a.out, cap, a.jobs, sets=a.set, experiments=a.experiments)
+        return
     reproduce(a.runs or None, a.seeds, a.out, cap, progress=not a.quiet, sets=a.set, experiments=a.experiments)
+
+
+def argparse_suppress():
+    import argparse
+    return argparse.SUPPRESS   # --job: one queue of a --jobs run (internal)
 
 
 def add_parser(sub):
@@ -169,6 +237,9 @@ def add_parser(sub):
     r.add_argument("--experiments", default=None,
                    help="folder with table1.csv and the <RUN>_small.toml twins (default: ./experiments)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.add_argument("--jobs", type=int, default=None,
+                   help="run the jobs in this many processes side by side, the cores split between them")
+    r.add_argument("--job", action="append", default=[], metavar="RUN:SEED", help=argparse_suppress())
     r.add_argument("--report", action="store_true", help="collect compact results and write the results page")
     r.add_argument("--data", default="docs/reproduction", help="compact results folder (with --report)")
     r.add_argument("--page", default="docs/reproduction.md", help="results page (with --report)")
