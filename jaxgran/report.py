@@ -270,15 +270,22 @@ def verdicts(by, outs):
                        for r, x in peaks)
         v[1] = ("reproduced" if ok and len(classes) > 1 else "partly reproduced" if ok or core else "not reproduced",
                 f"{len(core)} of {len(peaks)} mixed runs with the spring form a small-particle core; classes {classes}. {ev}")
-    ns = [(r, x) for r in "MNO" if o(r) for x in o(r)]
-    if ns:
+    ns = [(r, x) for r in "MN" if o(r) for x in o(r)]
+    hi = [(r, x) for r in "O" if o(r) for x in o(r)]
+    if ns or hi:
         inv = [x for _, x in ns if x["radial"] == "I"]
         with_bands = [x for x in inv if x["onset"] is not None]
-        ev = "; ".join(f"{r}: {x['radial']} (end {x['end']:.3f}, bands {x['bands']})" for r, x in ns)
+        # O (high fill, no spring) forms no bands in the paper and keeps its core (P): the claim says
+        # the inversion follows the bands, so O is judged as "no bands, not inverted"
+        o_ok = [x for _, x in hi if x["radial"] != "I" and x["bands"] == "none"]
+        ev = "; ".join(f"{r}: {x['radial']} (end {x['end']:.3f}, bands {x['bands']})" for r, x in ns + hi)
+        good = len(with_bands) + len(o_ok)
+        n = len(ns) + len(hi)
         # the claim ties the inversion to band formation: inverted without bands is only part of it
-        v[2] = ("reproduced" if len(with_bands) == len(ns) else "partly reproduced" if inv else "not reproduced",
-                f"{len(inv)} of {len(ns)} runs without the spring end inverted, {len(with_bands)} of them after "
-                f"bands formed. {ev}")
+        v[2] = ("reproduced" if good == n else "partly reproduced" if good or inv else "not reproduced",
+                f"{len(inv)} of {len(ns)} mixed runs without the spring (M, N) end inverted, {len(with_bands)} of "
+                f"them after bands formed; {len(o_ok)} of {len(hi)} high-fill runs without it (O) form no bands "
+                f"and are not inverted, as the paper's O. {ev}")
     hf = [(r, x) for r in "DHIO" if o(r) for x in o(r)]
     if hf:
         good = [x for _, x in hf if x["radial"] == "P" and x["bands"] == "none"]
