@@ -49,7 +49,6 @@ READINGS = {
     "smooth_big": ("smooth", "own", "big"),
 }
 SLIP_BAND = 1.8
-O_BAND_EXCESS = 0.1   # jaxgran.outcomes.BAND_EXCESS (a mixing presegregated bed loses more than this)
 # the fixed-sphere wall was the default of the landed Table I study (docs/reproduction_spheres/:
 # E x3, M x2, H x2, U x2, Q x2 at 100-200 revolutions): this study runs its seed 0 (for the wall
 # slip, which needs snapshots) and takes the other seeds' first 60 revolutions from there
@@ -196,7 +195,8 @@ def claim_met(run_id, o):
         # (S_a falling by more than BAND_EXCESS) is not yet the claim, so it is undecided, not met
         if not banded:
             return True
-        return None if o["S_a_start"] - o["S_a_end"] > O_BAND_EXCESS else False
+        from jaxgran.outcomes import BAND_EXCESS
+        return None if o["S_a_start"] - o["S_a_end"] > BAND_EXCESS else False
     if run_id == "Q":
         return o["radial"] == "none" and banded
     raise KeyError(run_id)

@@ -23,6 +23,7 @@ space-time arrays, no snapshots) under ``--data`` and writes the results page
 """
 from __future__ import annotations
 
+import argparse
 import csv
 import math
 import time
@@ -89,6 +90,16 @@ def _target(cfg, cap):
     return min(rev, cap) if cap else rev
 
 
+def job_costs(todo, cap=None, experiments=None, sets=()):
+    """Particle-steps of each (run, seed) job, for time estimates and balancing."""
+    from . import config as C
+    out = []
+    for r, s in todo:
+        cfg = C.load(twin_config(r, experiments), [f"initial.seed={s}", *sets])
+        out.append(C.n_particles(cfg) * _target(cfg, cap) * C.steps_per_revolution(cfg))
+    return out
+
+
 def run_job(run_id, seed, out, cap=None, progress=True, log=print, experiments=None, sets=()):
     """Create, resume or skip one job; returns a summary dict."""
     from . import config as C
@@ -127,10 +138,7 @@ def reproduce(runs=None, seeds=1, out="runs/reproduce", cap=None, progress=True,
     from . import config as C
     todo = jobs(runs, seeds, experiments)
     # cost of each job in particle-steps, for the overall time estimate
-    cost = []
-    for r, s in todo:
-        cfg = C.load(twin_config(r, experiments), [f"initial.seed={s}", *sets])
-        cost.append(C.n_particles(cfg) * _target(cfg, cap) * C.steps_per_revolution(cfg))
+    cost = job_costs(todo, cap, experiments, sets)
     total = sum(cost)
     done_cost, rate = 0.0, None
     t0 = time.perf_counter()
@@ -172,10 +180,7 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
     import sys
     from . import config as C
     todo = jobs(runs, seeds, experiments)
-    costs = []
-    for r, s in todo:
-        cfg = C.load(twin_config(r, experiments), [f"initial.seed={s}", *sets])
-        costs.append(C.n_particles(cfg) * _target(cfg, cap) * C.steps_per_revolution(cfg))
+    costs = job_costs(todo, cap, experiments, sets)
     k = max(1, min(int(n_proc), len(todo)))
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
     per = max(1, len(cores) // k)
@@ -222,11 +227,6 @@ def cli(a):
     reproduce(a.runs or None, a.seeds, a.out, cap, progress=not a.quiet, sets=a.set, experiments=a.experiments)
 
 
-def argparse_suppress():
-    import argparse
-    return argparse.SUPPRESS   # --job: one queue of a --jobs run (internal)
-
-
 def add_parser(sub):
     r = sub.add_parser("reproduce", help="run the paper's Table I twins (resumable) or write the results page")
     r.add_argument("runs", nargs="*", metavar="RUN", help="Table I runs (A-V; default: all, claim-deciding first)")
@@ -239,7 +239,7 @@ def add_parser(sub):
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.add_argument("--jobs", type=int, default=None,
                    help="run the jobs in this many processes side by side, the cores split between them")
-    r.add_argument("--job", action="append", default=[], metavar="RUN:SEED", help=argparse_suppress())
+    r.add_argument("--job", action="append", default=[], metavar="RUN:SEED", help=argparse.SUPPRESS)   # one queue of --jobs
     r.add_argument("--report", action="store_true", help="collect compact results and write the results page")
     r.add_argument("--data", default="docs/reproduction", help="compact results folder (with --report)")
     r.add_argument("--page", default="docs/reproduction.md", help="results page (with --report)")

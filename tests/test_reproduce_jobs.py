@@ -8,24 +8,10 @@ import numpy as np
 
 from jaxgran import io
 from jaxgran import reproduce as R
+from test_reproduce import TWIN as R_TWIN
 
-TWIN = """
-[scene]
-D = 8.0
-L = 10.0
-ends = "periodic"
-[params]
-k_s = 500.0
-[initial]
-N = 120
-[run]
-revolutions = 0.03
-measure_every = 0.01
-checkpoint_every = 0.01
-snapshot_every = 0.03
-settle_stages = 1
-name = "{id}_small"
-"""
+# the two-run fixture's tiny twin, shortened
+TWIN = R_TWIN.replace("revolutions = 0.1", "revolutions = 0.03")
 
 
 def test_split_balances_the_queues_by_cost():
@@ -38,7 +24,7 @@ def test_two_jobs_side_by_side_finish_and_are_skipped_next_time(tmp_path):
     d.mkdir()
     shutil.copy(R.EXPERIMENTS / "table1.csv", d / "table1.csv")
     for rid in ("E", "M"):
-        (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid))
+        (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid, ks=500.0))
     out = tmp_path / "jobs"
     cmd = [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", "reproduce", "E", "M",
            "--jobs", "2", "--experiments", str(d), "--out", str(out), "--quiet"]
