@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import argparse
 import math
-
-import jax
 import sys
 import time
 from pathlib import Path
 
-from .scene import ConfigError
+# nothing heavy at import: JAX loads inside main(), where Ctrl-C while it loads is an interrupt
+# like any other (one line, exit 130) instead of a traceback from the entry script
+from .errors import ConfigError
 
 
 def _add_common_run(p):
@@ -214,6 +214,7 @@ def build_parser():
 def main(argv=None):
     a = build_parser().parse_args(argv)
     try:
+        import jax
         with jax.enable_x64(True):   # scoped: main() may be called in a user's process
             a.fn(a)
     except ConfigError as e:
@@ -235,18 +236,18 @@ def main(argv=None):
 
 
 def console():
-    """The ``jaxgran`` command: :func:`main` in a process of its own.  SIGTERM is an interrupt
-    like Ctrl-C (the last checkpoint is kept), and an interrupted process ends at once once it
-    has said so: tearing the interpreter down while XLA's threads are still in a kernel could
-    crash after the message (every file is closed and on disk by then)."""
+    """The ``jaxgran`` command: :func:`main` in a process of its own.  SIGINT and SIGTERM are
+    noted and the run stops at its next safe point, its last checkpoint kept
+    (:func:`jaxgran.errors.defer_interrupts`); an interrupted process ends at once once it has
+    said so: tearing the interpreter down while XLA's threads are still in a kernel could crash
+    after the message (every file is closed and on disk by then)."""
     import os
-    import signal
-
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_term)
+    from .errors import defer_interrupts, interrupt_pending
+    defer_interrupts()
     rc = main()
+    if rc == 0 and interrupt_pending():   # the work finished before a safe point saw the signal
+        print("jaxgran: interrupted after the work was done; everything is saved", file=sys.stderr)
+        rc = 130
     if rc == 130:
         sys.stdout.flush()
         sys.stderr.flush()

@@ -37,6 +37,7 @@ from .driver import Simulation, chunk_length
 from .measures import PROFILES, SERIES, append_record, make_measure
 from .scene import ConfigError
 from .precision import x64, x64_class
+from .errors import check_interrupt
 
 SHAPE_KEYS = {"scene.D", "scene.L", "scene.b", "scene.ends", "scene.dtype", "scene.dt", "scene.omega",
               "scene.skin", "scene.normal", "initial.fill", "initial.N", "initial.arrangement",
@@ -197,6 +198,7 @@ class Ensemble:
         N = self.state.position.shape[1]
         done = int(np.max(np.asarray(self.state.step)))
         while done < total:
+            check_interrupt()
             t0 = time.perf_counter()
             n = chunk_length(self.chunk, total - done)
             self.state = self.sim.run(self.state, n, params=params, params_batched=True)

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 
 from .scene import ConfigError
 from .precision import x64
+from .errors import check_interrupt
 
 TABLE1_DENSITY = 0.74   # N / (fill * pi (D/2)^2 L) of the paper's Table I at fill 0.3
 
@@ -181,6 +182,7 @@ def settle(sim, init, stages: int = 10, steps_per_stage: int = 200, final_steps:
     state = place(sim.stack(states)) if batched else states[0]
     grow = any(np.any(i.diameter > i.start_diameter) for i in inits)
     for k in range(1, stages + 1 if grow else 1):
+        check_interrupt()
         state = state.replace(particles=particles_at(k / stages))
         state = sim.run(state, steps_per_stage, params=params, params_batched=per_member)
         if callback:

@@ -127,7 +127,23 @@ def write_atomic(path, data: dict):
 
 
 def _write(tmp, data):
-    with h5py.File(tmp, "w") as f:
+    # the file is built in memory and written with plain os.write: a full disk or a file-size
+    # limit is then one OSError here, never an HDF5 write failing inside h5py's deallocators
+    # (which printed a traceback per object and could crash the process)
+    image = _image(data)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        view = memoryview(image)
+        while view:
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _image(data) -> bytes:
+    """The bytes of the HDF5 file holding ``data`` (see :func:`write_atomic`)."""
+    with h5py.File(f"jaxgran-image-{id(data)}", "w", driver="core", backing_store=False) as f:
         for k, v in data["attrs"].items():
             f.attrs[k] = v
         for grp in GROUPS:
@@ -149,11 +165,7 @@ def _write(tmp, data):
         # written, so that any later change to any byte that a reader uses is seen
         f.attrs[DIGEST] = digest(f)
         f.flush()
-    fd = os.open(tmp, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+        return f.id.get_file_image()
 
 
 DIGEST = "digest"

@@ -29,7 +29,7 @@ import math
 import time
 from pathlib import Path
 
-from .scene import ConfigError
+from .errors import ConfigError
 
 HERE = Path(__file__).resolve().parent
 # the twins' configurations: ./experiments of a checkout, else the one beside the package
@@ -188,7 +188,7 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
     procs = []
     for i, q in enumerate(queues):
         mine = cores[i * per:(i + 1) * per] or cores[-per:]
-        args = [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", "reproduce",
+        args = [sys.executable, "-c", "import sys; from jaxgran.cli import console; sys.exit(console())", "reproduce",
                 "--out", str(out), "--quiet", *(["--max-revolutions", str(cap)] if cap else []),
                 *(["--experiments", str(experiments)] if experiments else []),
                 *[x for s_ in sets for x in ("--set", s_)], *[x for r, s in q for x in ("--job", f"{r}:{s}")]]

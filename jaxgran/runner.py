@@ -19,6 +19,7 @@ bit-for-bit the uninterrupted one on the same machine.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import sys
 import time
@@ -34,6 +35,7 @@ from .measures import PROFILES, SERIES, append_record, make_measure
 from .neighbours import Capacity
 from .scene import ConfigError
 from .precision import x64_class
+from .errors import check_interrupt
 
 
 @x64_class
@@ -121,9 +123,19 @@ class Run:
         p = st.particles
         run.particles = dict(diameter=np.asarray(p.diameter), species=np.asarray(p.species),
                              mass=np.asarray(p.mass), inertia=np.asarray(p.inertia))
-        run._record(snapshot=True)
-        run.save()
-        (tmp / "config.toml").write_text(C.dumps(cfg))
+        try:
+            run._record(snapshot=True)
+            run.save()
+            (tmp / "config.toml").write_text(C.dumps(cfg))
+        except (io.RunFileError, OSError) as e:
+            # the staging folder is an implementation detail: name the user's folder, leave nothing behind
+            shutil.rmtree(tmp, ignore_errors=True)
+            why = getattr(e, "strerror", None) or re.sub(r"^\w+: (\[Errno \d+\] )?", "", str(e).split(
+                "(", 1)[-1].split(";", 1)[0].rstrip(")"))
+            raise io.RunFileError(f"{out}: the first checkpoint could not be written ({why}; is the disk full or a "
+                                  f"file-size limit set?): nothing was saved" + (f" and {out} is unchanged" if
+                                                                                 out.exists() else "")
+                                  + "; run the same command again once there is room") from None
         if out.exists():   # --force: the old results go only now that the new run has its first checkpoint
             if exchange(tmp, out):      # one atomic step: ``out`` is never missing
                 shutil.rmtree(tmp)
@@ -259,6 +271,7 @@ class Run:
         N = self.state.n
         try:
             while self.step < self.total_steps and (max_chunks is None or n_done < max_chunks):
+                check_interrupt()
                 t0 = time.perf_counter()
                 k = len(self.series["step"])
                 n = chunk_length(self.chunk, self.total_steps - self.step)

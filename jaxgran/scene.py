@@ -22,12 +22,10 @@ import jax
 import jax.numpy as jnp
 
 from . import submodels as _sm
+from .errors import ConfigError  # noqa: F401 (re-exported: jaxgran.scene.ConfigError)
 
 D_SMALL = 2.0 ** (1.0 / 6.0)  # nominal small diameter (MODEL.md)
 
-
-class ConfigError(ValueError):
-    """Bad scene or run input.  The message names field, value and allowed range."""
 
 
 def _check(cond: bool, name: str, value, allowed: str):

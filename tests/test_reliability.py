@@ -214,6 +214,76 @@ def test_full_disk_stops_with_one_line_and_keeps_the_last_good_file(tmp_path, go
     assert q.returncode == 0, q.stderr                              # still resumable
 
 
+def _console(*args, fsize=None):
+    """The installed ``jaxgran`` command's entry (cli.console), optionally under a file-size limit."""
+    limit = f"import resource; resource.setrlimit(resource.RLIMIT_FSIZE, ({fsize}, {fsize})); " if fsize else ""
+    return [sys.executable, "-c", limit + "import sys; from jaxgran.cli import console; sys.exit(console())", *args]
+
+
+def test_full_disk_at_the_first_checkpoint_is_one_line_and_leaves_nothing(tmp_path, good_run):
+    """Was: 16 h5py 'Exception ignored' tracebacks, a segfault and a staging folder left behind."""
+    c = cfg(tmp_path, rev=0.04)
+    out = tmp_path / "r"
+    limit = (good_run / "run.h5").stat().st_size // 2
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    q = subprocess.run(_console("run", c, "--out", str(out), "--quiet", "--no-plots", fsize=limit), env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert q.returncode == 2, q.stderr
+    assert "Traceback" not in q.stderr and "Exception ignored" not in q.stderr, q.stderr
+    err = [ln for ln in q.stderr.splitlines() if ln.startswith("jaxgran: error")]
+    assert len(err) == 1 and err[0].startswith(f"jaxgran: error: {out}: the first checkpoint could not be written")
+    assert "nothing was saved" in err[0] and ".new" not in err[0]
+    assert not out.exists() and not list(tmp_path.glob(".r.new*")) and not list(tmp_path.rglob("*.tmp"))
+
+
+def _interrupted(q):
+    assert q.returncode == 130, (q.returncode, q.stderr)
+    assert "Traceback" not in q.stderr and "Exception ignored" not in q.stderr, q.stderr
+    assert q.stderr.strip().splitlines()[-1].startswith("jaxgran: interrupted")
+
+
+@pytest.mark.parametrize("when", [0.3, 1.5])
+def test_ctrl_c_while_jax_loads_or_the_bed_settles_is_one_line(tmp_path, when):
+    """Was: a KeyboardInterrupt inside numpy's import (a RecursionError traceback), or one
+    swallowed by XLA's garbage-collector callback (the run went on and exited 0)."""
+    c = cfg(tmp_path, rev=0.04)
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    p = subprocess.Popen(_console("run", c, "--out", str(tmp_path / "r"), "--quiet", "--no-plots"), env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(when)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=300)
+    _interrupted(subprocess.CompletedProcess(p.args, p.returncode, out, err))
+
+
+def test_ctrl_c_during_resume_keeps_the_checkpoint_and_resumes(tmp_path, good_run):
+    """Was: 2 of 8 segfaulted after 'interrupted'.  The stopped run resumes to the same end."""
+    import shutil
+    out = tmp_path / "r"
+    shutil.copytree(good_run, out)
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    p = subprocess.Popen(_console("resume", str(out), "--revolutions", "0.5", "--quiet", "--no-plots"), env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rows0 = io.read_run(out, checkpoint=False, snapshots=False)["attrs"]["record_rows"]
+    t0 = time.time()
+    while time.time() - t0 < 240:       # interrupt once it has saved at least one new checkpoint
+        time.sleep(0.3)
+        try:
+            if io.read_run(out, checkpoint=False, snapshots=False)["attrs"]["record_rows"] > rows0:
+                break
+        except io.RunFileError:
+            pass
+    p.send_signal(signal.SIGINT)
+    o, e = p.communicate(timeout=300)
+    _interrupted(subprocess.CompletedProcess(p.args, p.returncode, o, e))
+    r = io.read_run(out)
+    assert rows0 < r["attrs"]["record_rows"] and not r["attrs"].get("complete")
+    q = subprocess.run(_console("resume", str(out), "--revolutions", "0.5", "--quiet", "--no-plots"), env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert q.returncode == 0, q.stderr
+    assert io.read_run(out, snapshots=False)["attrs"].get("complete")
+
+
 def test_one_species_measures_are_undefined_not_perfect():
     import jax.numpy as jnp
     z = jnp.linspace(0, 60, 500)

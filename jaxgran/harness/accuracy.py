@@ -30,6 +30,7 @@ from .. import scenes
 from ..driver import Simulation
 from ..scene import ContactModel, Cylinder, D_SMALL, Species, default_params, make_scene
 from ..precision import x64
+from ..errors import check_interrupt
 
 DT_LIST = (0.0005, 0.001, 0.0025, 0.005, 0.0075)
 
@@ -97,6 +98,7 @@ def collision_table(dts=DT_LIST, kns=(1000.0, 1e4, 1e5), dtypes=("float64", "flo
             dt = dt0 * scale
             for dtype in dtypes:
                 for name, dd in cases.items():
+                    check_interrupt()
                     try:
                         es, tcs = [], []
                         for ph in phases:

@@ -21,6 +21,7 @@ from .. import initial, scenes
 from ..driver import Simulation, make_particles
 from ..precision import x64
 from ..scene import ContactModel
+from ..errors import check_interrupt
 
 # effect sets: name -> the sub-models named off (absent from the traced step)
 EFFECT_SETS = {
@@ -115,6 +116,7 @@ def default_cases(quick=False):
 @x64
 def main(cases=None, out=sys.stdout, **common):
     for c in (cases or default_cases()):
+        check_interrupt()
         c = {**c, **common}
         row = run_case(**c)
         print(json.dumps(row), file=out, flush=True)

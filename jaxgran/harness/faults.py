@@ -1,6 +1,6 @@
 """Fault injection: damage a run's files at random and check that nothing is read wrong.
 
-    python -m jaxgran.harness.faults [--cases 200] [--kills 4] [--seed 0] [--out runs/faults]
+    python -m jaxgran.harness.faults [--cases 200] [--kills 4] [--fsize 2] [--seed 0] [--out runs/faults]
 
 Makes a tiny run (a few checkpoints, records segments and snapshots), then tries
 ``--cases`` random faults on copies of it, each one of: a flipped byte at a random offset
@@ -15,9 +15,12 @@ outcome is one of:
 * ``SILENT``: different data came back without an error (the worst bug: the suite fails);
 * ``CRASH``: any other exception (a traceback where one line is due: the suite fails).
 
-``--kills`` more cases run the tiny run in a subprocess, kill it (SIGKILL) at a random
-moment, resume it, and compare the final series and state with an uninterrupted run's
-(bit for bit).  The cases are drawn from ``--seed``, so a new seed finds new cases.
+``--kills`` more cases run the tiny run in a subprocess, stop it at a random moment with
+SIGKILL, SIGINT (Ctrl-C) or SIGTERM, resume it, and compare the final series and state with
+an uninterrupted run's (bit for bit); a stopped process must also have ended as a command
+should (exit 130 or 0, no traceback, no crash).  ``--fsize`` cases run it under a random
+file-size limit (``RLIMIT_FSIZE``: a full disk as one process sees it), which must end in one
+line (exit 2) leaving no temporary file, and then continue it without the limit.  The cases are drawn from ``--seed``, so a new seed finds new cases.
 Prints a table of outcomes and writes it as JSON and Markdown under ``--out``
 (docs/reliability.md holds the committed figures).
 """
@@ -160,12 +163,34 @@ def damage_cases(ref_dir: Path, n: int, rng: random.Random, work: Path, log=prin
     return rows
 
 
-def _cli(*args, env=None):
-    return [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", *args]
+def _cli(*args, fsize=None):
+    # the installed command's entry (signals noted, one-line errors), not main() alone; a file-size
+    # limit is set in the child itself (a fork of this multithreaded process could deadlock)
+    limit = f"import resource; resource.setrlimit(resource.RLIMIT_FSIZE, ({fsize}, {fsize})); " if fsize else ""
+    return [sys.executable, "-c", limit + "import sys; from jaxgran.cli import console; sys.exit(console())", *args]
 
 
-def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
-    """Kill a run at random moments, resume it, compare with an uninterrupted run (bit for bit)."""
+SIGNALS = ("SIGKILL", "SIGINT", "SIGTERM")
+
+
+def _one_line_exit(q, want_rc, allowed_signals=()) -> str:
+    """'' if the process ended as a command should (exit ``want_rc``, no traceback, no crash), else why not.
+    Death by ``allowed_signals`` is the signal's own default action, taken before the command
+    could install its handler (it had written nothing yet)."""
+    err = q.stderr if isinstance(q.stderr, str) else ""
+    if q.returncode < 0 and -q.returncode not in allowed_signals:
+        return f"died of signal {-q.returncode}"
+    if "Traceback" in err or "Exception ignored" in err:
+        return "traceback: " + " | ".join(err.strip().splitlines()[-2:])
+    if q.returncode not in want_rc:
+        return f"rc {q.returncode}: " + (err.strip().splitlines()[-1] if err.strip() else "")
+    return ""
+
+
+def kill_cases(n: int, rng: random.Random, work: Path, log=print, fsize: int = 0) -> list:
+    """Stop a run at random moments (SIGKILL, SIGINT or SIGTERM), resume it, compare with an
+    uninterrupted run (bit for bit); then ``fsize`` runs under a random file-size limit
+    (``RLIMIT_FSIZE``, a full disk seen by one process), continued without it."""
     from jaxgran import io
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     cfg = work / "faults_kill.toml"
@@ -173,6 +198,8 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
     cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 1.0").replace("checkpoint_every = 0.01",
                                                                                    "checkpoint_every = 0.02"))
     ref_dir = work / "kill_ref"
+    shutil.rmtree(ref_dir, ignore_errors=True)
+    first_size = None
     t0 = time.perf_counter()
     p = subprocess.Popen(_cli("run", str(cfg), "--out", str(ref_dir), "--quiet", "--no-plots", "--force"), env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -180,28 +207,19 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
     while p.poll() is None:
         if t_first is None and (ref_dir / "run.h5").exists():
             t_first = time.perf_counter() - t0
+            first_size = (ref_dir / "run.h5").stat().st_size     # renamed into place whole: the first checkpoint
         time.sleep(0.05)
     t_ref = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"the reference run failed: {p.stderr.read()[-500:]}")
     t_first = t_first or 0.5 * t_ref
     ref = _flat(io.read_run(ref_dir))
+    ref_size = max(f.stat().st_size for f in ref_dir.rglob("*.h5"))     # the largest file (run.h5)
+    first_size = min(first_size or ref_size, ref_size)
     rows = []
-    for k in range(n):
-        d = work / f"kill{k:03d}"
-        shutil.rmtree(d, ignore_errors=True)
-        p = subprocess.Popen(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"), env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        t0 = time.perf_counter()
-        if rng.random() < 0.8:   # mostly mid-run: after the first checkpoint, before the last
-            while not (d / "run.h5").exists() and p.poll() is None and time.perf_counter() - t0 < 600:
-                time.sleep(0.02)
-            time.sleep(rng.uniform(0.0, 0.6) * max(t_ref - t_first, 0.1))
-        else:                    # while importing or settling
-            time.sleep(rng.uniform(0.1, 1.0) * t_first)
-        delay = time.perf_counter() - t0
-        p.send_signal(signal.SIGKILL)
-        p.wait()
+
+    def finish(k, d, kind, what, first):
+        """Resume (or rerun) the stopped run without any fault and compare it with the reference."""
         started = (d / "run.h5").exists()
         try:
             done = started and bool(io.read_run(d, checkpoint=False, snapshots=False)["attrs"].get("complete"))
@@ -210,8 +228,11 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
         cmd = (_cli("resume", str(d), "--quiet", "--no-plots") if started else
                _cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"))
         q = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
-        if q.returncode != 0:
-            outcome, msg = "CRASH", q.stderr.strip().splitlines()[-1] if q.stderr.strip() else f"rc {q.returncode}"
+        bad = _one_line_exit(q, (0,))
+        if first:
+            outcome, msg = "CRASH", "the stopped process: " + first
+        elif bad:
+            outcome, msg = "CRASH", "the resume: " + bad
         else:
             got = _flat(io.read_run(d))
             # the wall-clock (and so the digest over it) differs between any two runs; nothing else may
@@ -220,12 +241,49 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
             r = {a: b for a, b in ref.items() if a not in skip}
             differ = sorted(k for k in set(g) | set(r) if k not in g or k not in r or not _equal({k: g[k]}, {k: r[k]}))
             outcome, msg = ("bit-identical", "") if not differ else ("SILENT", "differ: " + ", ".join(differ[:8]))
-        rows.append(dict(case=k, kind="kill", file="(process)", file_kind="process",
-                         what=f"SIGKILL after {delay:.1f} s (" + ("it had finished" if done else "resumed" if started
-                                                              else "rerun: killed before the first checkpoint") + ")",
+        rows.append(dict(case=k, kind=kind, file="(process)", file_kind="process",
+                         what=what + " (" + ("it had finished" if done else "resumed" if started
+                                             else "rerun: stopped before the first checkpoint") + ")",
                          outcome=outcome, message=msg[:300]))
-        log(f"faults: kill {k}: after {delay:.1f} s: {outcome}")
+        log(f"faults: {kind} {k}: {what}: {outcome} {msg[:200]}")
         shutil.rmtree(d, ignore_errors=True)
+        shutil.rmtree(d.parent / f".{d.name}.new", ignore_errors=True)
+
+    for k in range(n):
+        d = work / f"kill{k:03d}"
+        shutil.rmtree(d, ignore_errors=True)
+        sig = rng.choice(SIGNALS)
+        p = subprocess.Popen(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots"), env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        t0 = time.perf_counter()
+        if rng.random() < 0.8:   # mostly mid-run: after the first checkpoint, before the last
+            while not (d / "run.h5").exists() and p.poll() is None and time.perf_counter() - t0 < 600:
+                time.sleep(0.02)
+            time.sleep(rng.uniform(0.0, 0.6) * max(t_ref - t_first, 0.1))
+        else:                    # while importing or settling
+            time.sleep(rng.uniform(0.05, 1.0) * t_first)
+        delay = time.perf_counter() - t0
+        p.send_signal(getattr(signal, sig))
+        _, err = p.communicate(timeout=900)
+        p.stderr = err
+        # a noted SIGINT/SIGTERM ends the run at its next safe point, exit 130 (0 if it had just finished)
+        first = "" if sig == "SIGKILL" else _one_line_exit(p, (0, 130), (getattr(signal, sig),))
+        finish(k, d, sig.lower(), f"{sig} after {delay:.1f} s", first)
+    for k in range(fsize):
+        d = work / f"fsize{k:03d}"
+        shutil.rmtree(d, ignore_errors=True)
+        # below the largest file's final size, so that most runs hit the limit at some checkpoint
+        # run.h5 grows little after its first checkpoint (the records are files of their own): a third
+        # of the limits stop the first checkpoint, the rest fall between it and the final size (mid-run)
+        limit = int(rng.uniform(0.3, 1.0) * first_size if rng.random() < 0.3 else rng.uniform(first_size, ref_size))
+        q = subprocess.run(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots", fsize=limit), env=env,
+                           capture_output=True, text=True, timeout=900)
+        first = _one_line_exit(q, (0, 2))
+        left = sorted(x.name for x in d.parent.glob(f".{d.name}.new*")) + sorted(
+            str(x.relative_to(d)) for x in d.rglob("*.tmp")) if not first else []
+        if left:
+            first = "left behind: " + ", ".join(left)
+        finish(k, d, "fsize", f"file-size limit {limit} bytes, run.h5 {first_size} to {ref_size} (rc {q.returncode})", first)
     return rows
 
 
@@ -245,12 +303,14 @@ def table(rows) -> str:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cases", type=int, default=200, help="random damage cases")
-    p.add_argument("--kills", type=int, default=4, help="random kill-and-resume cases (subprocesses)")
+    p.add_argument("--kills", type=int, default=4,
+                   help="random stop-and-resume cases (SIGKILL, SIGINT, SIGTERM; subprocesses)")
+    p.add_argument("--fsize", type=int, default=2, help="runs under a random file-size limit, then continued")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/faults")
     a = p.parse_args(argv)
-    if a.cases < 0 or a.kills < 0:
-        print("jaxgran faults: error: --cases and --kills must be >= 0", file=sys.stderr)
+    if a.cases < 0 or a.kills < 0 or a.fsize < 0:
+        print("jaxgran faults: error: --cases, --kills and --fsize must be >= 0", file=sys.stderr)
         return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -258,7 +318,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     ref_dir = make_run(out / "reference")
     rows = damage_cases(ref_dir, a.cases, rng, out)
-    rows += kill_cases(a.kills, rng, out) if a.kills else []
+    rows += kill_cases(a.kills, rng, out, fsize=a.fsize) if a.kills or a.fsize else []
     bad = [r for r in rows if r["outcome"] in ("SILENT", "CRASH")]
     md = table(rows)
     (out / "faults.json").write_text(json.dumps(dict(seed=a.seed, seconds=round(time.perf_counter() - t0, 1),
