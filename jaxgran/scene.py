@@ -515,10 +515,12 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
             _check(cylinder.L > 2 * max(s.d for s in species), "cylinder.L", cylinder.L,
                    "longer than two particle diameters")
         else:
-            # minimum image: a particle must not reach two images of one partner
-            reach = 2 * (max(s.d for s in species) + skin)
+            # the cell list needs three cells of one cutoff (largest diameter plus skin) along a
+            # periodic axis, which also keeps a particle from reaching two images of one partner;
+            # the same bound as neighbours.PairList's, so that it is refused here, before any work
+            reach = 3 * (max(s.d for s in species) + skin + 1e-3)
             _check(cylinder.L >= reach, "cylinder.L", cylinder.L,
-                   f">= {reach:.3f} with periodic ends (twice the largest diameter plus the skin)")
+                   f">= {reach:.3f} with periodic ends (three times the largest diameter plus the skin)")
         domain_lo = lo if domain_lo is None else domain_lo
         domain_hi = hi if domain_hi is None else domain_hi
         g = float(np.linalg.norm(params.gravity))

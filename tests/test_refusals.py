@@ -94,8 +94,12 @@ def test_no_lock_file_is_left_and_resuming_with_another_kernel_says_so(tmp_path)
 
 
 def test_messages_name_the_configuration_keys_and_a_too_short_periodic_drum_is_refused():
-    with pytest.raises(ConfigError, match=r"^'scene.L' = 2.5 is not allowed: expected >= 4.6\d+ with periodic ends"):
+    with pytest.raises(ConfigError, match=r"^'scene.L' = 2.5 is not allowed: expected >= 6.9\d+ with periodic ends"):
         C.load(None, ["scene.ends='periodic'", "scene.L=2.5", "scene.D=8", "initial.N=10"])
+    # between two and three cutoffs the config used to pass and the neighbour builder refused
+    # (in its own words, 'cylinder.L') only once the run had started
+    with pytest.raises(ConfigError, match=r"^'scene.L' = 5.0 is not allowed"):
+        C.load(None, ["scene.ends='periodic'", "scene.L=5.0", "scene.D=8", "initial.N=10"])
     with pytest.raises(ConfigError, match=r"^'scene.dt' = 0.04"):
         C.load(None, ["scene.dt=0.04"])
     with pytest.raises(ConfigError) as e:
