@@ -21,7 +21,7 @@ _NAMES = {
 }
 _MODULES = ("initial", "scenes", "neighbours", "measures", "config", "io", "native", "precision", "contact",
             "driver", "ensemble", "integrate", "outcomes", "plots", "report", "reproduce", "runner", "scene",
-            "sensitivity", "state", "submodels", "walls", "cli", "errors", "harness")
+            "sensitivity", "state", "submodels", "table1", "walls", "cli", "errors", "harness")
 
 __all__ = sorted(_NAMES) + list(_MODULES)
 

@@ -34,6 +34,8 @@ from pathlib import Path
 
 from . import submodels as _sm
 from .scene import BUMPS_DEFAULT, ConfigError, WALL_DEFAULT_TYPE, WALL_TYPES
+from . import initial, scenes
+from .scene import ContactModel, D_SMALL
 
 PAIR_KEYS = ("ss", "sb", "bb")
 # scene.tangential -> the history sub-model ('paper': the restoring spring where k_s > 0, capped
@@ -269,8 +271,6 @@ SCENE_NAMES = {"cylinder.D": "scene.D", "cylinder.L": "scene.L", "cylinder.ends"
 def _check_fits(cfg: dict):
     """The drum must hold a big particle and the initial lattice must hold N particles:
     refused here, before anything of size N is allocated."""
-    from . import initial
-    from .scene import D_SMALL
     sc = cfg["scene"]
     d_big = sc["b"] * D_SMALL
     if sc["D"] <= d_big:
@@ -406,8 +406,6 @@ def dumps(cfg: dict) -> str:
 
 def scene_from(cfg: dict):
     """The :class:`~jaxgran.scene.Scene` a configuration describes."""
-    from .scene import ContactModel
-    from . import scenes
     import numpy as np
     sc, pa = cfg["scene"], cfg["params"]
 
@@ -439,7 +437,6 @@ def wall_overrides(cfg: dict) -> dict:
 
 
 def n_particles(cfg: dict) -> int:
-    from . import initial
     N = cfg["initial"]["N"]
     return N if N > 0 else initial.n_from_fill(cfg["initial"]["fill"], cfg["scene"]["D"], cfg["scene"]["L"])
 

@@ -20,10 +20,12 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from . import initial, native, scenes
 from .integrate import Engine
 from .neighbours import Capacity, PairList
 from .scene import ConfigError, Params
-from .state import (BAD_QUANTITIES, ERR_NAMES, ERR_PAIR_OVERFLOW, Pairs, Particles, State)
+from .state import (BAD_QUANTITIES, ERR_NAMES, ERR_PAIR_OVERFLOW, Pairs, Particles, State,
+                    make_particles)  # noqa: F401 (re-exported: jaxgran.driver.make_particles)
 from .precision import x64, x64_class
 
 
@@ -35,44 +37,52 @@ class SimulationError(RuntimeError):
         self.step, self.particle, self.quantity, self.member = step, particle, quantity, member
 
 
-@x64
-def make_particles(scene, diameter, species, frozen_spin=None) -> Particles:
-    """Masses from one density (m = rho pi d^3/6) and I = m d^2/10.
+_NATIVE_CHECKED = []
 
-    ``frozen_spin``: indices (or a boolean mask) of particles whose spin is held fixed
-    (their torques are ignored, they keep their initial angular velocity), e.g. a sphere
-    held against rolling for a hold-angle check; ``None``: every particle spins."""
-    d = np.asarray(diameter, dtype=np.float64)
-    sp = np.asarray(species, dtype=np.int32)
-    if d.ndim != 1 or d.size == 0:
-        raise ConfigError(f"diameter has shape {d.shape}: expected a non-empty 1-D array")
-    if not np.all(np.isfinite(d)) or np.any(d <= 0):
-        raise ConfigError(f"diameter contains {d[~(np.isfinite(d) & (d > 0))][:3]}: expected finite values > 0")
-    if sp.shape != d.shape:
-        raise ConfigError(f"species has shape {sp.shape}: expected {d.shape} like diameter")
-    if np.any((sp < 0) | (sp >= scene.n_species)):
-        raise ConfigError(f"species contains {sorted(set(sp[(sp < 0) | (sp >= scene.n_species)]))[:3]}: "
-                          f"expected values in [0, {scene.n_species - 1}]")
-    if d.max() > scene.d_max + 1e-9:
-        raise ConfigError(f"diameter max = {d.max():.4f} exceeds the largest species diameter "
-                          f"{scene.d_max:.4f}: the neighbour cutoff would miss contacts")
-    m = scene.density * math.pi * d ** 3 / 6.0
-    dt = scene.jdtype
-    free = None
-    if frozen_spin is not None:
-        f = np.asarray(frozen_spin)
-        mask = np.zeros(d.shape, bool)
-        if f.dtype == bool:
-            if f.shape != d.shape:
-                raise ConfigError(f"frozen_spin has shape {f.shape}: expected {d.shape} like diameter")
-            mask = f
-        else:
-            if f.size and (f.min() < 0 or f.max() >= d.size):
-                raise ConfigError(f"frozen_spin = {f.tolist()[:5]}: expected particle indices in [0, {d.size - 1}]")
-            mask[f.astype(int)] = True
-        free = jnp.asarray(~mask)
-    return Particles(jnp.asarray(d, dt), jnp.asarray(sp), jnp.asarray(m, dt), jnp.asarray(m * d ** 2 / 10.0, dt),
-                     free)
+
+def check_native():
+    """Run the native kernels' self-test once per library (a marker file beside it,
+    :func:`jaxgran.native.self_test_marker`): native against jnp forces on a small dense bed.
+    A library that fails it is turned off (:func:`jaxgran.native.refuse`) and the jnp kernels
+    run.  Called by every :class:`Simulation` that may use the native kernels; it lives here,
+    above both the kernels and the engine, because the test needs the engine and a settled bed."""
+    if _NATIVE_CHECKED or not native.available():
+        return
+    _NATIVE_CHECKED.append(True)
+    marker = native.self_test_marker()
+    if marker.exists():
+        return
+    try:
+        # eager even when the first simulation is built inside someone's jit trace
+        with jax.enable_x64(True), jax.ensure_compile_time_eval():
+            why = native_self_test()
+    except Exception as e:   # noqa: BLE001 - any failure of the test means: do not trust the library
+        why = f"self-test could not run ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+    if why is None:
+        marker.write_text("native == jnp on the self-test bed\n")
+    else:
+        native.refuse(why)
+
+
+def native_self_test() -> str | None:
+    """Native against jnp forces on a small dense drum bed, both dtypes' rounding in mind;
+    None when they agree, else what differs."""
+    sc = scenes.drum(D=6, L=6, dtype="float64", ends="caps")
+    ini = initial.drum_initial(sc, 40, seed=1)
+    sim = Simulation(sc, chunk=50, neighbours="sweep", kernel="jnp")
+    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+    st = sim.run(st, 100)
+    p = sc.params.astype(jnp.float64)
+    want = Engine(sc, kernel="jnp").forces(p, st)
+    got = Engine(sc, kernel="native").forces(p, st)
+    for name, g, w in zip(("force", "torque"), got[:2], want[:2]):
+        g, w = np.asarray(g), np.asarray(w)
+        scale = float(np.max(np.abs(w))) or 1.0
+        err = float(np.max(np.abs(g - w)))
+        if not np.isfinite(err) or err > 1e-9 * scale:
+            return f"self-test: native {name} differs from the jnp reference by {err:.3g} (scale {scale:.3g})"
+    return None
+
 
 
 @x64_class
@@ -83,6 +93,8 @@ class Simulation:
         if int(chunk) < 1:
             raise ConfigError(f"chunk = {chunk!r}: expected an integer >= 1")
         self.scene = scene
+        if kernel != "jnp" and native.supports(scene):
+            check_native()
         self.engine = Engine(scene, neighbours, kernel)
         self.chunk = int(chunk)
         self.capacity: Optional[Capacity] = None

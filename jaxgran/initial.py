@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from .scene import ConfigError
 from .precision import x64
 from .errors import check_interrupt
+from .state import make_particles
 
 TABLE1_DENSITY = 0.74   # N / (fill * pi (D/2)^2 L) of the paper's Table I at fill 0.3
 
@@ -163,7 +164,6 @@ def settle(sim, init, stages: int = 10, steps_per_stage: int = 200, final_steps:
     batch; ``params`` may then carry a leading member axis, ``place`` puts arrays on
     the devices).  Returns the settled state at time zero, velocities and spins zeroed,
     the pair array fitted to the settled bed.  The drum's Omega is zero while settling."""
-    from .driver import make_particles
     sc = sim.scene
     batched = isinstance(init, (list, tuple))
     inits = list(init) if batched else [init]

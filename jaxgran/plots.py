@@ -35,6 +35,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from . import io
+from .measures import band_retention, surface_profiles
+from .outcomes import smooth
 
 BIG, SMALL = np.array([0.85, 0.12, 0.1]), np.array([0.12, 0.3, 0.9])
 CMAP = LinearSegmentedColormap.from_list("small_big", [tuple(SMALL), (1, 1, 1), tuple(BIG)])
@@ -202,7 +204,6 @@ def plot_bands(run, path):
     ok = (rev > 0) & (n >= 0)
     if ok.sum() < 2:
         return False
-    from .outcomes import smooth
     fig = Figure(figsize=(6, 3.5), constrained_layout=True)
     ax = fig.subplots()
     ax.plot(rev[ok], n[ok], color="0.75", lw=0.6, label="each record")
@@ -228,7 +229,6 @@ def plot_surface(run, path, n_configs=10, spacing=6.0):
     profiles of the second half of the run when there are too few snapshots."""
     import warnings
     import jax.numpy as jnp
-    from .measures import surface_profiles
     cfg = _cfg(run)
     R, L = cfg["scene"]["D"] / 2, cfg["scene"]["L"]
     sn = run["snapshots"]
@@ -351,7 +351,6 @@ def plot_tracking(run, path, k0=None, k1=-1):
     # the band: a window of width L/6 around the densest z of the big particles
     hist, edges = np.histogram(z0[big], bins=max(int(L / 2.5), 1), range=(0, L))
     zc = 0.5 * (edges[np.argmax(hist)] + edges[np.argmax(hist) + 1])
-    from .measures import band_retention
     p1 = np.asarray(sn["position"][k1], float)
     ret = band_retention(z0, p1[:, 2], zc, L / 12, L, periodic)
     sel = np.abs(z0 - zc) < L / 12

@@ -18,7 +18,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from . import io
 from . import outcomes as O
+from .config import upgrade_stored
+from .plots import CMAP, render
+from .table1 import REPEATS, table1
 
 CLAIMS = {
     1: "Early radial segregation with a small-particle core, transient in some runs and permanent in others",
@@ -32,7 +36,6 @@ CLAIMS = {
 
 def collect(out, data) -> list:
     """Compact results of every job under ``out`` into ``data`` (keeps entries already there)."""
-    from . import io
     out, data = Path(out), Path(data)
     data.mkdir(parents=True, exist_ok=True)
     index_path = data / "index.json"
@@ -115,7 +118,6 @@ def fig_spacetime(by, table, path):
     rows = int(math.ceil(n / cols))
     fig = Figure(figsize=(4.2 * cols, 2.2 * rows + 0.6), constrained_layout=True)
     axs = fig.subplots(rows, cols, squeeze=False)
-    from .plots import CMAP
     im = None
     for ax, rid in zip(axs.flat, ids):
         r = by[rid][0]
@@ -198,7 +200,6 @@ def fig_bands(by, path):
 def fig_end_states(by, table, path):
     """The last snapshot of each run (first seed) from the side and as a mid slice along the
     axis, every drum to the same scale, its wall drawn (red big, blue small)."""
-    from .plots import render
     ids = [t["id"] for t in table if t["id"] in by and "final_position" in by[t["id"]][0]]
     if not ids:
         return None
@@ -339,7 +340,6 @@ def _rel_to_cwd(p) -> str:
 
 def wall_of(meta) -> str:
     """The wall reading a job ran with, in words, from its stored configuration (any version)."""
-    from .config import upgrade_stored
     w = upgrade_stored(meta["config"]).get("wall", {})
     kind = w.get("type", "smooth")
     spring = w.get("spring", "pairs")
@@ -361,7 +361,6 @@ def wall_summary(runs) -> str:
 def standing(table, by, outs, vs) -> list:
     """The page's summary, every number from the data: which rows ran, how long, at what cost,
     which did not, and the verdicts in one line each."""
-    from .reproduce import REPEATS
     ran, missing = [], []
     for t in table:
         rid = t["id"]
@@ -388,7 +387,6 @@ def standing(table, by, outs, vs) -> list:
 
 
 def write_page(data, page, experiments=None):
-    from .reproduce import table1
     data, page = Path(data), Path(page)
     runs = load(data)
     table = table1(Path(experiments) / "table1.csv" if experiments else None)
@@ -417,7 +415,6 @@ def write_page(data, page, experiments=None):
         rid = t["id"]
         rs = by.get(rid, [])
         # repeats F, G, N are seeds of E and M
-        from .reproduce import REPEATS
         if not rs and rid in REPEATS:
             parent, s = REPEATS[rid]
             rs = [r for r in by.get(parent, []) if r["meta"]["seed"] == s]

@@ -29,7 +29,7 @@ import numpy as np
 import jax
 
 from . import config as C
-from . import initial, io
+from . import __version__, initial, io, native
 from .driver import Simulation, SimulationError, chunk_length
 from .measures import PROFILES, SERIES, append_record, make_measure
 from .neighbours import Capacity
@@ -307,7 +307,6 @@ def _where(e: SimulationError, what: str) -> SimulationError:
 
 def _native_library() -> str:
     """The native kernels' library file (its name carries the hash of sources, jaxlib and CPU)."""
-    from . import native
     return native.library_path().name
 
 
@@ -381,5 +380,4 @@ def _release_locks():
 
 
 def _version():
-    from . import __version__
     return __version__

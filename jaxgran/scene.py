@@ -23,6 +23,7 @@ import jax.numpy as jnp
 
 from . import submodels as _sm
 from .errors import ConfigError  # noqa: F401 (re-exported: jaxgran.scene.ConfigError)
+from .precision import require
 
 D_SMALL = 2.0 ** (1.0 / 6.0)  # nominal small diameter (MODEL.md)
 
@@ -79,7 +80,6 @@ class Params:
 
     def astype(self, dtype) -> "Params":
         if np.dtype(dtype) == np.float64:
-            from .precision import require
             require("float64 parameters")
         return jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), self)
 
@@ -352,7 +352,6 @@ class Scene(_Structure):
     def jdtype(self):
         if self.dtype == "float64":
             # without x64, jnp.asarray(x, float64) quietly gives float32: refuse instead
-            from .precision import require
             require("a float64 scene")
             return jnp.float64
         return jnp.float32

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 
 from .scene import ConfigError
 from .precision import x64
+from .ensemble import Ensemble, members
 
 FRICTION_PARAMS = ("mu", "gamma_s", "k_s", "gamma_n")
 
@@ -196,7 +197,6 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     (docs/sensitivity.md).  ``seed0`` picks the first seed (default: the config's), so
     batches of seeds can be added to a study.  ``callback(ensemble, measures)`` is called after
     every chunk (``Ensemble.run``), e.g. to log progress on long windows."""
-    from .ensemble import Ensemble, members
     base = _get(cfg, key)
     if h <= 0 or base - h < 0:
         raise ConfigError(f"h = {h}: expected 0 < h <= {key} = {base}")
@@ -220,7 +220,6 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
     the slope, from the residual scatter of all members, is the right one).
     Returns dict(slope, stderr, means, sems, values, y (value x seed), seeds_per_value).
     ``progress`` and ``callback`` as for :func:`crn_derivative`."""
-    from .ensemble import Ensemble, members
     mem = []
     for k, v in enumerate(values):
         mem += members(cfg, seeds=seeds, grid={key: [v]}, seed0=seed0 + k * seeds)

@@ -8,10 +8,16 @@ pytree, so they are absent from the compiled program, not multiplied by zero.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Optional
 
+import numpy as np
 import jax
+import jax.numpy as jnp
+
+from .errors import ConfigError
+from .precision import x64
 
 # error bits carried through the scan (sticky, OR-ed)
 ERR_NEIGHBOUR_OVERFLOW = 1   # jax-md neighbour-list capacity
@@ -73,3 +79,43 @@ class State(_Replace):
 
 # codes for State.bad[2]
 BAD_QUANTITIES = {0: "position", 1: "velocity", 2: "omega", 3: "position outside the domain"}
+
+
+@x64
+def make_particles(scene, diameter, species, frozen_spin=None) -> Particles:
+    """Masses from one density (m = rho pi d^3/6) and I = m d^2/10.
+
+    ``frozen_spin``: indices (or a boolean mask) of particles whose spin is held fixed
+    (their torques are ignored, they keep their initial angular velocity), e.g. a sphere
+    held against rolling for a hold-angle check; ``None``: every particle spins."""
+    d = np.asarray(diameter, dtype=np.float64)
+    sp = np.asarray(species, dtype=np.int32)
+    if d.ndim != 1 or d.size == 0:
+        raise ConfigError(f"diameter has shape {d.shape}: expected a non-empty 1-D array")
+    if not np.all(np.isfinite(d)) or np.any(d <= 0):
+        raise ConfigError(f"diameter contains {d[~(np.isfinite(d) & (d > 0))][:3]}: expected finite values > 0")
+    if sp.shape != d.shape:
+        raise ConfigError(f"species has shape {sp.shape}: expected {d.shape} like diameter")
+    if np.any((sp < 0) | (sp >= scene.n_species)):
+        raise ConfigError(f"species contains {sorted(set(sp[(sp < 0) | (sp >= scene.n_species)]))[:3]}: "
+                          f"expected values in [0, {scene.n_species - 1}]")
+    if d.max() > scene.d_max + 1e-9:
+        raise ConfigError(f"diameter max = {d.max():.4f} exceeds the largest species diameter "
+                          f"{scene.d_max:.4f}: the neighbour cutoff would miss contacts")
+    m = scene.density * math.pi * d ** 3 / 6.0
+    dt = scene.jdtype
+    free = None
+    if frozen_spin is not None:
+        f = np.asarray(frozen_spin)
+        mask = np.zeros(d.shape, bool)
+        if f.dtype == bool:
+            if f.shape != d.shape:
+                raise ConfigError(f"frozen_spin has shape {f.shape}: expected {d.shape} like diameter")
+            mask = f
+        else:
+            if f.size and (f.min() < 0 or f.max() >= d.size):
+                raise ConfigError(f"frozen_spin = {f.tolist()[:5]}: expected particle indices in [0, {d.size - 1}]")
+            mask[f.astype(int)] = True
+        free = jnp.asarray(~mask)
+    return Particles(jnp.asarray(d, dt), jnp.asarray(sp), jnp.asarray(m, dt), jnp.asarray(m * d ** 2 / 10.0, dt),
+                     free)

@@ -31,6 +31,9 @@ from ..driver import Simulation
 from ..scene import ContactModel, Cylinder, D_SMALL, Species, default_params, make_scene
 from ..precision import x64
 from ..errors import check_interrupt
+from .. import config as C
+from .. import initial
+from ..ensemble import Ensemble, members
 
 DT_LIST = (0.0005, 0.001, 0.0025, 0.005, 0.0075)
 
@@ -153,7 +156,6 @@ def total_energy(sc, st):
 
 def energy_drift(dt, dtype, n=150, t_total=20.0, seed=0):
     """Relative drift of total energy of an undamped frictionless bed over ``t_total``."""
-    from .. import initial
     sc = _smooth_drum(dt, dtype)
     init = initial.drum_initial(sc, n, seed=seed, v_scale=1.0)
     sim = Simulation(sc, chunk=max(1, int(round(1.0 / dt))))
@@ -181,8 +183,6 @@ def drum_case(dt=0.005, dtype="float32", skin=0.3, effects="full", seeds=4, wind
               D=12.0, L=10.0, fill=0.35, sharded=True):
     """Mean S_r, repose angle and flowing-layer speed over ``window`` revolutions, with
     standard errors over ``seeds`` members run as one ensemble."""
-    from .. import config as C
-    from ..ensemble import Ensemble, members
     sets = [f"scene.D={D}", f"scene.L={L}", "scene.ends='periodic'", f"initial.fill={fill}",
             f"scene.dt={dt}", f"scene.dtype='{dtype}'", f"scene.skin={skin}", "run.measure_every=0.05",
             "run.settle_stages=4"]

@@ -39,6 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxgran import config as C
+from jaxgran import io
+from jaxgran.runner import Run
+
 TINY = """
 [scene]
 D = 8.0
@@ -61,8 +65,6 @@ KINDS = ("flip", "truncate", "zero", "delete")
 
 def make_run(out: Path, revolutions=None) -> Path:
     """The undamaged run, made in this process."""
-    from jaxgran import config as C
-    from jaxgran.runner import Run
     cfg_path = out.parent / "faults.toml"
     cfg_path.write_text(TINY)
     sets = [f"run.revolutions={revolutions}"] if revolutions else []
@@ -137,7 +139,6 @@ def file_kind(rel: str) -> str:
 
 
 def damage_cases(ref_dir: Path, n: int, rng: random.Random, work: Path, log=print) -> list:
-    from jaxgran import io
     ref = _flat(io.read_run(ref_dir))
     rows = []
     for k in range(n):
@@ -191,7 +192,6 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print, fsize: int = 0
     """Stop a run at random moments (SIGKILL, SIGINT or SIGTERM), resume it, compare with an
     uninterrupted run (bit for bit); then ``fsize`` runs under a random file-size limit
     (``RLIMIT_FSIZE``, a full disk seen by one process), continued without it."""
-    from jaxgran import io
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     cfg = work / "faults_kill.toml"
     # long enough (many checkpoints) that a kill at a random moment mostly falls mid-run

@@ -13,8 +13,11 @@ over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
   (about a minute) into ``$JAXGRAN_CACHE`` (default ``~/.cache/jaxgran``), keyed by the
   sources, jaxlib, the compiler's identity, the flags and the CPU; written atomically,
   under a lock file (concurrent first runs compile once), with a timeout; messages go to
-  stderr.  After loading, a numerical self-test (native against jnp forces on a small
-  bed) runs once per library; a library that fails it is not used.
+  stderr.  The first :class:`jaxgran.driver.Simulation` that may use the kernels runs a
+  numerical self-test (native against jnp forces on a small settled bed,
+  :func:`jaxgran.driver.check_native`) once per library; a library that fails it is not
+  used.  (The test lives in the driver because it needs the engine, which sits above
+  these kernels: the import graph has no cycle, ``tests/test_imports.py``.)
 * ``JAXGRAN_NATIVE=0`` switches it off; without a compiler, or on a GPU, the
   reference path runs (a warning says why, once); ``JAXGRAN_NATIVE=1`` makes a
   failed build an error.
@@ -45,6 +48,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import submodels as _sm
+from ..walls import bump_lattice, bump_phase
 
 _SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc")]
 _HEADERS = [Path(__file__).with_name(n) for n in ("law.h", "parallel.h", "registry.h")]
@@ -187,31 +191,9 @@ def build(verbose: bool = False, timeout: float = None) -> Path:
     return so
 
 
-def _self_test() -> str | None:
-    """Native against jnp forces on a small dense drum bed, both dtypes' rounding in mind;
-    None when they agree, else what differs.  Run once per library (a marker file)."""
-    from ..integrate import Engine
-    from .. import scenes, initial
-    sc = scenes.drum(D=6, L=6, dtype="float64", ends="caps")
-    ini = initial.drum_initial(sc, 40, seed=1)
-    from ..driver import Simulation
-    sim = Simulation(sc, chunk=50, neighbours="sweep", kernel="jnp")
-    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
-    st = sim.run(st, 100)
-    p = sc.params.astype(jnp.float64)
-    want = Engine(sc, kernel="jnp").forces(p, st)
-    got = Engine(sc, kernel="native").forces(p, st)
-    for name, g, w in zip(("force", "torque"), got[:2], want[:2]):
-        g, w = np.asarray(g), np.asarray(w)
-        scale = float(np.max(np.abs(w))) or 1.0
-        err = float(np.max(np.abs(g - w)))
-        if not np.isfinite(err) or err > 1e-9 * scale:
-            return f"self-test: native {name} differs from the jnp reference by {err:.3g} (scale {scale:.3g})"
-    return None
-
-
 def available() -> bool:
-    """True when the native kernels are built, loaded, registered and pass the self-test (CPU only)."""
+    """True when the native kernels are built, loaded and registered (CPU only) and have not
+    failed their self-test (:func:`self_test_marker`)."""
     with _lock:
         if _state["loaded"] is not None:
             return _state["loaded"]
@@ -236,26 +218,29 @@ def available() -> bool:
                     raise
                 why = f"{type(e).__name__}: {e}"
         _state["loaded"], _state["why"] = why is None, why
-    if why is None:
-        marker = so.with_name(so.name + ".ok")
-        if not marker.exists():
-            try:
-                # eager even when the first engine is built inside someone's jit trace
-                with jax.enable_x64(True), jax.ensure_compile_time_eval():
-                    why = _self_test()
-            except Exception as e:
-                why = f"self-test could not run ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
-            if why is None:
-                marker.write_text("native == jnp on the self-test bed\n")
-            else:
-                with _lock:
-                    _state["loaded"], _state["why"] = False, why
     if why is not None and why != "JAXGRAN_NATIVE=0" and not why.startswith("backend is"):
         # a failure (not a choice): say so once
         if os.environ.get("JAXGRAN_NATIVE") == "1":
             raise RuntimeError(f"jaxgran: native CPU kernels requested (JAXGRAN_NATIVE=1) but unavailable: {why}")
         warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
     return why is None
+
+
+def self_test_marker() -> Path:
+    """The file beside the library that says it passed the self-test against the jnp law
+    (:func:`jaxgran.driver.check_native` runs the test: it needs the engine, which sits above
+    the kernels)."""
+    so = library_path()
+    return so.with_name(so.name + ".ok")
+
+
+def refuse(why: str):
+    """Turn the native kernels off in this process (a failed self-test), saying why once."""
+    with _lock:
+        _state["loaded"], _state["why"] = False, why
+    if os.environ.get("JAXGRAN_NATIVE") == "1":
+        raise RuntimeError(f"jaxgran: native CPU kernels requested (JAXGRAN_NATIVE=1) but unavailable: {why}")
+    warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
 
 
 def reason() -> str | None:
@@ -298,7 +283,6 @@ def wall_kernel(scene):
     flags = effect_flags(scene) | (FLAG_ROUGH if cyl.rough else 0) | (FLAG_CAPS if scene.caps else 0)
     attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(flags))
 
-    from ..walls import bump_lattice, bump_phase
     dth, nz, dz = bump_lattice(cyl) if cyl.lined else (1.0, 1, 1.0)
 
     def native(params, pos, vel, om, parts, wall_u, t):

@@ -1,0 +1,101 @@
+"""The import graph: no cycles (in-function imports included, so that none of them is there to
+break one), and the command line starts without JAX."""
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent / "jaxgran"
+# in-function imports kept on purpose, for start-up time only (each is also an edge of the graph
+# below, so none can be hiding a cycle): the command line loads JAX inside main() (Ctrl-C while it
+# loads is one line), the reproduce CLI its runner, and plotting matplotlib
+LAZY = {"jaxgran.cli", "jaxgran.ensemble", "jaxgran.reproduce"}
+
+
+def _modules():
+    mods = {}
+    for p in ROOT.rglob("*.py"):
+        name = ".".join(p.with_suffix("").relative_to(ROOT.parent).parts)
+        mods[name.removesuffix(".__init__")] = p
+    return mods
+
+
+def _graph():
+    mods = _modules()
+    top, inner = {m: set() for m in mods}, {m: set() for m in mods}
+    for m, p in mods.items():
+        pkg = m if p.name == "__init__.py" else m.rsplit(".", 1)[0]
+        tree = ast.parse(p.read_text())
+        toplevel = set(map(id, tree.body))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    b = pkg
+                    for _ in range(node.level - 1):
+                        b = b.rsplit(".", 1)[0]
+                    base = b + ("." + node.module if node.module else "")
+                targets = [base + "." + a.name if base + "." + a.name in mods else base for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            targets = {t for t in targets if t in mods and t != m and t != "jaxgran"}
+            (top if id(node) in toplevel else inner)[m].update(targets)
+    return mods, top, inner
+
+
+def _cycles(g):
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out, n = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = n[0]
+        n[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in g[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in g:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_import_graph_has_no_cycles_even_through_in_function_imports():
+    mods, top, inner = _graph()
+    assert len(mods) > 25 and top["jaxgran.driver"] >= {"jaxgran.integrate", "jaxgran.native"}
+    assert _cycles({m: top[m] | inner[m] for m in mods}) == []
+
+
+def test_in_function_imports_of_jaxgran_modules_are_only_the_start_up_ones():
+    _, _, inner = _graph()
+    assert {m for m, t in inner.items() if t} <= LAZY, {m: sorted(t) for m, t in inner.items() if t}
+
+
+def test_the_walker_sees_a_cycle():
+    """The check can fail: a two-module cycle is found."""
+    assert _cycles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]
+
+
+def test_the_command_line_and_the_package_import_without_jax():
+    code = ("import sys, jaxgran, jaxgran.cli, jaxgran.errors; "
+            "print(sorted(m for m in ('jax', 'numpy', 'h5py', 'matplotlib') if m in sys.modules))")
+    q = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert q.returncode == 0, q.stderr
+    assert q.stdout.strip() == "[]", q.stdout
