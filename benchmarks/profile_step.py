@@ -47,7 +47,7 @@ def main():
         "rebuild (pair search + history carry)": jax.jit(lambda s: eng.rebuild(lists, s)),
         "pair forces summed onto particles (Eqs. 1-5)": jax.jit(lambda s: eng.pair_accumulate(p, s)),
         "cylinder wall + caps": jax.jit(
-            (lambda s: eng._native_walls(p, s)) if eng._native_walls is not None else
+            (lambda s: eng.native_walls(p, s)) if eng.native_walls is not None else
             (lambda s: (walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity, s.omega, s.particles,
                                               s.wall_u, sc.dt),
                         walls.cap_forces(eng.law, sc, p, s.position, s.velocity, s.particles, sc.dt)))),

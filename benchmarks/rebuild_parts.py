@@ -34,11 +34,11 @@ def main():
     st = sim.run(st, 1000)
     nb, cap = sim.engine.nb, sim.capacity
     x, d, pr = st.position, st.particles.diameter, st.pairs
-    (pi, pj), _, _ = jax.jit(lambda x, d: nb._sweep_pairs(x, d, cap))(x, d)
+    (pi, pj), _, _ = jax.jit(lambda x, d: nb.sweep_pairs(x, d, cap))(x, d)
     out = {"particles": int(st.n), "pair_capacity": cap.pairs, "window": cap.window, "device": bench.device_name(),
-           "windows + overflow test": best(jax.jit(lambda x: nb._sweep_windows(x, cap)[2]), x),
+           "windows + overflow test": best(jax.jit(lambda x: nb.sweep_windows(x, cap)[2]), x),
            "masks (count)": best(jax.jit(lambda x, d: nb.count(x, d, cap)), x, d),
-           "sweep with compaction": best(jax.jit(lambda x, d: nb._sweep_pairs(x, d, cap)), x, d),
+           "sweep with compaction": best(jax.jit(lambda x, d: nb.sweep_pairs(x, d, cap)), x, d),
            "history carry": best(jax.jit(lambda a, b, u, c, e: carry_history(a, b, u, c, e, st.n)),
                                  pr.i, pr.j, pr.u, pi, pj),
            "whole rebuild": best(jax.jit(lambda s: sim.engine.rebuild(sim.lists, s)), st)}

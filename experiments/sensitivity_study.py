@@ -102,7 +102,7 @@ def pathwise_job(spec, seeds, window_steps, times, log):
             done += n
             sp, m = state.particles.species, state.particles.mass
             obs = lambda s: measures.radial_segregation(s.position, sp, 2, mass=m)   # noqa: E731
-            val, g = S.pathwise(sim, state, obs, window_steps, {key: S._get(cfg, spec["key"])})
+            val, g = S.pathwise(sim, state, obs, window_steps, {key: S.config_value(cfg, spec["key"])})
             out.append(dict(seed=seed, revolution=t, S_r=val, derivative=g[key]))
             log(f"  pathwise seed {seed} rev {t}: S_r {val:.4f}, dS_r(t+{window_steps})/d{key} {g[key]:.3g}")
     return out
@@ -145,7 +145,7 @@ def run_job(name, log):
         rec = dict(h=h, seeds=out["seeds"], lo=np.asarray(out["lo"]).tolist(), hi=np.asarray(out["hi"]).tolist())
         members = 2 * n
     else:
-        base = S._get(cfg, spec["key"])
+        base = S.config_value(cfg, spec["key"])
         vals = [base - spec["h"], base, base + spec["h"]]
         out = S.brute_force_slope(cfg, spec["key"], vals, seeds=n, measure=spec["measure"], window=spec["window"],
                                   seed0=1000 + r * n * len(vals), log=log, callback=progress_log(log))

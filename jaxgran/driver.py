@@ -109,7 +109,7 @@ class Simulation:
         return self._lists
 
     # --------------------------------------------------------------- states
-    def _set_capacity(self, position, cap: Capacity):
+    def set_capacity(self, position, cap: Capacity):
         if cap != self.capacity or self._lists is None:
             self.capacity, self._lists = cap, self.engine.nb.lists(position, cap)
             self._fns = {}
@@ -164,18 +164,18 @@ class Simulation:
         pos = state.position[0] if state.position.ndim == 3 else state.position
         diam = state.particles.diameter[0] if state.position.ndim == 3 else state.particles.diameter
         cap = self.engine.nb.allocate_capacity(pos, diam)
-        self._set_capacity(pos, dataclasses.replace(cap, pairs=state.pairs.i.shape[-1]))
+        self.set_capacity(pos, dataclasses.replace(cap, pairs=state.pairs.i.shape[-1]))
 
     def stack(self, states):
         """Stack single states into a batch (same capacities required)."""
         P = max(s.pairs.i.shape[0] for s in states)
-        states = [self._with_capacity(s, dataclasses.replace(self.capacity, pairs=P), False)
+        states = [self.with_capacity(s, dataclasses.replace(self.capacity, pairs=P), False)
                   if s.pairs.i.shape[0] != P else s for s in states]
         return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
 
-    def _with_capacity(self, state, cap: Capacity, batched: bool) -> State:
+    def with_capacity(self, state, cap: Capacity, batched: bool) -> State:
         pos0 = state.position[0] if batched else state.position
-        self._set_capacity(pos0, cap)
+        self.set_capacity(pos0, cap)
         lists = self._lists
 
         def build(s):
@@ -215,7 +215,7 @@ class Simulation:
     def _rebuild_until_fits(self, state, batched, cap=None) -> State:
         cap = self.capacity if cap is None else cap
         for _ in range(30):
-            s = self._with_capacity(state, cap, batched)
+            s = self.with_capacity(state, cap, batched)
             err = int(jnp.max(s.error))
             if not err:
                 return s
@@ -258,7 +258,7 @@ class Simulation:
         if self.capacity is None:
             self.adopt(state)
         if state.pairs.i.shape[-1] != self.capacity.pairs:
-            state = self._with_capacity(state, dataclasses.replace(self.capacity, pairs=state.pairs.i.shape[-1]),
+            state = self.with_capacity(state, dataclasses.replace(self.capacity, pairs=state.pairs.i.shape[-1]),
                                         batched)
         done = 0
         while done < n_steps:

@@ -51,7 +51,7 @@ class Engine:
         self._law = law_for(scene)
         self.nb = NeighbourBuilder(scene, neighbours)
         self.disp = self.nb.disp
-        self._native = self._native_walls = None
+        self._native = self.native_walls = None
         if kernel != "jnp" and native.supports(scene) and native.available():
             spin = scene.spin
 
@@ -64,7 +64,7 @@ class Engine:
             self._native = with_reference_jvp(native.pair_kernel(scene), packed(self.pair_accumulate_ref), spin,
                                               native.pair_scopes(scene), "pairs")
             if scene.cylinder is not None:
-                self._native_walls = with_reference_jvp(
+                self.native_walls = with_reference_jvp(
                     native.wall_kernel(scene), packed(self.cylinder_accumulate_ref), spin, native.wall_scopes(scene),
                     "wall_u",
                     extra=lambda state: (state.step * jnp.asarray(scene.dt, state.position.dtype),))
@@ -175,8 +175,8 @@ class Engine:
         F, T, pair_u = self.pair_accumulate(params, state)
         wall_u = plane_u = None
         if scene.cylinder is not None:
-            if self._native_walls is not None:
-                fw, tw, wall_u = self._native_walls(params, state)
+            if self.native_walls is not None:
+                fw, tw, wall_u = self.native_walls(params, state)
             else:
                 fw, tw, wall_u = self.cylinder_accumulate_ref(params, pos, vel, om, parts, state.wall_u,
                                                               t=state.step * jnp.asarray(scene.dt, pos.dtype))

@@ -59,7 +59,7 @@ FORMAT, VERSION = "jaxgran-run", 3
 SNAPSHOT_DIR, RECORDS_DIR = "snapshots", "records"
 
 
-def _flat_state(state: State) -> dict:
+def flat_state(state: State) -> dict:
     out = {}
     for f in dataclasses.fields(State):
         v = getattr(state, f.name)
@@ -155,7 +155,7 @@ def _image(data) -> bytes:
                                  compression_opts=None if np.asarray(v).size < 4096 else 1)
         if data.get("checkpoint") is not None:
             g = f.create_group("checkpoint")
-            for k, v in _flat_state(data["checkpoint"]).items():
+            for k, v in flat_state(data["checkpoint"]).items():
                 # a checksum on every array of the checkpoint: a flipped bit fails the read on resume
                 g.create_dataset(k, data=v, fletcher32=v.ndim > 0 and v.size > 0)
             for k, v in data.get("checkpoint_attrs", {}).items():

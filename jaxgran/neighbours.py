@@ -221,7 +221,7 @@ class NeighbourBuilder:
         k0 = jnp.where(k0 >= nc, 0, k0)   # cyclic: past the end wraps to the column start
         return ok, s0, nc, k0
 
-    def _sweep_windows(self, position, cap: Capacity):
+    def sweep_windows(self, position, cap: Capacity):
         """The five candidate windows of every particle, in sorted-array coordinates.
 
         Returns (order, windows, over): ``windows`` is a list of (index_fn, valid_fn,
@@ -296,7 +296,7 @@ class NeighbourBuilder:
     def _sweep_words(self, position, diameter, cap: Capacity):
         """Candidate windows and, per run of <= 64 candidates, the bit mask of those within reach."""
         N = position.shape[0]
-        order, windows, over = self._sweep_windows(position, cap)
+        order, windows, over = self.sweep_windows(position, cap)
         # component arrays: a trailing axis of 3 would keep XLA's CPU loops from vectorising
         comp = [position[:, k] for k in range(3)]
         comp_s = [c[order] for c in comp]
@@ -340,7 +340,7 @@ class NeighbourBuilder:
             self._compiled[key] = jax.jit(fn)
         return self._compiled[key]
 
-    def _sweep_pairs(self, position, diameter, cap: Capacity):
+    def sweep_pairs(self, position, diameter, cap: Capacity):
         """Pairs within ``d_ij + skin``, found in the column windows and compacted.
 
         Compaction without a scatter over the ~10^6 candidates (XLA's CPU scatter
@@ -430,7 +430,7 @@ class NeighbourBuilder:
                 u = jnp.where((src >= 0)[:, None], old.u[jnp.maximum(src, 0)], 0.0)
             return Pairs(pi, pj, u), err.astype(jnp.int32), n
         if self.method == "sweep":
-            (pi, pj), n, over = self._sweep_pairs(position, diameter, cap)
+            (pi, pj), n, over = self.sweep_pairs(position, diameter, cap)
             err = jnp.where(over, ERR_NEIGHBOUR_OVERFLOW, 0)
         else:
             nb = self.fns.update(self._boxed(position), template)

@@ -179,7 +179,7 @@ class Run:
         ca = data["checkpoint_attrs"]
         cap = Capacity(pairs=int(ca["capacity_pairs"]), window=int(ca["capacity_window"]),
                        neighbours=int(ca["capacity_neighbours"]), cells=int(ca["capacity_cells"]))
-        run.sim._set_capacity(st.position, cap)
+        run.sim.set_capacity(st.position, cap)
         run.state = st
         run.particles = data["particles"]
         run.wall_s = float(data["attrs"].get("wall_s", 0.0))

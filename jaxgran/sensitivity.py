@@ -197,7 +197,7 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     (docs/sensitivity.md).  ``seed0`` picks the first seed (default: the config's), so
     batches of seeds can be added to a study.  ``callback(ensemble, measures)`` is called after
     every chunk (``Ensemble.run``), e.g. to log progress on long windows."""
-    base = _get(cfg, key)
+    base = config_value(cfg, key)
     if h <= 0 or base - h < 0:
         raise ConfigError(f"h = {h}: expected 0 < h <= {key} = {base}")
     mem = members(cfg, seeds=seeds, grid={key: [base - h, base + h]}, seed0=seed0)
@@ -259,7 +259,9 @@ def window_pathwise(sim, states, observable, window: int, theta: dict, params=No
             {k: float(gs[:, i].std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan for i, k in enumerate(theta)})
 
 
-def _get(cfg, key):
+def config_value(cfg, key):
+    """The float value of ``key`` (e.g. "params.mu.bb") in a loaded config; a pair table must
+    name one pair when its entries differ."""
     cur = cfg
     for p in key.split("."):
         if p not in cur:

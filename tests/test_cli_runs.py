@@ -125,7 +125,7 @@ def test_kill_and_resume_is_bit_identical(tmp_path):
             np.testing.assert_array_equal(v, b["series"][k], err_msg=k)
     for k, v in a["spacetime"].items():
         np.testing.assert_array_equal(v, b["spacetime"][k], err_msg=k)
-    fa, fb = io._flat_state(a["checkpoint"]), io._flat_state(b["checkpoint"])
+    fa, fb = io.flat_state(a["checkpoint"]), io.flat_state(b["checkpoint"])
     assert fa.keys() == fb.keys()
     for k in fa:
         np.testing.assert_array_equal(fa[k], fb[k], err_msg=k)

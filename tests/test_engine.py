@@ -174,7 +174,7 @@ def test_rebuild_carries_history_exactly():
     P = st.pairs.i.shape[0]
     perm = np.arange(P)[::-1].copy()
     shuffled = st.replace(pairs=jax.tree_util.tree_map(lambda a: a[perm], st.pairs))
-    big = sim._with_capacity(shuffled, jg.neighbours.Capacity(pairs=P + 37, window=sim.capacity.window), False)
+    big = sim.with_capacity(shuffled, jg.neighbours.Capacity(pairs=P + 37, window=sim.capacity.window), False)
     after = key(big)
     assert set(after) >= {(1, 0)}
     np.testing.assert_array_equal(after[(1, 0)], before[(1, 0)])

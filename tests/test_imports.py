@@ -99,3 +99,24 @@ def test_the_command_line_and_the_package_import_without_jax():
     q = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert q.returncode == 0, q.stderr
     assert q.stdout.strip() == "[]", q.stdout
+
+
+# module-level names that are not jaxgran objects (their private names are theirs to use)
+_FOREIGN = {"os", "sys", "np", "jnp", "jax", "lax", "h5py", "optax", "math", "ctypes", "signal", "subprocess",
+            "dataclasses", "functools", "inspect", "threading", "importlib", "typing", "pytest", "json"}
+# a class's own instances inside its own module (Run.create/open fill a Run; regrow is the
+# Simulation's own helper; x64 marks the functions it wraps)
+_OWN = {("runner.py", "run"), ("driver.py", "sim"), ("precision.py", "wrapped")}
+
+
+def test_no_private_attribute_of_another_modules_object_is_used():
+    root = ROOT.parent
+    bad = []
+    for d in ("jaxgran", "tests", "benchmarks", "experiments"):
+        for p in (root / d).rglob("*.py"):
+            for node in ast.walk(ast.parse(p.read_text())):
+                if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                        and isinstance(node.value, ast.Name) and node.value.id not in ("self", "cls")
+                        and node.value.id not in _FOREIGN and (p.name, node.value.id) not in _OWN):
+                    bad.append(f"{p.relative_to(root)}:{node.lineno}: {node.value.id}.{node.attr}")
+    assert not bad, bad

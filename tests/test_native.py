@@ -83,7 +83,7 @@ def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history
     st = _dense_state(sc, 900, None, seed=11)
     p = sc.params.astype(sc.jdtype)
     eng = Engine(sc, kernel="native")
-    got = jax.jit(lambda s: eng._native_walls(p, s))(st)
+    got = jax.jit(lambda s: eng.native_walls(p, s))(st)
 
     def ref(s):
         F, T, u = walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity, s.omega, s.particles, s.wall_u,
@@ -116,7 +116,7 @@ def test_native_bump_wall_matches_the_jnp_bumps(ends, friction):
     st = st.replace(step=jnp.asarray(12345, st.step.dtype))
     p = sc.params.astype(sc.jdtype).replace(omega=jnp.asarray(0.2))
     eng = Engine(sc, kernel="native")
-    got = jax.jit(lambda s: eng._native_walls(p, s))(st)
+    got = jax.jit(lambda s: eng.native_walls(p, s))(st)
     t = 12345 * sc.dt
     want = jax.jit(lambda s: eng.cylinder_accumulate_ref(p, s.position, s.velocity, s.omega, s.particles,
                                                          s.wall_u, t))(st)

@@ -89,7 +89,7 @@ def test_overflow_is_detected_grown_and_replayed():
     st2 = tight.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
     # squeeze the pair array and the windows below what the settling bed needs
     n_used = int(np.sum(np.asarray(st2.pairs.i) < 120))
-    st2 = tight._with_capacity(st2, Capacity(pairs=n_used + 1, window=3), False)
+    st2 = tight.with_capacity(st2, Capacity(pairs=n_used + 1, window=3), False)
     out = tight.run(st2, 300)
     assert tight.stats["replays"] >= 1
     assert tight.capacity.pairs > n_used + 1

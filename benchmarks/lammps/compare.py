@@ -117,7 +117,7 @@ def lammps_collision(d1, d2, dt, v0=1.0, wall=False):
     else:
         gap = np.array([x[1, 0] - x[0, 0] for x, _ in rec]) - 0.5 * (d1 + d2)
         v_end = (rec[-1][1][1, 0] - rec[-1][1][0, 0]) / v0
-    tc = accuracy._crossings(t, gap)
+    tc = accuracy.crossings(t, gap)
     lmp.close()
     return v_end, tc[1] - tc[0]
 

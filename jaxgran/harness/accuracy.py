@@ -45,7 +45,7 @@ def analytic_collision(m_eff, k_n=1000.0, gamma_n=5.0):
     return math.exp(-math.pi * beta / w), math.pi / w
 
 
-def _crossings(t, gap):
+def crossings(t, gap):
     s = np.sign(gap)
     k = np.nonzero(s[:-1] != s[1:])[0]
     return t[k] + (t[k + 1] - t[k]) * gap[k] / (gap[k] - gap[k + 1])
@@ -67,7 +67,7 @@ def collide_pair(d1, d2, dt, v0=1.0, dtype="float64", phase=0.0, **params):
     s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
     pos, vel = (np.asarray(a, np.float64) for a in rec)
     t = dt * np.arange(1, n + 1)
-    tcs = _crossings(t, (pos[:, 1, 0] - pos[:, 0, 0]) - 0.5 * (d1 + d2))
+    tcs = crossings(t, (pos[:, 1, 0] - pos[:, 0, 0]) - 0.5 * (d1 + d2))
     if len(tcs) != 2:
         raise RuntimeError(f"expected one contact, saw {len(tcs)} crossings")
     m = sc.density * math.pi * np.array([d1, d2]) ** 3 / 6
@@ -84,7 +84,7 @@ def collide_wall(d, dt, v0=1.0, dtype="float64", phase=0.0, **params):
     s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
     pos, vel = (np.asarray(a, np.float64) for a in rec)
     t = dt * np.arange(1, n + 1)
-    tcs = _crossings(t, pos[:, 0, 1] - 0.5 * d)
+    tcs = crossings(t, pos[:, 0, 1] - 0.5 * d)
     if len(tcs) != 2:
         raise RuntimeError(f"expected one contact, saw {len(tcs)} crossings")
     return vel[-1, 0, 1] / v0, tcs[1] - tcs[0], sc.density * math.pi * d ** 3 / 6
