@@ -43,7 +43,7 @@ PAIR_KEYS = ("ss", "sb", "bb")
 # plane; 'lammps': LAMMPS GRANULAR tangential linear_history + damping velocity, one cap)
 TANGENTIAL = {"paper": "spring", "paper_projected": "spring_projected", "lammps": "lammps", "none": "none"}
 SPECIES_KEYS = ("s", "b")
-WALL_COEFFS = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+WALL_COEFFS = _sm.COEFFS        # the walls take every pair coefficient, by the registry's names
 # the default reading of the particle-wall coefficients (docs/model.md, "Particle-wall coefficients")
 WALL_DEFAULT = "own"
 # the wall's restoring spring: 'pairs' (the wall's k_s is the coefficient reading's, i.e. the

@@ -95,10 +95,10 @@ from .submodels import COEFFS  # noqa: E402  (the coefficient order, shared with
 
 def gather_coeffs(params, code_a, code_b) -> Coeffs:
     """Coefficients for contacts between species ``code_a`` and ``code_b``."""
-    return Coeffs(*(getattr(params, k)[code_a, code_b] for k in COEFFS))
+    return Coeffs(**{k: getattr(params, k)[code_a, code_b] for k in COEFFS})   # by name: no order to get wrong
 
 
 def gather_wall_coeffs(params, code) -> Coeffs:
     """Coefficients for contacts of particles of species ``code`` with a wall
     (the ``wall_*`` tables of :class:`~jaxgran.scene.Params`)."""
-    return Coeffs(*(params.wall_table(k)[code] for k in COEFFS))
+    return Coeffs(**{k: params.wall_table(k)[code] for k in COEFFS})

@@ -90,7 +90,7 @@ class Params:
         return dataclasses.replace(self, **{name: t})
 
 
-PAIR_TABLES = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+PAIR_TABLES = _sm.COEFFS   # the per-pair tables are the contact coefficients, named once (submodels.COEFFS)
 WALL_TABLES = tuple("wall_" + k for k in PAIR_TABLES)
 # named readings of "the particle-wall values are identical" (docs/model.md)
 WALL_READINGS = ("own", "big")
@@ -290,7 +290,7 @@ class Scene(_Structure):
     @property
     def model(self) -> Model:
         """The static structure (hashable), apart from the coefficients."""
-        walls = tuple(k for k in ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+        walls = tuple(k for k in PAIR_TABLES
                       if getattr(self.params, "wall_" + k) is not None)
         shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(_Structure)}
         return Model(**shared, gravity="gravity" in self.effects, wall_tables=walls)

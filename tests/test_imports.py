@@ -120,3 +120,14 @@ def test_no_private_attribute_of_another_modules_object_is_used():
                         and node.value.id not in _FOREIGN and (p.name, node.value.id) not in _OWN):
                     bad.append(f"{p.relative_to(root)}:{node.lineno}: {node.value.id}.{node.attr}")
     assert not bad, bad
+
+
+def test_the_coefficients_are_named_once_and_bound_by_name():
+    """Reordering the registry's coefficient list must not swap coefficients anywhere."""
+    import dataclasses
+    from jaxgran import config, contact, scene, submodels
+    assert scene.PAIR_TABLES is submodels.COEFFS and config.WALL_COEFFS is submodels.COEFFS
+    assert {f.name for f in dataclasses.fields(contact.Coeffs)} == set(submodels.COEFFS)
+    src = (ROOT / "contact.py").read_text()
+    import re
+    assert not re.search(r"Coeffs\(\*(?!\*)", src)   # positional binding is what could swap them
