@@ -251,6 +251,8 @@ class _Structure:
     domain_hi: Tuple[float, float, float]
     skin: float
     dtype: str
+    # a switch by name, not by value: a gravity of (0, -1e-12, 0) is gravity on, and off is said
+    gravity: bool = True
 
     # the sub-model switches, derived from the names (never stored twice)
     @property
@@ -276,7 +278,6 @@ class Model(_Structure):
     the compiled program (geometry, dt, dtype, skin, species sizes, the named sub-models for
     pairs and walls, which walls and which explicit wall tables exist, gravity on or off).
     Hashable: equal models share one program, whatever their ``Params``."""
-    gravity: bool = True
     wall_tables: Tuple[str, ...] = ()
 
 
@@ -293,7 +294,7 @@ class Scene(_Structure):
         walls = tuple(k for k in PAIR_TABLES
                       if getattr(self.params, "wall_" + k) is not None)
         shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(_Structure)}
-        return Model(**shared, gravity="gravity" in self.effects, wall_tables=walls)
+        return Model(**shared, wall_tables=walls)
 
     @property
     def n_species(self) -> int:
@@ -344,7 +345,7 @@ class Scene(_Structure):
             e.append("caps" if self.caps else "periodic")
         if self.planes:
             e.append("planes")
-        if _finite(self.params.gravity) and np.any(np.asarray(self.params.gravity) != 0):
+        if self.gravity:
             e.append("gravity")
         return tuple(e)
 
@@ -468,13 +469,15 @@ def _make_params(p, S) -> Params:
 def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optional[float] = None,
                contact: ContactModel = ContactModel(), cylinder: Optional[Cylinder] = None,
                planes=(), domain_lo=None, domain_hi=None, skin: float = 0.3,
-               dtype: str = "float32") -> Scene:
+               dtype: str = "float32", gravity: bool = True) -> Scene:
     """Build and validate a scene.
 
     ``density`` defaults to the value that gives a nominal small particle
     (d = 2^(1/6)) unit mass, so that m = (d/d_s)^3 (MODEL.md: mass ~ d^3).
     ``domain_lo/hi`` bound the region particles may occupy (cell-list grid and
     the "particle left the domain" check); for a drum they follow from D and L.
+    ``gravity``: whether the body force ``m params.gravity`` is part of the step (a named
+    switch: with ``False`` the vector must be zero, so that no value is silently ignored).
     """
     if species is None:
         species = (Species("small", D_SMALL), Species("big", 1.8 * D_SMALL))
@@ -488,6 +491,10 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
     _check(_finite(density) and density > 0, "density", density, "> 0")
     _check(_finite(skin) and 0 < skin <= 5, "skin", skin, "0 < skin <= 5")
     _check(dtype in ("float32", "float64"), "dtype", dtype, "'float32' or 'float64'")
+    _check(isinstance(gravity, (bool, np.bool_)), "gravity", gravity, "True or False (gravity on or off)")
+    if not gravity:
+        _check(not np.any(np.asarray(params.gravity) != 0), "params.gravity", np.asarray(params.gravity).tolist(),
+               "(0, 0, 0) with gravity=False (the vector would be ignored): pass gravity=True, or a zero vector")
     _check(isinstance(contact, ContactModel), "contact", contact, "a ContactModel")
     _check(contact.normal in NORMAL_MODELS, "contact.normal", contact.normal, str(NORMAL_MODELS))
     _check(contact.damping in DAMPING_MODELS, "contact.damping", contact.damping, str(DAMPING_MODELS))
@@ -545,4 +552,4 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
            "domain", (tuple(lo), tuple(hi)), "3-vectors with hi > lo")
     return Scene(species=species, params=params, dt=float(dt), density=float(density), contact=contact,
                  cylinder=cylinder, planes=planes, domain_lo=tuple(lo), domain_hi=tuple(hi),
-                 skin=float(skin), dtype=dtype)
+                 skin=float(skin), dtype=dtype, gravity=bool(gravity))

@@ -32,13 +32,15 @@ def drum(D=30.0, L=60.0, omega=0.2, b=1.8, ends="caps", dtype="float32", dt=0.00
                       dtype=dtype, skin=skin, contact=contact)
 
 
-def box_scene(half=6.0, dtype="float64", dt=0.005, gravity=(0.0, 0.0, 0.0), planes=(),
+def box_scene(half=6.0, dtype="float64", dt=0.005, gravity=None, planes=(),
               contact=ContactModel(), b=1.8, skin=0.3, **param_overrides):
-    """A wall-less (or plane-bounded) cubic region for pair and plane tests."""
+    """A wall-less (or plane-bounded) cubic region for pair and plane tests; ``gravity``: a
+    vector (gravity on) or ``None`` (off)."""
     species = (Species("small", D_SMALL), Species("big", b * D_SMALL))
-    params = default_params(2, gravity=gravity, **param_overrides)
+    params = default_params(2, gravity=(0.0, 0.0, 0.0) if gravity is None else gravity, **param_overrides)
     return make_scene(species=species, params=params, planes=planes, domain_lo=(-half,) * 3,
-                      domain_hi=(half,) * 3, dt=dt, dtype=dtype, contact=contact, skin=skin)
+                      domain_hi=(half,) * 3, dt=dt, dtype=dtype, contact=contact, skin=skin,
+                      gravity=gravity is not None)
 
 
 def floor_scene(rough=True, **kw):

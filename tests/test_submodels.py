@@ -127,3 +127,24 @@ def test_native_codes_and_flags_come_from_the_registry():
     bits = [native.FLAG_DAMPING, native.FLAG_FRICTION, native.FLAG_SPRING, native.FLAG_PROJECTED,
             native.FLAG_SPIN, native.FLAG_PERIODIC, native.FLAG_ROUGH, native.FLAG_CAPS]
     assert bits == [1 << i for i in range(8)]
+
+
+def test_gravity_is_a_named_switch_not_a_value():
+    """(0, -1e-12, 0) and (0, 0, -5) are one Model (gravity on); off is said, and a vector that
+    off would ignore is refused."""
+    import pytest
+    import jaxgran as jg
+    from jaxgran import scenes
+    tiny = jg.make_scene(params=jg.default_params(gravity=(0.0, -1e-12, 0.0)), domain_lo=(-5,) * 3, domain_hi=(5,) * 3)
+    big = jg.make_scene(params=jg.default_params(gravity=(0.0, 0.0, -5.0)), domain_lo=(-5,) * 3, domain_hi=(5,) * 3)
+    assert tiny.model == big.model and "gravity" in tiny.effects
+    off = jg.make_scene(params=jg.default_params(gravity=(0.0, 0.0, 0.0)), domain_lo=(-5,) * 3, domain_hi=(5,) * 3,
+                        gravity=False)
+    assert "gravity" not in off.effects and off.model != big.model
+    with pytest.raises(jg.ConfigError, match=r"params.gravity = \[0.0, -5.0, 0.0\] is not allowed: expected \(0, 0, 0\) "
+                                             r"with gravity=False"):
+        jg.make_scene(domain_lo=(-5,) * 3, domain_hi=(5,) * 3, gravity=False)
+    with pytest.raises(jg.ConfigError, match="gravity = 'no'"):
+        jg.make_scene(domain_lo=(-5,) * 3, domain_hi=(5,) * 3, gravity="no")
+    assert "gravity" not in scenes.box_scene().effects
+    assert "gravity" in scenes.box_scene(gravity=(0.0, -5.0, 0.0)).effects
