@@ -43,6 +43,7 @@ class ContactLaw:
     friction: bool = False
     history: str = "none"
     damping_model: str = "viscous"     # which damping sub-model when ``damping`` is on
+    friction_model: str = "viscous_coulomb"   # which friction sub-model when ``friction`` is on
 
     @property
     def tangential(self) -> bool:
@@ -66,13 +67,15 @@ class ContactLaw:
         LAMMPS's, which replaces the viscous friction; jaxgran.submodels)."""
         limit = c.mu * fn_abs
         f_t = jnp.zeros_like(v_s)
-        if self.history == "lammps":
-            with jax.named_scope("history_lammps"):
-                f_t, u_new = HISTORY["lammps"].fn(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, self.friction)
+        hist = HISTORY[self.history]
+        if hist.replaces_friction:      # one tangential force of its own (LAMMPS's)
+            with jax.named_scope(hist.effect):
+                f_t, u_new = hist.fn(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, self.friction)
             return jnp.where(in_contact[..., None], f_t, 0.0), u_new
         if self.friction:
-            with jax.named_scope("friction"):
-                f_t = FRICTION["viscous_coulomb"].fn(c, v_s, limit)
+            fr = FRICTION[self.friction_model]
+            with jax.named_scope(fr.effect):
+                f_t = fr.fn(c, v_s, limit)
         u_new = None
         if self.history != "none":
             with jax.named_scope("history"):
@@ -82,12 +85,14 @@ class ContactLaw:
         return f_t, u_new
 
     def without_tangential(self) -> "ContactLaw":
-        return ContactLaw(self.normal, self.damping, False, "none", self.damping_model)
+        return ContactLaw(self.normal, self.damping, False, "none", self.damping_model, self.friction_model)
 
 
 def law_for(scene) -> ContactLaw:
+    c = scene.contact
     return ContactLaw(scene.normal, scene.damping, scene.friction, scene.history,
-                      scene.contact.damping if scene.damping else "viscous")
+                      c.damping if scene.damping else "viscous",
+                      c.friction if scene.friction else "viscous_coulomb")
 
 
 from .submodels import COEFFS  # noqa: E402  (the coefficient order, shared with the native tables)

@@ -20,7 +20,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from . import initial, native, scenes
+from . import initial, native, scenes, submodels
 from .integrate import Engine
 from .neighbours import Capacity, PairList
 from .scene import ConfigError, Params
@@ -145,15 +145,16 @@ class Simulation:
         if sc.spin:
             om = jnp.asarray(np.zeros((N, 3)) if omega is None else np.asarray(omega, np.float64), dt)
         hist = sc.history != "none"
-        wall_u = jnp.zeros((N, 3), dt) if (hist and sc.cylinder is not None and sc.cylinder.rough) else None
+        H = submodels.HISTORY[sc.history].history       # floats of history per contact, from the registry
+        wall_u = jnp.zeros((N, H), dt) if (hist and sc.cylinder is not None and sc.cylinder.rough) else None
         nr = len(sc.rough_planes)
-        plane_u = jnp.zeros((nr, N, 3), dt) if (hist and nr) else None
+        plane_u = jnp.zeros((nr, N, H), dt) if (hist and nr) else None
         posj = jnp.asarray(pos, dt)
         if capacity is None:
             capacity = self.engine.nb.allocate_capacity(posj, particles.diameter)
         P = capacity.pairs
         pairs = Pairs(jnp.full((P,), N, jnp.int32), jnp.full((P,), N, jnp.int32),
-                      jnp.zeros((P, 3), dt) if hist else None)
+                      jnp.zeros((P, H), dt) if hist else None)
         st = State(position=posj, velocity=jnp.asarray(vel, dt), omega=om, particles=particles, pairs=pairs,
                    wall_u=wall_u, plane_u=plane_u, ref_position=posj, step=jnp.int32(0),
                    error=jnp.int32(0), bad=jnp.full((3,), -1, jnp.int32), n_rebuilds=jnp.int32(0))

@@ -186,10 +186,6 @@ class Plane:
 # Contact-law choice (trace-time composition, LAMMPS GRANULAR style)
 # ----------------------------------------------------------------------------
 # the allowed names, from the sub-model registry (jaxgran/submodels.py)
-NORMAL_MODELS = tuple(_sm.NORMAL)
-DAMPING_MODELS = tuple(_sm.DAMPING)
-FRICTION_MODELS = tuple(_sm.FRICTION)
-HISTORY_MODELS = tuple(_sm.HISTORY)
 
 
 MAX_FROUDE = 1.0
@@ -330,14 +326,7 @@ class Scene(_Structure):
 
     @property
     def effects(self) -> Tuple[str, ...]:
-        e = ["normal" if self.normal == "linear" else f"normal_{self.normal}"]
-        if self.damping:
-            e.append("damping" if self.contact.damping == "viscous" else f"damping_{self.contact.damping}")
-        if self.friction:
-            e.append("friction")
-        if self.history != "none":
-            e.append({"spring": "history", "spring_projected": "history_projected",
-                      "lammps": "history_lammps"}[self.history])
+        e = list(_sm.effect_names(self.contact))      # the registry's names, read live
         if self.cylinder is not None:
             e.append("cylinder" if self.cylinder.rough else "cylinder_smooth")
             if self.cylinder.lined:
@@ -496,10 +485,8 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
         _check(not np.any(np.asarray(params.gravity) != 0), "params.gravity", np.asarray(params.gravity).tolist(),
                "(0, 0, 0) with gravity=False (the vector would be ignored): pass gravity=True, or a zero vector")
     _check(isinstance(contact, ContactModel), "contact", contact, "a ContactModel")
-    _check(contact.normal in NORMAL_MODELS, "contact.normal", contact.normal, str(NORMAL_MODELS))
-    _check(contact.damping in DAMPING_MODELS, "contact.damping", contact.damping, str(DAMPING_MODELS))
-    _check(contact.friction in FRICTION_MODELS, "contact.friction", contact.friction, str(FRICTION_MODELS))
-    _check(contact.history in HISTORY_MODELS, "contact.history", contact.history, str(HISTORY_MODELS))
+    for slot, models in _sm.REGISTRY.items():      # live: a sub-model registered later is allowed
+        _check(getattr(contact, slot) in models, f"contact.{slot}", getattr(contact, slot), str(tuple(models)))
     planes = tuple(planes)
     for p in planes:
         _check(isinstance(p, Plane), "planes", p, "Plane objects")

@@ -61,6 +61,8 @@ class SubModel:
     spin: bool = False               # needs particle spin (a tangential force)
     native: Optional[int] = None     # code in the native kernels; None: jnp only
     fn: Optional[Callable] = None    # the jnp function (None for "none")
+    effect: str = ""                 # its name in ``Scene.effects`` (and the step's named scopes)
+    replaces_friction: bool = False  # a history model that is the whole tangential force (LAMMPS's)
 
 
 # ---------------------------------------------------------------- normal
@@ -155,38 +157,57 @@ def lammps(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction):
 
 
 NORMAL = {m.name: m for m in (
-    SubModel("normal", "linear", "Eq. 1", ("k_n",), native=0, fn=linear),
-    SubModel("normal", "hertz", "Hertz, f = k_n delta^1.5", ("k_n",), native=1, fn=hertz),
-    SubModel("normal", "lj", "repulsive Lennard-Jones", ("epsilon",), native=2, fn=lj),
+    SubModel("normal", "linear", "Eq. 1", ("k_n",), native=0, fn=linear, effect="normal"),
+    SubModel("normal", "hertz", "Hertz, f = k_n delta^1.5", ("k_n",), native=1, fn=hertz, effect="normal_hertz"),
+    SubModel("normal", "lj", "repulsive Lennard-Jones", ("epsilon",), native=2, fn=lj, effect="normal_lj"),
 )}
 DAMPING = {m.name: m for m in (
-    SubModel("damping", "viscous", "Eq. 2", ("gamma_n",), fn=viscous),
-    SubModel("damping", "tsuji", "f_d = -gamma_n delta^(1/4) v_n (Tsuji 1992)", ("gamma_n",), fn=tsuji),
-    SubModel("damping", "none", "-", ()),
+    SubModel("damping", "viscous", "Eq. 2", ("gamma_n",), native=1, fn=viscous, effect="damping"),
+    SubModel("damping", "tsuji", "f_d = -gamma_n delta^(1/4) v_n (Tsuji 1992)", ("gamma_n",), fn=tsuji,
+             effect="damping_tsuji"),
+    SubModel("damping", "none", "-", (), native=0),
 )}
 FRICTION = {m.name: m for m in (
-    SubModel("friction", "viscous_coulomb", "Eq. 3", ("gamma_s", "mu"), spin=True, fn=viscous_coulomb),
-    SubModel("friction", "none", "-", ()),
+    SubModel("friction", "viscous_coulomb", "Eq. 3", ("gamma_s", "mu"), spin=True, native=1, fn=viscous_coulomb,
+             effect="friction"),
+    SubModel("friction", "none", "-", (), native=0),
 )}
 HISTORY = {m.name: m for m in (
-    SubModel("history", "spring", "Eq. 5", ("k_s", "mu", "u_reset"), history=3, spin=True, native=1, fn=spring),
+    SubModel("history", "spring", "Eq. 5", ("k_s", "mu", "u_reset"), history=3, spin=True, native=1, fn=spring,
+             effect="history"),
     SubModel("history", "spring_projected", "Eq. 5, u in the tangent plane", ("k_s", "mu", "u_reset"),
-             history=3, spin=True, native=2, fn=spring_projected),
+             history=3, spin=True, native=2, fn=spring_projected, effect="history_projected"),
     SubModel("history", "lammps", "LAMMPS linear_history + damping velocity", ("k_s", "gamma_s", "mu"),
-             history=3, spin=True, native=None, fn=lammps),
+             history=3, spin=True, native=None, fn=lammps, effect="history_lammps", replaces_friction=True),
     SubModel("history", "none", "-", (), native=0),
 )}
 REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY}
 
 
-def native_supports(normal: str, history: str, damping: str = "viscous") -> bool:
-    """Whether the native kernels implement this combination."""
-    return (NORMAL[normal].native is not None and HISTORY[history].native is not None
-            and damping in NATIVE_DAMPING)
+def register(model: SubModel) -> SubModel:
+    """Add a sub-model to its slot (e.g. from a notebook or a test module); scenes, the jnp law
+    and the effects read the registry live, so it can be used at once.  A name already taken
+    is refused (the registry is the one source: no silent replacement)."""
+    if model.slot not in REGISTRY:
+        raise ValueError(f"slot = {model.slot!r}: expected one of {tuple(REGISTRY)}")
+    if model.name in REGISTRY[model.slot]:
+        raise ValueError(f"{model.slot} model {model.name!r} is already registered")
+    if model.name != "none" and (model.fn is None or not model.effect):
+        raise ValueError(f"{model.slot} model {model.name!r}: a jnp function (fn) and an effect name are needed")
+    REGISTRY[model.slot][model.name] = model
+    return model
 
 
-# the damping models the native kernels implement (their DAMP template switch)
-NATIVE_DAMPING = ("viscous", "none")
+def effect_names(contact) -> tuple:
+    """The effect names of a :class:`~jaxgran.scene.ContactModel`'s sub-models (none for "none")."""
+    return tuple(REGISTRY[slot][getattr(contact, slot)].effect for slot in REGISTRY
+                 if getattr(contact, slot) != "none")
+
+
+def native_supports(contact) -> bool:
+    """Whether the native kernels implement every sub-model of a
+    :class:`~jaxgran.scene.ContactModel` (each entry's ``native`` code; ``None``: jnp only)."""
+    return all(REGISTRY[slot][getattr(contact, slot)].native is not None for slot in REGISTRY)
 
 
 def header() -> str:

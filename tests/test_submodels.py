@@ -148,3 +148,40 @@ def test_gravity_is_a_named_switch_not_a_value():
         jg.make_scene(domain_lo=(-5,) * 3, domain_hi=(5,) * 3, gravity="no")
     assert "gravity" not in scenes.box_scene().effects
     assert "gravity" in scenes.box_scene(gravity=(0.0, -5.0, 0.0)).effects
+
+
+def test_a_sub_model_registered_in_a_test_module_runs_and_is_the_one_used(monkeypatch):
+    """Was: make_scene refused it (an import-time snapshot of the names), effects and model raised
+    KeyError, and a second friction model would have run viscous Coulomb silently."""
+    import jax.numpy as jnp
+    import numpy as np
+    import pytest
+    import jaxgran as jg
+    from jaxgran import contact, scenes, submodels
+
+    def coulomb_only(c, v_s, limit):
+        """Pure Coulomb sliding friction: -mu |f_n| v_s/|v_s|."""
+        return -limit[..., None] * v_s / jnp.maximum(submodels.safe_norm(v_s), 1e-12)[..., None]
+
+    mine = submodels.SubModel("friction", "coulomb_only", "f = -mu |f_n| v_s/|v_s|", ("mu",), spin=True,
+                              fn=coulomb_only, effect="friction_coulomb")
+    monkeypatch.setitem(submodels.FRICTION, "coulomb_only", mine)
+    with pytest.raises(ValueError, match="already registered"):
+        submodels.register(mine)
+    sc = scenes.drum(D=8.0, L=8.0, ends="periodic", dtype="float64",
+                     contact=jg.ContactModel(friction="coulomb_only", history="none"))
+    assert "friction_coulomb" in sc.effects and "friction" not in sc.effects
+    assert sc.model.contact.friction == "coulomb_only"
+    law = contact.law_for(sc)
+    assert law.friction_model == "coulomb_only"
+    c = contact.Coeffs(k_n=jnp.ones(2), gamma_n=jnp.ones(2), gamma_s=jnp.full(2, 10.0), mu=jnp.full(2, 0.5),
+                       k_s=jnp.zeros(2))
+    v_s = jnp.array([[1e-3, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    f, _ = law.tangential_force(c, v_s, jnp.array([2.0, 2.0]), None, jnp.array([True, True]), 0.005, 0.1, None)
+    # pure Coulomb: |f| = mu |f_n| = 1 at any sliding speed (viscous Coulomb: 0.01 at the slow one)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(f), axis=1), [1.0, 1.0], rtol=1e-9)
+    sim = jg.Simulation(sc, chunk=20)
+    assert sim.engine.kernel == "jnp"            # the native kernels do not implement it: not used
+    ini = jg.initial.drum_initial(sc, 60, seed=0)
+    st = sim.run(sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species), 40)
+    assert np.all(np.isfinite(np.asarray(st.position)))

@@ -250,7 +250,7 @@ def reason() -> str | None:
 
 
 def supports(scene) -> bool:
-    return _sm.native_supports(scene.normal, scene.history, scene.contact.damping)
+    return _sm.native_supports(scene.contact)
 
 
 def _tables(params, dt_):
