@@ -38,8 +38,9 @@ from . import initial, scenes
 from .scene import ContactModel, D_SMALL
 
 PAIR_KEYS = ("ss", "sb", "bb")
-# scene.tangential -> the history sub-model ('paper': the restoring spring where k_s > 0, capped
-# apart from the viscous friction; 'paper_projected': the same with u rotated into the tangent
+# scene.tangential -> the history sub-model ('paper': the restoring spring of Eq. 5 with the
+# pairs' k_s, whatever its value (k_s = 0 keeps the sub-model, at zero stiffness), capped apart
+# from the viscous friction; 'paper_projected': the same with u rotated into the tangent
 # plane; 'lammps': LAMMPS GRANULAR tangential linear_history + damping velocity, one cap)
 TANGENTIAL = {"paper": "spring", "paper_projected": "spring_projected", "lammps": "lammps", "none": "none"}
 SPECIES_KEYS = ("s", "b")

@@ -90,9 +90,11 @@ def groups(mem):
     """Split members into groups that can share one compiled program (same scene,
     initial-state shapes and *resolved* sub-models; seeds and coefficients may differ).
 
-    The sub-models are resolved per member, so a grid through zero (``params.k_s=0,500``)
-    puts the member without the restoring spring in a program of its own instead of
-    running it with the spring of member 0 (or vice versa)."""
+    The sub-models are the members' named choices (``scene.tangential``, ``scene.damping``,
+    ``wall.type``, ...), never inferred from a value: a grid through zero (``params.k_s=0,500``)
+    runs both members with the restoring spring, one of them at zero stiffness, in one program;
+    members whose named sub-models differ (``--grid scene.tangential=paper,none``) get programs
+    of their own."""
     by = {}
     for c, lab in mem:
         ini = {k: v for k, v in c["initial"].items() if k != "seed"}

@@ -1,22 +1,25 @@
 """Run files (HDF5) and exports.
 
-Layout of ``run.h5`` (format ``jaxgran-run``, version 1)::
+A run folder (format ``jaxgran-run``, version 3)::
 
-    /                 attrs: format, version, config (TOML text of the run), effects,
-                      n_particles, steps_per_revolution, dt, omega, jaxgran, jax, complete
-    /particles/       diameter (N,), species (N,) int32 (0 small, 1 big), mass, inertia
-    /series/          revolutions, step, wall_s, S_a, S_r, bands, kinetic, kinetic_rot,
-                      repose_deg, surface_speed                            (T,)
-    /spacetime/       axial (T, n_axial_slices), radial (T, n_depth_slices),
-                      surface_big, surface_small (T, n_x_columns)  big volume fractions / heights
-    /checkpoint/      the complete State (pairs and contact history included), in its own
+    run.h5            attrs: format, version, config (TOML text of the run), effects,
+                      n_particles, steps_per_revolution, dt, omega, jaxgran, jax, kernel, builder,
+                      native_library, complete, wall_s, snapshot_files, record_files,
+                      record_rows, digest
+      /particles/     diameter (N,), species (N,) int32 (0 small, 1 big), mass, inertia
+      /series/, /spacetime/   empty (the rows are in the records segments)
+      /checkpoint/    the complete State (pairs and contact history included), in its own
                       dtype, and attrs step and capacity_{pairs,window,neighbours,cells}
+    records/NNNNNN.h5 the rows measured since the previous checkpoint, attrs row0, digest:
+      /series/        revolutions, step, wall_s, S_a, S_r, bands, kinetic, kinetic_rot,
+                      repose_deg, surface_speed, ...                       (rows,)
+      /spacetime/     axial (rows, n_axial_slices), radial (rows, n_depth_slices),
+                      surface_big, surface_small (rows, n_x_columns)  big volume fractions / heights
+    snapshots/NNNNNN.h5   one time each (below)
 
-Since version 3 the series and space-time rows are not in ``run.h5`` either: each checkpoint
-writes the rows measured since the previous one as a segment ``records/NNNNNN.h5`` (groups
-``/series``, ``/spacetime``, the same names), and ``run.h5``'s attributes ``record_files`` and
-``record_rows`` say how many segments and rows belong to the run; :func:`read_run`
-concatenates them into ``series`` and ``spacetime`` as before.  So nothing written is ever
+``run.h5``'s attributes ``record_files`` and ``record_rows`` say how many segments and rows
+belong to the run; :func:`read_run` concatenates them into ``series`` and ``spacetime``
+(version 1 kept them in ``run.h5`` itself, and is still read).  So nothing written is ever
 rewritten except the checkpoint (the state, linear in N): the bytes a run writes grow
 linearly with its length.
 
