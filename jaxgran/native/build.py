@@ -1,0 +1,123 @@
+"""Build and cache of the native kernels' shared library: the compiler, the cache key (sources,
+jaxlib, compiler, flags, CPU), a lock between processes, the compile itself (atomic, with a
+timeout).  Loading and calling it: :mod:`jaxgran.native.kernels`."""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import jax
+
+SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc")]
+HEADERS = [Path(__file__).with_name(n) for n in ("law.h", "parallel.h", "registry.h")]
+
+
+def _cpu_id() -> str:
+    """The CPU's identity as the compiler's -march=native sees it (x86: model and flags;
+    ARM: implementer, part and features)."""
+    keys = ("model name", "flags", "Features", "CPU implementer", "CPU architecture", "CPU variant", "CPU part")
+    try:
+        with open("/proc/cpuinfo") as f:
+            seen, lines = set(), []
+            for ln in f:
+                k = ln.split(":")[0].strip()
+                if k in keys and k not in seen:
+                    seen.add(k)
+                    lines.append(ln)
+        if lines:
+            return "".join(lines)
+    except OSError:
+        pass
+    return platform.processor() + platform.machine()
+
+
+def _compiler():
+    return os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++") or shutil.which("clang++")
+
+
+def _compiler_id(cxx) -> str:
+    """``cxx --version``'s first line and the binary's path (a compiler upgrade is a new library)."""
+    if cxx is None:
+        return "none"
+    try:
+        r = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=30)
+        return f"{os.path.realpath(shutil.which(cxx) or cxx)}: {r.stdout.splitlines()[0] if r.stdout else r.returncode}"
+    except (OSError, subprocess.SubprocessError) as e:
+        return f"{cxx}: {type(e).__name__}"
+
+
+def _flags():
+    march = ["-march=native"] if platform.machine() in ("x86_64", "AMD64", "aarch64", "arm64") else []
+    return ["-O3", *march, "-shared", "-fPIC", "-std=c++17", "-w"]
+
+
+def library_path() -> Path:
+    """Cache path of the library, keyed by everything that changes the binary: sources,
+    jaxlib (the FFI headers), compiler identity, flags, machine and CPU."""
+    import jaxlib
+    cxx = _compiler()
+    src = b"".join(f.read_bytes() for f in SRCS + HEADERS)
+    ident = "|".join([jaxlib.__version__, _compiler_id(cxx), " ".join(_flags()), platform.machine(), _cpu_id()])
+    key = hashlib.sha256(src + ident.encode()).hexdigest()[:16]
+    cache = Path(os.environ.get("JAXGRAN_CACHE", Path.home() / ".cache" / "jaxgran"))
+    return cache / f"jaxgran_pairs_{key}.so"
+
+
+def say(msg):
+    # stderr: a first `jaxgran bench > out.jsonl` must stay valid JSON lines
+    print(msg, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    """An exclusive lock between processes (two first runs must not compile twice at once)."""
+    import fcntl
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def build(verbose: bool = False, timeout: float = None) -> Path:
+    """Compile the kernels (if not cached) and return the library path.
+
+    One process compiles while others wait on a lock file next to the library and then
+    use its result; the compiler is stopped after ``timeout`` seconds
+    (``$JAXGRAN_BUILD_TIMEOUT``, default 900)."""
+    so = library_path()
+    if so.exists():
+        return so
+    cxx = _compiler()
+    if cxx is None:
+        raise RuntimeError("no C++ compiler found (set CXX or install g++)")
+    timeout = float(os.environ.get("JAXGRAN_BUILD_TIMEOUT", 900) if timeout is None else timeout)
+    so.parent.mkdir(parents=True, exist_ok=True)
+    with _file_lock(so.with_name(so.name + ".lock")):
+        if so.exists():             # another process built it while this one waited
+            return so
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
+        os.close(fd)
+        cmd = [cxx, *_flags(), "-I", jax.ffi.include_dir(), *map(str, SRCS), "-o", tmp]
+        if verbose:
+            say("jaxgran: compiling the native CPU kernels once (about a minute): " + " ".join(cmd))
+        try:
+            try:
+                r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
+            if r.returncode != 0:
+                raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+            os.replace(tmp, so)          # atomic: a concurrent or killed build never leaves half a library
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return so
