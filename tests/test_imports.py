@@ -115,10 +115,13 @@ def test_no_private_attribute_of_another_modules_object_is_used():
     for d in ("jaxgran", "tests", "benchmarks", "experiments"):
         for p in (root / d).rglob("*.py"):
             for node in ast.walk(ast.parse(p.read_text())):
-                if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
-                        and isinstance(node.value, ast.Name) and node.value.id not in ("self", "cls")
-                        and node.value.id not in _FOREIGN and (p.name, node.value.id) not in _OWN):
-                    bad.append(f"{p.relative_to(root)}:{node.lineno}: {node.value.id}.{node.attr}")
+                if not (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")):
+                    continue
+                v = node.value
+                if isinstance(v, ast.Attribute) or (     # jg.native._state, self.engine._x: always another's
+                        isinstance(v, ast.Name) and v.id not in ("self", "cls") and v.id not in _FOREIGN
+                        and (p.name, v.id) not in _OWN):
+                    bad.append(f"{p.relative_to(root)}:{node.lineno}: {ast.unparse(node)}")
     assert not bad, bad
 
 

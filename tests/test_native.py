@@ -205,16 +205,16 @@ def test_kernel_choice_is_validated_and_jnp_can_be_forced():
 def test_unbuildable_native_kernels_fall_back_with_a_warning_or_fail_when_required(monkeypatch, tmp_path):
     blocked = tmp_path / "file"
     blocked.write_text("a file where the cache folder should be")
-    monkeypatch.setattr(jg.native, "_state", {"loaded": None, "why": None})
+    monkeypatch.setattr(jg.native.kernels, "load_state", {"loaded": None, "why": None})
     monkeypatch.setenv("JAXGRAN_CACHE", str(blocked / "cache"))
     with pytest.warns(UserWarning, match="native CPU kernels unavailable"):
         assert not jg.native.available()
     assert "Error" in jg.native.reason()
-    monkeypatch.setattr(jg.native, "_state", {"loaded": None, "why": None})
+    monkeypatch.setattr(jg.native.kernels, "load_state", {"loaded": None, "why": None})
     monkeypatch.setenv("JAXGRAN_NATIVE", "1")
     with pytest.raises(OSError):
         jg.native.available()
-    monkeypatch.setattr(jg.native, "_state", {"loaded": None, "why": None})
+    monkeypatch.setattr(jg.native.kernels, "load_state", {"loaded": None, "why": None})
     monkeypatch.setenv("JAXGRAN_NATIVE", "0")
     assert not jg.native.available() and jg.native.reason() == "JAXGRAN_NATIVE=0"
     assert Engine(scenes.box_scene(dtype="float64")).kernel == "jnp"

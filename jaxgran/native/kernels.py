@@ -19,7 +19,8 @@ from .build import build, library_path
 from ..walls import bump_lattice, bump_phase
 
 _lock = threading.Lock()
-_state = {"loaded": None, "why": None}
+# whether the library is loaded (None: not tried yet) and why not; a test may replace it to retry
+load_state = {"loaded": None, "why": None}
 # codes, flag bits and argument layouts from the sub-model registry, which also writes
 # them for the C++ side (registry.h): one source for both
 NORMAL_CODES = {n: m.native for n, m in _sm.NORMAL.items() if m.native is not None}
@@ -57,8 +58,8 @@ def available() -> bool:
     """True when the native kernels are built, loaded and registered (CPU only) and have not
     failed their self-test (:func:`self_test_marker`)."""
     with _lock:
-        if _state["loaded"] is not None:
-            return _state["loaded"]
+        if load_state["loaded"] is not None:
+            return load_state["loaded"]
         why = None
         if os.environ.get("JAXGRAN_NATIVE", "1") == "0":
             why = "JAXGRAN_NATIVE=0"
@@ -76,10 +77,10 @@ def available() -> bool:
                         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
             except Exception as e:   # no compiler, headers or loader: the reference path still works
                 if os.environ.get("JAXGRAN_NATIVE") == "1":
-                    _state["loaded"], _state["why"] = False, f"{type(e).__name__}: {e}"
+                    load_state["loaded"], load_state["why"] = False, f"{type(e).__name__}: {e}"
                     raise
                 why = f"{type(e).__name__}: {e}"
-        _state["loaded"], _state["why"] = why is None, why
+        load_state["loaded"], load_state["why"] = why is None, why
     if why is not None and why != "JAXGRAN_NATIVE=0" and not why.startswith("backend is"):
         # a failure (not a choice): say so once
         if os.environ.get("JAXGRAN_NATIVE") == "1":
@@ -99,7 +100,7 @@ def self_test_marker() -> Path:
 def refuse(why: str):
     """Turn the native kernels off in this process (a failed self-test), saying why once."""
     with _lock:
-        _state["loaded"], _state["why"] = False, why
+        load_state["loaded"], load_state["why"] = False, why
     if os.environ.get("JAXGRAN_NATIVE") == "1":
         raise RuntimeError(f"jaxgran: native CPU kernels requested (JAXGRAN_NATIVE=1) but unavailable: {why}")
     warnings.warn(f"jaxgran: native CPU kernels unavailable, using the jnp kernels ({why})")
@@ -108,7 +109,7 @@ def refuse(why: str):
 def reason() -> str | None:
     """Why the native kernels are off (None when they are on)."""
     available()
-    return _state["why"]
+    return load_state["why"]
 
 
 def supports(scene) -> bool:
