@@ -37,7 +37,7 @@ import jax.numpy as jnp
 
 from .scene import ConfigError
 from .precision import x64
-from .ensemble import Ensemble, members
+from . import ensemble  # by module: callers (and tests) may swap ensemble.Ensemble
 
 FRICTION_PARAMS = ("mu", "gamma_s", "k_s", "gamma_n")
 
@@ -200,8 +200,8 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     base = config_value(cfg, key)
     if h <= 0 or base - h < 0:
         raise ConfigError(f"h = {h}: expected 0 < h <= {key} = {base}")
-    mem = members(cfg, seeds=seeds, grid={key: [base - h, base + h]}, seed0=seed0)
-    ens = Ensemble(cfg, mem, sharded=sharded, log=log)
+    mem = ensemble.members(cfg, seeds=seeds, grid={key: [base - h, base + h]}, seed0=seed0)
+    ens = ensemble.Ensemble(cfg, mem, sharded=sharded, log=log)
     ens.run(revolutions=window[1], progress=progress, callback=callback)
     y = _time_mean(ens.series, measure, *window)
     lo, hi = y[:seeds], y[seeds:]
@@ -222,8 +222,8 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
     ``progress`` and ``callback`` as for :func:`crn_derivative`."""
     mem = []
     for k, v in enumerate(values):
-        mem += members(cfg, seeds=seeds, grid={key: [v]}, seed0=seed0 + k * seeds)
-    ens = Ensemble(cfg, mem, sharded=sharded, log=log)
+        mem += ensemble.members(cfg, seeds=seeds, grid={key: [v]}, seed0=seed0 + k * seeds)
+    ens = ensemble.Ensemble(cfg, mem, sharded=sharded, log=log)
     ens.run(revolutions=window[1], progress=progress, callback=callback)
     y = _time_mean(ens.series, measure, *window).reshape(len(values), seeds)
     x = np.repeat(np.asarray(values, float), seeds)
