@@ -58,27 +58,42 @@ def _with(params, theta: dict):
     return params
 
 
+def _objective(sim, state, observable, n_steps, params, block):
+    params = (sim.scene.params if params is None else params).astype(sim.scene.jdtype)
+    if sim.lists is None:
+        sim.adopt(state)
+    lists = sim.lists
+
+    def f(th):
+        s, _ = sim.engine.rollout(lists, _with(params, th), state, n_steps, checkpoint=True, block=block)
+        return observable(s)
+    return f
+
+
 @x64
 def pathwise(sim, state, observable, n_steps: int, theta: dict, params=None, block: int = 0):
     """Value and gradient of ``observable(final_state)`` w.r.t. the entries of ``theta``.
 
     theta: e.g. {"mu": 0.1, "gamma_s.bb": 10.0, "k_s": 500.0, "gamma_n": 5.0}.
     Runs ``n_steps`` in one checkpointed scan (memory O(n_steps x state))."""
-    params = sim.scene.params if params is None else params
-    dt = sim.scene.jdtype
-    params = params.astype(dt)
-    if sim.lists is None:
-        sim.adopt(state)
-    lists = sim.lists
-
-    def f(th):
-        p = _with(params, th)
-        s, _ = sim.engine.rollout(lists, p, state, n_steps, checkpoint=True, block=block)
-        return observable(s)
-
-    th = {k: jnp.asarray(v, dt) for k, v in theta.items()}
+    f = _objective(sim, state, observable, n_steps, params, block)
+    th = {k: jnp.asarray(v, sim.scene.jdtype) for k, v in theta.items()}
     val, g = jax.jit(jax.value_and_grad(f))(th)
     return float(val), {k: float(v) for k, v in g.items()}
+
+
+@x64
+def pathwise_value(sim, state, observable, n_steps: int, params=None, block: int = 0):
+    """The same objective as :func:`pathwise`, value only, compiled once: ``fn(theta) -> float``
+    for finite-difference checks and scans over theta (one program for every theta with the
+    same keys)."""
+    f = jax.jit(_objective(sim, state, observable, n_steps, params, block))
+    dt = sim.scene.jdtype
+
+    @x64
+    def value(theta):
+        return float(f({k: jnp.asarray(v, dt) for k, v in theta.items()}))
+    return value
 
 
 def block_stderr(x, block: int):

@@ -32,10 +32,12 @@ def test_pathwise_gradient_matches_central_differences(small_drum):
     theta = {"mu": 0.1, "gamma_s.bb": 10.0, "k_s": 500.0, "gamma_n": 5.0}
     n = 60
     val, g = S.pathwise(sim, st, ke, n, theta)
+    value = S.pathwise_value(sim, st, ke, n)          # one program for the 8 evaluations
+    assert value(theta) == pytest.approx(val, rel=1e-12)
     for k, v in theta.items():
         h = 1e-4 * v
-        up = S.pathwise(sim, st, ke, n, {**theta, k: v + h})[0]
-        dn = S.pathwise(sim, st, ke, n, {**theta, k: v - h})[0]
+        up = value({**theta, k: v + h})
+        dn = value({**theta, k: v - h})
         fd = (up - dn) / (2 * h)
         # a few %: the Coulomb caps and resets make the loss piecewise smooth, and FD steps may cross a switch
         assert g[k] == pytest.approx(fd, rel=0.05, abs=1e-6 * abs(val) / v), k
