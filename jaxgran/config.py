@@ -33,9 +33,8 @@ import tomllib
 from pathlib import Path
 
 from . import submodels as _sm
-from .scene import BUMPS_DEFAULT, ConfigError, WALL_DEFAULT_TYPE, WALL_TYPES
 from . import initial, scenes
-from .scene import ContactModel, D_SMALL
+from .scene import BUMPS_DEFAULT, ConfigError, ContactModel, D_SMALL, WALL_DEFAULT_TYPE, WALL_TYPES
 
 PAIR_KEYS = ("ss", "sb", "bb")
 # scene.tangential -> the history sub-model ('paper': the restoring spring of Eq. 5 with the

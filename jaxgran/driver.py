@@ -84,7 +84,6 @@ def native_self_test() -> str | None:
     return None
 
 
-
 @x64_class
 class Simulation:
     """One scene, its engine, and the capacities it currently runs with."""

@@ -118,8 +118,10 @@ def write_atomic(path, data: dict):
         kept = (f"the last good {path.name} is kept and resumable" if path.exists() else
                 f"no earlier {path.name} exists, so there is nothing to resume: run the same command again once "
                 f"there is room")
-        raise RunFileError(f"{path}: could not write {path.name} ({type(e).__name__}: {why}; is the disk "
-                           f"full?); {kept}") from None
+        err = RunFileError(f"{path}: could not write {path.name} ({type(e).__name__}: {why}; is the disk "
+                           f"full?); {kept}")
+        err.reason = getattr(e, "strerror", None) or why     # for callers that word the failure themselves
+        raise err from None
     os.replace(tmp, path)
     try:
         dfd = os.open(path.parent, os.O_RDONLY)

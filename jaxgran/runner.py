@@ -19,7 +19,6 @@ bit-for-bit the uninterrupted one on the same machine.
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import sys
 import time
@@ -130,8 +129,7 @@ class Run:
         except (io.RunFileError, OSError) as e:
             # the staging folder is an implementation detail: name the user's folder, leave nothing behind
             shutil.rmtree(tmp, ignore_errors=True)
-            why = getattr(e, "strerror", None) or re.sub(r"^\w+: (\[Errno \d+\] )?", "", str(e).split(
-                "(", 1)[-1].split(";", 1)[0].rstrip(")"))
+            why = getattr(e, "reason", None) or getattr(e, "strerror", None) or str(e)
             raise io.RunFileError(f"{out}: the first checkpoint could not be written ({why}; is the disk full or a "
                                   f"file-size limit set?): nothing was saved" + (f" and {out} is unchanged" if
                                                                                  out.exists() else "")
@@ -247,7 +245,7 @@ class Run:
             attrs=dict(format=io.FORMAT, version=io.VERSION, config=C.dumps(self.cfg),
                        effects=",".join(self.scene.effects), n_particles=int(self.state.n),
                        steps_per_revolution=self.spr, dt=self.scene.dt,
-                       omega=self.cfg["scene"]["omega"], jaxgran=_version(), jax=jax.__version__,
+                       omega=self.cfg["scene"]["omega"], jaxgran=__version__, jax=jax.__version__,
                        kernel=self.sim.engine.kernel, builder=self.sim.engine.nb.method,
                        native_library=_native_library() if self.sim.engine.kernel == "native" else "",
                        complete=self.step >= self.total_steps, wall_s=self.wall_s,
@@ -378,6 +376,3 @@ def _release_locks():
             pass
     _LOCKS.clear()
 
-
-def _version():
-    return __version__

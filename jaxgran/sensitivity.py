@@ -59,15 +59,21 @@ def _with(params, theta: dict):
 
 
 def _objective(sim, state, observable, n_steps, params, block):
+    """``f(theta, start) -> observable`` after ``n_steps`` from ``start``; the start state is an
+    argument, so that one compiled program serves every start of the same shapes."""
     params = (sim.scene.params if params is None else params).astype(sim.scene.jdtype)
     if sim.lists is None:
         sim.adopt(state)
     lists = sim.lists
 
-    def f(th):
-        s, _ = sim.engine.rollout(lists, _with(params, th), state, n_steps, checkpoint=True, block=block)
+    def f(th, start):
+        s, _ = sim.engine.rollout(lists, _with(params, th), start, n_steps, checkpoint=True, block=block)
         return observable(s)
     return f
+
+
+def _theta(theta, dt):
+    return {k: jnp.asarray(v, dt) for k, v in theta.items()}
 
 
 @x64
@@ -77,8 +83,7 @@ def pathwise(sim, state, observable, n_steps: int, theta: dict, params=None, blo
     theta: e.g. {"mu": 0.1, "gamma_s.bb": 10.0, "k_s": 500.0, "gamma_n": 5.0}.
     Runs ``n_steps`` in one checkpointed scan (memory O(n_steps x state))."""
     f = _objective(sim, state, observable, n_steps, params, block)
-    th = {k: jnp.asarray(v, sim.scene.jdtype) for k, v in theta.items()}
-    val, g = jax.jit(jax.value_and_grad(f))(th)
+    val, g = jax.jit(jax.value_and_grad(f))(_theta(theta, sim.scene.jdtype), state)
     return float(val), {k: float(v) for k, v in g.items()}
 
 
@@ -88,11 +93,10 @@ def pathwise_value(sim, state, observable, n_steps: int, params=None, block: int
     for finite-difference checks and scans over theta (one program for every theta with the
     same keys)."""
     f = jax.jit(_objective(sim, state, observable, n_steps, params, block))
-    dt = sim.scene.jdtype
 
     @x64
     def value(theta):
-        return float(f({k: jnp.asarray(v, dt) for k, v in theta.items()}))
+        return float(f(_theta(theta, sim.scene.jdtype), state))
     return value
 
 
@@ -264,10 +268,14 @@ def window_pathwise(sim, states, observable, window: int, theta: dict, params=No
     bound**.  The pathwise derivative is also biased by the trajectory's events (damping
     switching on at contact onset, the history reset at |u| = u_reset), which it does not
     differentiate (docs/accuracy.md)."""
+    states = list(states)
+    # one compiled value-and-gradient for every window (it was compiled once per window)
+    vg = jax.jit(jax.value_and_grad(_objective(sim, states[0], observable, window, params, 0)))
+    th = _theta(theta, sim.scene.jdtype)
     gs = []
     for st in states:
-        _, g = pathwise(sim, st, observable, window, theta, params=params)
-        gs.append([g[k] for k in theta])
+        _, g = vg(th, st)
+        gs.append([float(g[k]) for k in theta])
     gs = np.asarray(gs)
     n = len(gs)
     return ({k: float(gs[:, i].mean()) for i, k in enumerate(theta)},

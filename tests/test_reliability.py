@@ -262,7 +262,7 @@ def test_ctrl_c_during_resume_keeps_the_checkpoint_and_resumes(tmp_path, good_ru
     out = tmp_path / "r"
     shutil.copytree(good_run, out)
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    p = subprocess.Popen(_console("resume", str(out), "--revolutions", "0.2", "--quiet", "--no-plots"), env=env,
+    p = subprocess.Popen(_console("resume", str(out), "--revolutions", "1.0", "--quiet", "--no-plots"), env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rows0 = io.read_run(out, checkpoint=False, snapshots=False)["attrs"]["record_rows"]
     t0 = time.time()
@@ -278,7 +278,7 @@ def test_ctrl_c_during_resume_keeps_the_checkpoint_and_resumes(tmp_path, good_ru
     _interrupted(subprocess.CompletedProcess(p.args, p.returncode, o, e))
     r = io.read_run(out)
     assert rows0 < r["attrs"]["record_rows"] and not r["attrs"].get("complete")
-    q = subprocess.run(_console("resume", str(out), "--revolutions", "0.2", "--quiet", "--no-plots"), env=env,
+    q = subprocess.run(_console("resume", str(out), "--revolutions", "1.0", "--quiet", "--no-plots"), env=env,
                        capture_output=True, text=True, timeout=600)
     assert q.returncode == 0, q.stderr
     assert io.read_run(out, snapshots=False)["attrs"].get("complete")

@@ -43,6 +43,18 @@ def test_pathwise_gradient_matches_central_differences(small_drum):
         assert g[k] == pytest.approx(fd, rel=0.05, abs=1e-6 * abs(val) / v), k
 
 
+def test_window_pathwise_is_the_mean_of_each_windows_pathwise_gradient(small_drum):
+    """One compiled program for all windows gives each window's own pathwise gradient."""
+    sc, sim, st = small_drum
+    later = sim.run(st, 30)
+    theta = {"mu": 0.1, "gamma_s.bb": 10.0}
+    mean, err = S.window_pathwise(sim, [st, later], ke, 20, theta)
+    each = [S.pathwise(sim, s, ke, 20, theta)[1] for s in (st, later)]
+    for k in theta:
+        assert mean[k] == pytest.approx(0.5 * (each[0][k] + each[1][k]), rel=1e-9, abs=1e-12)
+        assert err[k] == pytest.approx(abs(each[0][k] - each[1][k]) / 2, rel=1e-6, abs=1e-12)
+
+
 def test_tangent_growth_sees_chaos_in_the_flow_and_none_in_free_flight(small_drum):
     sc, sim, st = small_drum
     flow = S.tangent_growth(sim, st, 400, window=50)

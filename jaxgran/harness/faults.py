@@ -20,7 +20,8 @@ SIGKILL, SIGINT (Ctrl-C) or SIGTERM, resume it, and compare the final series and
 an uninterrupted run's (bit for bit); a stopped process must also have ended as a command
 should (exit 130 or 0, no traceback, no crash).  ``--fsize`` cases run it under a random
 file-size limit (``RLIMIT_FSIZE``: a full disk as one process sees it), which must end in one
-line (exit 2) leaving no temporary file, and then continue it without the limit.  The cases are drawn from ``--seed``, so a new seed finds new cases.
+line (exit 2) leaving no temporary file, and then continue it without the limit.  The cases
+are drawn from ``--seed``, so a new seed finds new cases.
 Prints a table of outcomes and writes it as JSON and Markdown under ``--out``
 (docs/reliability.md holds the committed figures).
 """
@@ -272,9 +273,9 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print, fsize: int = 0
     for k in range(fsize):
         d = work / f"fsize{k:03d}"
         shutil.rmtree(d, ignore_errors=True)
-        # below the largest file's final size, so that most runs hit the limit at some checkpoint
-        # run.h5 grows little after its first checkpoint (the records are files of their own): a third
-        # of the limits stop the first checkpoint, the rest fall between it and the final size (mid-run)
+        # a third of the limits stop the first checkpoint; the rest fall between run.h5's first and final
+        # sizes, which would stop a later checkpoint (with today's layout the two sizes are equal: run.h5
+        # does not grow, the records are files of their own, so those runs finish)
         limit = int(rng.uniform(0.3, 1.0) * first_size if rng.random() < 0.3 else rng.uniform(first_size, ref_size))
         q = subprocess.run(_cli("run", str(cfg), "--out", str(d), "--quiet", "--no-plots", fsize=limit), env=env,
                            capture_output=True, text=True, timeout=900)
