@@ -20,86 +20,36 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from . import initial, native, scenes, submodels
-from .integrate import Engine
+from . import core
+from .errors import SimulationError  # noqa: F401 (re-exported: jaxgran.SimulationError)
 from .neighbours import Capacity, PairList
 from .scene import ConfigError, Params
-from .state import (BAD_QUANTITIES, ERR_NAMES, ERR_PAIR_OVERFLOW, Pairs, Particles, State,
+from .state import (BAD_QUANTITIES, ERR_NAMES, Particles, State,
                     make_particles)  # noqa: F401 (re-exported: jaxgran.driver.make_particles)
 from .precision import x64, x64_class
 
 
-class SimulationError(RuntimeError):
-    """A numerical failure, with the step, the particle and the quantity."""
-
-    def __init__(self, msg, step=None, particle=None, quantity=None, member=None):
-        super().__init__(msg)
-        self.step, self.particle, self.quantity, self.member = step, particle, quantity, member
-
-
-_NATIVE_CHECKED = []
-
-
-def check_native():
-    """Run the native kernels' self-test once per library (a marker file beside it,
-    :func:`jaxgran.native.self_test_marker`): native against jnp forces on a small dense bed.
-    A library that fails it is turned off (:func:`jaxgran.native.refuse`) and the jnp kernels
-    run.  Called by every :class:`Simulation` that may use the native kernels; it lives here,
-    above both the kernels and the engine, because the test needs the engine and a settled bed."""
-    if _NATIVE_CHECKED or not native.available():
-        return
-    _NATIVE_CHECKED.append(True)
-    marker = native.self_test_marker()
-    if marker.exists():
-        return
-    try:
-        # eager even when the first simulation is built inside someone's jit trace
-        with jax.enable_x64(True), jax.ensure_compile_time_eval():
-            why = native_self_test()
-    except Exception as e:   # noqa: BLE001 - any failure of the test means: do not trust the library
-        why = f"self-test could not run ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
-    if why is None:
-        marker.write_text("native == jnp on the self-test bed\n")
-    else:
-        native.refuse(why)
-
-
-def native_self_test() -> str | None:
-    """Native against jnp forces on a small dense drum bed, both dtypes' rounding in mind;
-    None when they agree, else what differs."""
-    sc = scenes.drum(D=6, L=6, dtype="float64", ends="caps")
-    ini = initial.drum_initial(sc, 40, seed=1)
-    sim = Simulation(sc, chunk=50, neighbours="sweep", kernel="jnp")
-    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
-    st = sim.run(st, 100)
-    p = sc.params.astype(jnp.float64)
-    want = Engine(sc, kernel="jnp").forces(p, st)
-    got = Engine(sc, kernel="native").forces(p, st)
-    for name, g, w in zip(("force", "torque"), got[:2], want[:2]):
-        g, w = np.asarray(g), np.asarray(w)
-        scale = float(np.max(np.abs(w))) or 1.0
-        err = float(np.max(np.abs(g - w)))
-        if not np.isfinite(err) or err > 1e-9 * scale:
-            return f"self-test: native {name} differs from the jnp reference by {err:.3g} (scale {scale:.3g})"
-    return None
-
-
 @x64_class
 class Simulation:
-    """One scene, its engine, and the capacities it currently runs with."""
+    """A host loop over :mod:`jaxgran.core` for one scene: the capacities it currently runs
+    with, chunks, growth and replay on an overflow, NaN reports.  The engine and the
+    compiled chunks are the core's, kept by ``scene.model``: simulations of equal models
+    (other coefficient values) share them."""
 
     def __init__(self, scene, chunk: int = 500, neighbours: str = "auto", kernel: str = "auto"):
         if int(chunk) < 1:
             raise ConfigError(f"chunk = {chunk!r}: expected an integer >= 1")
         self.scene = scene
-        if kernel != "jnp" and native.supports(scene):
-            check_native()
-        self.engine = Engine(scene, neighbours, kernel)
+        self.model = scene.model
+        self.neighbours, self.kernel = core.resolve(self.model, neighbours, kernel)
+        self.engine = core.engine(self.model, self.neighbours, self.kernel)
         self.chunk = int(chunk)
         self.capacity: Optional[Capacity] = None
         self._lists = None
-        self._fns = {}
         self.stats = dict(replays=0, compile_s=0.0)
+
+    def _core(self):
+        return dict(neighbours=self.neighbours, kernel=self.kernel)
 
     @property
     def lists(self) -> PairList:
@@ -110,8 +60,7 @@ class Simulation:
     # --------------------------------------------------------------- states
     def set_capacity(self, position, cap: Capacity):
         if cap != self.capacity or self._lists is None:
-            self.capacity, self._lists = cap, self.engine.nb.lists(position, cap)
-            self._fns = {}
+            self.capacity, self._lists = cap, core.pair_list(self.model, position, cap, **self._core())
 
     def init_state(self, position, velocity=None, particles: Particles = None, omega=None,
                    diameter=None, species=None, capacity: Capacity = None) -> State:
@@ -140,24 +89,10 @@ class Simulation:
         vel = np.zeros_like(pos) if velocity is None else np.asarray(velocity, np.float64)
         if vel.shape != (N, 3):
             raise ConfigError(f"velocity has shape {vel.shape}: expected ({N}, 3)")
-        om = None
-        if sc.spin:
-            om = jnp.asarray(np.zeros((N, 3)) if omega is None else np.asarray(omega, np.float64), dt)
-        hist = sc.history != "none"
-        H = submodels.HISTORY[sc.history].history       # floats of history per contact, from the registry
-        wall_u = jnp.zeros((N, H), dt) if (hist and sc.cylinder is not None and sc.cylinder.rough) else None
-        nr = len(sc.rough_planes)
-        plane_u = jnp.zeros((nr, N, H), dt) if (hist and nr) else None
-        posj = jnp.asarray(pos, dt)
-        if capacity is None:
-            capacity = self.engine.nb.allocate_capacity(posj, particles.diameter)
-        P = capacity.pairs
-        pairs = Pairs(jnp.full((P,), N, jnp.int32), jnp.full((P,), N, jnp.int32),
-                      jnp.zeros((P, H), dt) if hist else None)
-        st = State(position=posj, velocity=jnp.asarray(vel, dt), omega=om, particles=particles, pairs=pairs,
-                   wall_u=wall_u, plane_u=plane_u, ref_position=posj, step=jnp.int32(0),
-                   error=jnp.int32(0), bad=jnp.full((3,), -1, jnp.int32), n_rebuilds=jnp.int32(0))
-        return self._rebuild_until_fits(st, batched=False, cap=capacity)
+        lists, st = core.init(self.model, pos, vel, particles=particles, omega=omega, capacity=capacity,
+                              **self._core())
+        self.set_capacity(pos, lists.cap)
+        return st
 
     def adopt(self, state: State):
         """Take capacities for a state made elsewhere (another Simulation, a checkpoint)."""
@@ -176,17 +111,7 @@ class Simulation:
     def with_capacity(self, state, cap: Capacity, batched: bool) -> State:
         pos0 = state.position[0] if batched else state.position
         self.set_capacity(pos0, cap)
-        lists = self._lists
-
-        def build(s):
-            pairs, err = self.engine.nb.build(lists, s.position, s.particles.diameter, s.pairs)
-            if s.pairs.u is None:
-                pairs = pairs.replace(u=None)
-            return s.replace(pairs=pairs, ref_position=s.position, error=err)
-
-        # one compiled build per (capacity, batched), not one per call
-        f = self.engine.nb.compiled(("with_capacity", cap, batched), jax.vmap(build) if batched else build)
-        return f(state)
+        return core.build(self.model, self._lists, state, batched, **self._core())
 
     def fit(self, state: State, margin: float = 1.1) -> State:
         """Resize the pair array to ``margin`` x the pairs the state needs now.
@@ -210,30 +135,18 @@ class Simulation:
         have = state.pairs.i.shape[-1]
         if n <= have <= 1.05 * target:
             return state
-        return self._rebuild_until_fits(state, batched, dataclasses.replace(cap, pairs=target))
+        return self.refit(state, batched, dataclasses.replace(cap, pairs=target))
 
-    def _rebuild_until_fits(self, state, batched, cap=None) -> State:
-        cap = self.capacity if cap is None else cap
-        for _ in range(30):
-            s = self.with_capacity(state, cap, batched)
-            err = int(jnp.max(s.error))
-            if not err:
-                return s
-            cap = self.engine.nb.grown(cap, err)
-        raise SimulationError("could not find capacities that fit the initial state")
+    def refit(self, state, batched, cap=None) -> State:
+        """The state's pair array rebuilt with capacities grown from ``cap`` until it fits."""
+        pos0 = state.position[0] if batched else state.position
+        lists, s = core.fit(self.model, state, self.capacity if cap is None else cap, batched, **self._core())
+        self.set_capacity(pos0, lists.cap)
+        return s
 
     # ------------------------------------------------------------------ run
     def _chunk_fn(self, n, batched, params_batched):
-        key = (n, batched, params_batched)
-        if key not in self._fns:
-            lists = self._lists
-            eng = self.engine
-
-            def f(params, state):
-                s, _ = eng.rollout(lists, params, state, n, batched=batched, params_batched=params_batched)
-                return s
-            self._fns[key] = jax.jit(f)
-        return self._fns[key]
+        return core.chunk(self.model, self._lists, n, batched, params_batched, **self._core())
 
     def run(self, state: State, n_steps: int, params: Params = None, callback: Callable = None,
             batched: bool = None, params_batched: bool = False, chunk: int = None) -> State:
@@ -269,7 +182,7 @@ class Simulation:
                 names = ", ".join(v for k, v in ERR_NAMES.items() if err & k)
                 cap = self.engine.nb.grown(self.capacity, err)
                 self.stats["replays"] += 1
-                state = self._rebuild_until_fits(state.replace(error=jnp.zeros_like(state.error)), batched, cap)
+                state = self.refit(state.replace(error=jnp.zeros_like(state.error)), batched, cap)
                 self.stats.setdefault("log", []).append(
                     f"step {int(jnp.max(state.step))}: {names} overflow, capacity -> {self.capacity}, chunk replayed")
                 continue
@@ -294,7 +207,7 @@ class Simulation:
 
 @x64
 def simulate(scene, neighbours: str = "auto", kernel: str = "auto"):
-    """The functional core, in the style of jax-md's ``simulate``::
+    """The functional core bound to one scene's model, in the style of jax-md's ``simulate``::
 
         init_fn, step_fn, regrow = jaxgran.simulate(scene)
         pair_list, state = init_fn(position, velocity, diameter=d, species=sp)   # host side
@@ -302,38 +215,18 @@ def simulate(scene, neighbours: str = "auto", kernel: str = "auto"):
         state, _ = jaxgran.rollout(lambda s: step(params, s), state, 1000)      # or any loop / scan
         if jaxgran.overflowed(state): pair_list, state = regrow(pair_list, state_before)
 
-    ``pair_list`` is the static part of the neighbour structure (capacities, and the
-    jax-md template for that builder): hashable, chosen on the host from the bed, closed
-    over by the compiled step.  The dynamic pair array is ``state.pairs`` (a pytree of
-    pair indices and tangential histories); a pair array that overflowed sets a sticky bit
-    in ``state.error`` (:func:`overflowed`) and must be re-run from the state before, with
-    the grown list ``regrow`` returns.  ``step_fn`` is pure: jit-, vmap- and grad-able;
-    under ``jax.vmap(..., axis_name=jaxgran.BATCH_AXIS)`` the members rebuild together.
-    :class:`Simulation` is the host loop around the same functions (chunks, capacity
-    growth and replay, NaN reports)."""
-    sim = Simulation(scene, chunk=1, neighbours=neighbours, kernel=kernel)
-    eng = sim.engine
-
-    def init_fn(position, velocity=None, particles=None, omega=None, diameter=None, species=None):
-        st = sim.init_state(position, velocity, particles=particles, omega=omega, diameter=diameter,
-                            species=species)
-        return sim.lists, st
-
-    def step_fn(pair_list, params, state):
-        return eng.step(pair_list, params.astype(scene.jdtype), state)
-
-    def regrow(pair_list, state):
-        cap = eng.nb.grown(pair_list.cap, int(np.max(np.asarray(state.error))) or ERR_PAIR_OVERFLOW)
-        st = sim._rebuild_until_fits(state.replace(error=jnp.zeros_like(state.error)),
-                                     state.position.ndim == 3, cap)
-        return sim.lists, st
-
-    return init_fn, step_fn, regrow
+    ``step_fn(pair_list, params, state)`` is :func:`jaxgran.core.step` with the model bound:
+    pure, jit-, vmap- and grad-able; under ``jax.vmap(..., axis_name=jaxgran.BATCH_AXIS)`` the
+    members rebuild together.  ``pair_list`` is the static part of the neighbour structure
+    (capacities; the jax-md template for that builder), hashable, chosen on the host from the
+    bed; the dynamic pair array is ``state.pairs``.  A pair array that overflowed sets a
+    sticky bit in ``state.error`` (:func:`overflowed`) and must be re-run from the state
+    before, with the grown list ``regrow`` returns.  :class:`Simulation` is the host loop
+    around the same functions (chunks, capacity growth and replay, NaN reports)."""
+    return core.functions(scene.model, neighbours, kernel)
 
 
-def overflowed(state) -> bool:
-    """Whether any capacity of the pair array was exceeded since the state was built."""
-    return bool(np.any(np.asarray(state.error) != 0))
+overflowed = core.overflowed
 
 
 def chunk_length(chunk: int, left: int) -> int:

@@ -6,6 +6,14 @@ class ConfigError(ValueError):
     """Bad scene or run input.  The message names field, value and allowed range."""
 
 
+class SimulationError(RuntimeError):
+    """A numerical failure, with the step, the particle and the quantity."""
+
+    def __init__(self, msg, step=None, particle=None, quantity=None, member=None):
+        super().__init__(msg)
+        self.step, self.particle, self.quantity, self.member = step, particle, quantity, member
+
+
 # ---------------------------------------------------------------- interrupts
 # Python raises KeyboardInterrupt wherever the main thread happens to be when SIGINT arrives:
 # inside an import (numpy then fails with an unrelated error), inside a garbage-collector

@@ -267,31 +267,7 @@ class _Structure:
     def history(self) -> str:
         return self.contact.history
 
-
-@dataclass(frozen=True)
-class Model(_Structure):
-    """The static structure of a scene, apart from its coefficients: everything that decides
-    the compiled program (geometry, dt, dtype, skin, species sizes, the named sub-models for
-    pairs and walls, which walls and which explicit wall tables exist, gravity on or off).
-    Hashable: equal models share one program, whatever their ``Params``."""
-    wall_tables: Tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class Scene(_Structure):
-    """What is simulated: a static :class:`Model` (``scene.model``) and default coefficient
-    values (``scene.params``).  Build with :func:`make_scene` (validates everything)."""
-    params: Params = None               # default coefficient values (numpy-backed)
-
-    # -- derived, structural ------------------------------------------------
-    @property
-    def model(self) -> Model:
-        """The static structure (hashable), apart from the coefficients."""
-        walls = tuple(k for k in PAIR_TABLES
-                      if getattr(self.params, "wall_" + k) is not None)
-        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(_Structure)}
-        return Model(**shared, wall_tables=walls)
-
+    # -- derived, structural: a Model answers them as its Scene does ----------
     @property
     def n_species(self) -> int:
         return len(self.species)
@@ -345,6 +321,36 @@ class Scene(_Structure):
             require("a float64 scene")
             return jnp.float64
         return jnp.float32
+
+
+@dataclass(frozen=True)
+class Model(_Structure):
+    """The static structure of a scene, apart from its coefficients: everything that decides
+    the compiled program (geometry, dt, dtype, skin, species sizes, the named sub-models for
+    pairs and walls, which walls and which explicit wall tables exist, gravity on or off).
+    Hashable: equal models share one program, whatever their ``Params`` (:mod:`jaxgran.core`)."""
+    wall_tables: Tuple[str, ...] = ()
+
+    @property
+    def model(self) -> "Model":
+        """A model is its own (so that the core takes a Model or a Scene alike)."""
+        return self
+
+
+@dataclass(frozen=True)
+class Scene(_Structure):
+    """What is simulated: a static :class:`Model` (``scene.model``) and default coefficient
+    values (``scene.params``).  Build with :func:`make_scene` (validates everything)."""
+    params: Params = None               # default coefficient values (numpy-backed)
+
+    # -- derived, structural ------------------------------------------------
+    @property
+    def model(self) -> Model:
+        """The static structure (hashable), apart from the coefficients."""
+        walls = tuple(k for k in PAIR_TABLES
+                      if getattr(self.params, "wall_" + k) is not None)
+        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(_Structure)}
+        return Model(**shared, wall_tables=walls)
 
     def replace(self, **kw) -> "Scene":
         """Copy with fields changed; re-validated and effects re-resolved."""

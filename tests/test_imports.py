@@ -79,7 +79,7 @@ def _cycles(g):
 
 def test_the_import_graph_has_no_cycles_even_through_in_function_imports():
     mods, top, inner = _graph()
-    assert len(mods) > 25 and top["jaxgran.driver"] >= {"jaxgran.integrate", "jaxgran.native"}
+    assert len(mods) > 25 and top["jaxgran.core"] >= {"jaxgran.integrate", "jaxgran.native", "jaxgran.initial"} and "jaxgran.core" in top["jaxgran.driver"]
     assert _cycles({m: top[m] | inner[m] for m in mods}) == []
 
 

@@ -69,9 +69,9 @@ def test_cache_key_follows_compiler_and_messages_go_to_stderr(tmp_path, monkeypa
 @pytest.mark.skipif(not native.available(), reason="native kernels unavailable (no C++ compiler)")
 def test_self_test_passes_on_the_real_library_and_catches_a_wrong_kernel(monkeypatch):
     import jax
-    from jaxgran import driver
+    from jaxgran import core
     with jax.enable_x64(True):
-        assert driver.native_self_test() is None
+        assert core.native_self_test() is None
     real = native.pair_kernel
 
     def off_by_a_ppm(scene):
@@ -80,5 +80,5 @@ def test_self_test_passes_on_the_real_library_and_catches_a_wrong_kernel(monkeyp
 
     monkeypatch.setattr(native, "pair_kernel", off_by_a_ppm)
     with jax.enable_x64(True):
-        msg = driver.native_self_test()
+        msg = core.native_self_test()
     assert msg and "differs from the jnp reference" in msg

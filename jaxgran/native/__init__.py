@@ -15,7 +15,7 @@ over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
   under a lock file (concurrent first runs compile once), with a timeout; messages go to
   stderr.  The first :class:`jaxgran.driver.Simulation` that may use the kernels runs a
   numerical self-test (native against jnp forces on a small settled bed,
-  :func:`jaxgran.driver.check_native`) once per library; a library that fails it is not
+  :func:`jaxgran.core.check_native`) once per library; a library that fails it is not
   used.  (The test lives in the driver because it needs the engine, which sits above
   these kernels: the import graph has no cycle, ``tests/test_imports.py``.)
 * ``JAXGRAN_NATIVE=0`` switches it off; without a compiler, or on a GPU, the
@@ -32,7 +32,7 @@ over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
 from __future__ import annotations
 
 # by concern: build.py (compiler, cache key, lock, compile), kernels.py (load, FFI, the kernels);
-# the kernels' self-test against the engine is jaxgran.driver.check_native (it needs the engine)
+# the kernels' self-test against the engine is jaxgran.core.check_native (it needs the engine)
 from .build import build, library_path  # noqa: F401
 from .kernels import (FLAG_CAPS, FLAG_DAMPING, FLAG_FRICTION, FLAG_PERIODIC, FLAG_PROJECTED, FLAG_ROUGH,  # noqa: F401
                       FLAG_SPIN, FLAG_SPRING, HISTORY_CODES, NORMAL_CODES, available, build_pairs, effect_flags,

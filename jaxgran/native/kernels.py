@@ -91,7 +91,7 @@ def available() -> bool:
 
 def self_test_marker() -> Path:
     """The file beside the library that says it passed the self-test against the jnp law
-    (:func:`jaxgran.driver.check_native` runs the test: it needs the engine, which sits above
+    (:func:`jaxgran.core.check_native` runs the test: it needs the engine, which sits above
     the kernels)."""
     so = library_path()
     return so.with_name(so.name + ".ok")

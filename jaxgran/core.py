@@ -1,0 +1,283 @@
+"""The compiled core: pure functions of a static :class:`~jaxgran.scene.Model`, its
+:class:`~jaxgran.scene.Params` and the dynamic :class:`~jaxgran.state.State`, in the style
+of jax-md's ``(init_fn, apply_fn)`` and MJX's ``step(m, d)``::
+
+    model = scene.model                                   # hashable: geometry, sub-models, dt, dtype
+    pair_list, state = core.init(model, position, velocity, diameter=d, species=sp)   # host side
+    state = core.step(model, params, pair_list, state)    # pure: jit-, vmap- and grad-able
+    state = core.rebuild(model, pair_list, state)         # pure: the pair array at state.position
+    state = core.chunk(model, pair_list, n)(params, state)   # n steps in one lax.scan, compiled once
+    if core.overflowed(state):                            # host side: grow and replay
+        pair_list, state = core.regrow(model, pair_list, state_before)
+
+The model is the one static input: everything compiled is kept by it, so two scenes that
+differ only in coefficient values (a sweep, an ensemble, a calibration) share one
+:class:`~jaxgran.integrate.Engine` and one compiled program per chunk length (the
+coefficients are an argument of the program, never a constant in it).
+
+``pair_list`` is the static part of the neighbour structure (capacities; the jax-md
+template for that builder), chosen on the host from the bed.  The dynamic pair array, the
+pair indices and their contact histories, is ``state.pairs``: it is carried through the
+scan with the positions it belongs to, so ``step`` returns one state rather than a
+``(pairs, state)`` couple that would have to be kept in step by every caller.
+
+:class:`~jaxgran.driver.Simulation`, :class:`~jaxgran.runner.Run` and
+:class:`~jaxgran.ensemble.Ensemble` are host loops over these functions (chunks, capacity
+growth and replay, NaN reports, files).
+"""
+from __future__ import annotations
+
+import collections
+from functools import partial
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from . import initial, native, scenes, submodels
+from .errors import SimulationError
+from .integrate import KERNELS, Engine
+from .neighbours import METHODS, Capacity, PairList
+from .state import ERR_PAIR_OVERFLOW, Pairs, Particles, State, make_particles
+from .precision import x64
+
+ENGINE_CACHE = 16      # engines kept (each holds its native kernels and compiled builders)
+CHUNK_CACHE = 64       # compiled chunks kept, least recently used dropped first
+_ENGINES: "collections.OrderedDict" = collections.OrderedDict()
+_CHUNKS: "collections.OrderedDict" = collections.OrderedDict()
+_NATIVE_CHECKED = []
+
+
+def _lru(cache, key, make, size):
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = cache[key] = make()
+    while len(cache) > size:
+        cache.popitem(last=False)
+    return value
+
+
+def as_model(model_or_scene):
+    """The :class:`~jaxgran.scene.Model` of a scene (a model is its own)."""
+    return model_or_scene.model
+
+
+def resolve(model, neighbours: str = "auto", kernel: str = "auto"):
+    """The kernel and neighbour builder that ``auto`` stands for on this machine: part of the
+    engine's cache key, so that a library turned off after its self-test is not reused."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel = {kernel!r}: expected one of {KERNELS}")
+    if neighbours not in METHODS:
+        raise ValueError(f"neighbour method = {neighbours!r}: expected one of {METHODS}")
+    if kernel != "jnp" and native.supports(model):
+        check_native()
+    if kernel == "auto":
+        kernel = "native" if native.supports(model) and native.available() else "jnp"
+    if neighbours == "auto":
+        neighbours = "native" if native.available() else "sweep"
+    return neighbours, kernel
+
+
+@x64
+def engine(model, neighbours: str = "auto", kernel: str = "auto") -> Engine:
+    """The :class:`~jaxgran.integrate.Engine` of ``model`` (a Model or a Scene), one per equal
+    model, builder and kernel."""
+    model = as_model(model)
+    nb, k = resolve(model, neighbours, kernel)
+    return _lru(_ENGINES, (model, nb, k), lambda: Engine(model, nb, k), ENGINE_CACHE)
+
+
+def cache_info() -> dict:
+    """How many engines and compiled chunks are kept (for tests and the curious)."""
+    return dict(engines=len(_ENGINES), chunks=len(_CHUNKS))
+
+
+def clear_cache():
+    """Forget every kept engine and compiled chunk (they are rebuilt on next use)."""
+    _ENGINES.clear()
+    _CHUNKS.clear()
+
+
+# ------------------------------------------------------------------ pure functions
+def step(model, params, pair_list: PairList, state: State, neighbours="auto", kernel="auto") -> State:
+    """One leapfrog step and, where a particle moved past half the skin, the rebuild of the
+    pair array (batch-wide under ``vmap(axis_name=BATCH_AXIS)``).  Pure."""
+    eng = engine(model, neighbours, kernel)
+    return eng.step(pair_list, params.astype(eng.scene.jdtype), state)
+
+
+def rebuild(model, pair_list: PairList, state: State, neighbours="auto", kernel="auto") -> State:
+    """The pair array rebuilt at ``state.position``, histories carried by pair identity.  Pure."""
+    return engine(model, neighbours, kernel).rebuild(pair_list, state)
+
+
+def overflowed(state) -> bool:
+    """Whether any capacity of the pair array was exceeded since the state was built (host)."""
+    return bool(np.any(np.asarray(state.error) != 0))
+
+
+# ------------------------------------------------------------------ compiled, cached
+def _lists_key(pair_list: PairList):
+    # a jax-md template holds arrays: key it by identity, and keep it alive with the entry
+    return (pair_list.cap, None if pair_list.template is None else id(pair_list.template))
+
+
+@x64
+def chunk(model, pair_list: PairList, n: int, batched: bool = False, params_batched: bool = False,
+          neighbours="auto", kernel="auto"):
+    """``fn(params, state) -> state``: ``n`` steps in one ``lax.scan``, jitted, kept by
+    (model, pair list, n, batching): equal models share it."""
+    model = as_model(model)
+    nb, k = resolve(model, neighbours, kernel)
+    eng = engine(model, nb, k)
+    key = (model, nb, k, _lists_key(pair_list), int(n), bool(batched), bool(params_batched))
+
+    def make():
+        def f(params, state):
+            s, _ = eng.rollout(pair_list, params, state, int(n), batched=batched, params_batched=params_batched)
+            return s
+        fn = jax.jit(f)
+        fn.pair_list = pair_list          # keeps an identity-keyed template alive
+        return fn
+    return _lru(_CHUNKS, key, make, CHUNK_CACHE)
+
+
+@x64
+def pair_list(model, position, cap: Capacity, neighbours="auto", kernel="auto") -> PairList:
+    """The static pair-list structure for capacities ``cap`` around ``position`` (host)."""
+    return engine(model, neighbours, kernel).nb.lists(position, cap)
+
+
+@x64
+def build(model, lists: PairList, state: State, batched: bool = False, neighbours="auto",
+          kernel="auto") -> State:
+    """The pair array of ``state`` rebuilt for ``lists`` (new capacities), histories carried;
+    compiled once per (builder, capacity, batching).  Sets ``state.error`` on an overflow."""
+    nbr = engine(model, neighbours, kernel).nb
+
+    def one(s):
+        pairs, err = nbr.build(lists, s.position, s.particles.diameter, s.pairs)
+        if s.pairs.u is None:
+            pairs = pairs.replace(u=None)
+        return s.replace(pairs=pairs, ref_position=s.position, error=err)
+
+    f = nbr.compiled(("with_capacity",) + _lists_key(lists) + (batched,), jax.vmap(one) if batched else one)
+    return f(state)
+
+
+@x64
+def fit(model, state: State, cap: Capacity, batched: bool = False, neighbours="auto", kernel="auto"):
+    """``(pair_list, state)`` with capacities grown from ``cap`` until the state's pair array
+    fits (host loop; at most 30 growths)."""
+    nbr = engine(model, neighbours, kernel).nb
+    for _ in range(30):
+        pos0 = state.position[0] if batched else state.position
+        lists = nbr.lists(pos0, cap)
+        s = build(model, lists, state, batched, neighbours, kernel)
+        err = int(jnp.max(s.error))
+        if not err:
+            return lists, s
+        cap = nbr.grown(cap, err)
+    raise SimulationError("could not find capacities that fit the initial state")
+
+
+def regrow(model, pair_list: PairList, state: State, neighbours="auto", kernel="auto"):
+    """After an overflow: ``(grown pair_list, state)`` rebuilt from ``state`` (the state
+    before the chunk that overflowed), its error bits cleared."""
+    nbr = engine(model, neighbours, kernel).nb
+    cap = nbr.grown(pair_list.cap, int(np.max(np.asarray(state.error))) or ERR_PAIR_OVERFLOW)
+    return fit(model, state.replace(error=jnp.zeros_like(state.error)), cap, state.position.ndim == 3,
+               neighbours, kernel)
+
+
+@x64
+def init(model, position, velocity=None, particles: Particles = None, omega=None, diameter=None,
+         species=None, capacity: Capacity = None, neighbours="auto", kernel="auto"):
+    """``(pair_list, state)``: a state at ``position`` with the pair array and the histories
+    the model's effects need (host side: the capacities are measured from the bed).  No
+    coefficient enters a state, so none is asked for."""
+    model = as_model(model)
+    dt = model.jdtype
+    if particles is None:
+        particles = make_particles(model, diameter, species)
+    pos = np.asarray(position, np.float64)
+    N = particles.diameter.shape[0]
+    vel = np.zeros_like(pos) if velocity is None else np.asarray(velocity, np.float64)
+    om = None
+    if model.spin:
+        om = jnp.asarray(np.zeros((N, 3)) if omega is None else np.asarray(omega, np.float64), dt)
+    hist = model.history != "none"
+    H = submodels.HISTORY[model.history].history       # floats of history per contact, from the registry
+    wall_u = jnp.zeros((N, H), dt) if (hist and model.cylinder is not None and model.cylinder.rough) else None
+    nr = len(model.rough_planes)
+    plane_u = jnp.zeros((nr, N, H), dt) if (hist and nr) else None
+    posj = jnp.asarray(pos, dt)
+    eng = engine(model, neighbours, kernel)
+    if capacity is None:
+        capacity = eng.nb.allocate_capacity(posj, particles.diameter)
+    P = capacity.pairs
+    pairs = Pairs(jnp.full((P,), N, jnp.int32), jnp.full((P,), N, jnp.int32),
+                  jnp.zeros((P, H), dt) if hist else None)
+    st = State(position=posj, velocity=jnp.asarray(vel, dt), omega=om, particles=particles, pairs=pairs,
+               wall_u=wall_u, plane_u=plane_u, ref_position=posj, step=jnp.int32(0),
+               error=jnp.int32(0), bad=jnp.full((3,), -1, jnp.int32), n_rebuilds=jnp.int32(0))
+    return fit(model, st, capacity, False, neighbours, kernel)
+
+
+# ------------------------------------------------------------------ the native self-test
+def check_native():
+    """Run the native kernels' self-test once per library (a marker file beside it,
+    :func:`jaxgran.native.self_test_marker`): native against jnp forces on a small dense bed.
+    A library that fails it is turned off (:func:`jaxgran.native.refuse`) and the jnp kernels
+    run.  Called before any engine that may use the native kernels is built."""
+    if _NATIVE_CHECKED or not native.available():
+        return
+    _NATIVE_CHECKED.append(True)
+    marker = native.self_test_marker()
+    if marker.exists():
+        return
+    try:
+        # eager even when the first engine is built inside someone's jit trace
+        with jax.enable_x64(True), jax.ensure_compile_time_eval():
+            why = native_self_test()
+    except Exception as e:   # noqa: BLE001 - any failure of the test means: do not trust the library
+        why = f"self-test could not run ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+    if why is None:
+        marker.write_text("native == jnp on the self-test bed\n")
+    else:
+        native.refuse(why)
+
+
+def native_self_test() -> str | None:
+    """Native against jnp forces on a small dense drum bed, both dtypes' rounding in mind;
+    None when they agree, else what differs."""
+    sc = scenes.drum(D=6, L=6, dtype="float64", ends="caps")
+    m = sc.model
+    ini = initial.drum_initial(sc, 40, seed=1)
+    pl, st = init(m, ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species,
+                  neighbours="sweep", kernel="jnp")
+    p = sc.params.astype(jnp.float64)
+    for _ in range(2):
+        st = chunk(m, pl, 50, neighbours="sweep", kernel="jnp")(p, st)
+    want = Engine(m, kernel="jnp").forces(p, st)
+    got = Engine(m, kernel="native").forces(p, st)
+    for name, g, w in zip(("force", "torque"), got[:2], want[:2]):
+        g, w = np.asarray(g), np.asarray(w)
+        scale = float(np.max(np.abs(w))) or 1.0
+        err = float(np.max(np.abs(g - w)))
+        if not np.isfinite(err) or err > 1e-9 * scale:
+            return f"self-test: native {name} differs from the jnp reference by {err:.3g} (scale {scale:.3g})"
+    return None
+
+
+def functions(model, neighbours: str = "auto", kernel: str = "auto"):
+    """``(init_fn, step_fn, regrow)`` bound to one model (see :func:`jaxgran.driver.simulate`);
+    ``step_fn(pair_list, params, state)`` keeps the order that ``simulate`` has always had, so
+    that ``partial(step_fn, pair_list)`` is the vmappable ``(params, state)`` function."""
+    model = as_model(model)
+
+    def step_fn(pair_list, params, state):
+        return step(model, params, pair_list, state, neighbours, kernel)
+    return (partial(init, model, neighbours=neighbours, kernel=kernel), step_fn,
+            partial(regrow, model, neighbours=neighbours, kernel=kernel))
