@@ -89,6 +89,9 @@ SCHEMA = {
                           "tangential viscous friction capped by Coulomb (Eq. 3)"),
         "tangential": Field("paper", *_choice(*TANGENTIAL), "the restoring spring (Eqs. 4-5): the paper's, "
                             "projected, LAMMPS's linear_history + damping velocity, or none"),
+        "rolling": Field("none", *_choice(*_sm.ROLLING), "rolling resistance (not in the paper): "
+                         + ", ".join(f"{n!r} {m.equation}" for n, m in _sm.ROLLING.items() if n != "none")
+                         + (", or " if len(_sm.ROLLING) > 1 else "") + "none"),
     },
     "params": {
         "k_n": Field(1000.0, lambda v: v > 0, "> 0", "normal stiffness"),
@@ -98,6 +101,9 @@ SCHEMA = {
         "gravity_y": Field(-5.0, lambda v: v < 0, "< 0 (gravity along -y)", "gravity"),
         "gamma_s": Field(_pairs((2.0, 2.0, 10.0)), lambda v: v >= 0, ">= 0", "tangential viscous friction, per pair"),
         "mu": Field(_pairs((0.1, 0.1, 0.5)), lambda v: v >= 0, ">= 0", "Coulomb coefficient, per pair"),
+        # the tables of further sub-models, from the registry (0 unless set; used only where named)
+        **{k: Field(_pairs((0.0, 0.0, 0.0)), lambda v: v >= 0, ">= 0", doc + ", per pair")
+           for k, doc in _sm.coefficient_docs().items() if k not in _sm.CORE_COEFFS},
     },
     "wall": {
         "coefficients": Field(WALL_DEFAULT, *_choice("own", "big"),
@@ -416,11 +422,12 @@ def scene_from(cfg: dict):
     return scenes.drum(D=sc["D"], L=sc["L"], omega=sc["omega"], b=sc["b"], ends=sc["ends"], dtype=sc["dtype"],
                        dt=sc["dt"], skin=sc["skin"],
                        contact=ContactModel(normal=sc["normal"], damping=sc["damping"], friction=sc["friction"],
-                                            history=TANGENTIAL[sc["tangential"]]),
+                                            history=TANGENTIAL[sc["tangential"]], rolling=sc["rolling"]),
                        wall=cfg["wall"]["coefficients"], wall_overrides=wall_overrides(cfg),
                        wall_type=cfg["wall"]["type"], bumps=cfg["wall"]["bumps"],
                        k_n=pa["k_n"], gamma_n=pa["gamma_n"], k_s=pa["k_s"], u_reset=pa["u_reset"],
-                       gravity=(0.0, pa["gravity_y"], 0.0), gamma_s=table("gamma_s"), mu=table("mu"))
+                       gravity=(0.0, pa["gravity_y"], 0.0), gamma_s=table("gamma_s"), mu=table("mu"),
+                       **{k: table(k) for k in _sm.COEFFS if k not in _sm.CORE_COEFFS})
 
 
 def wall_overrides(cfg: dict) -> dict:

@@ -11,22 +11,20 @@ program can be checked for which effects it contains.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
-from .submodels import DAMPING, FRICTION, HISTORY, LJ_RC, NORMAL, coulomb_cap, safe_norm  # noqa: F401
+from .submodels import (COEFFS, DAMPING, FRICTION, HISTORY, LJ_RC, NORMAL, ROLLING, coulomb_cap,  # noqa: F401
+                        history_layout, safe_norm)
 
-
-@dataclass(frozen=True)
-class Coeffs:
-    """Per-contact coefficient arrays, gathered from the species tables."""
-    k_n: jax.Array
-    gamma_n: jax.Array
-    gamma_s: jax.Array
-    mu: jax.Array
-    k_s: jax.Array
+# Per-contact coefficient arrays gathered from the species tables: one field per table of the
+# registry (submodels.COEFFS), so a sub-model's own coefficients arrive by name with the rest.
+Coeffs = dataclasses.make_dataclass("Coeffs", [(k, jax.Array) for k in COEFFS], frozen=True)
+Coeffs.__module__ = __name__
+Coeffs.__doc__ = "Per-contact coefficient arrays, gathered from the species tables (fields: submodels.COEFFS)."
 
 
 @dataclass(frozen=True)
@@ -44,10 +42,34 @@ class ContactLaw:
     history: str = "none"
     damping_model: str = "viscous"     # which damping sub-model when ``damping`` is on
     friction_model: str = "viscous_coulomb"   # which friction sub-model when ``friction`` is on
+    rolling: str = "none"              # the rolling-resistance sub-model (a torque; jaxgran.submodels)
 
     @property
     def tangential(self) -> bool:
         return self.friction or self.history != "none"
+
+    @property
+    def rolls(self) -> bool:
+        return self.rolling != "none"
+
+    def split_history(self, u):
+        """{slot: its columns of the per-contact history ``u``} (tangential spring, rolling)."""
+        if u is None:
+            return {}
+        return {slot: u[..., a:a + w] for slot, (a, w) in history_layout(self).items()}
+
+    def join_history(self, parts: dict):
+        """The per-contact history from its slots' columns (None: no history)."""
+        cols = [parts[slot] for slot in history_layout(self) if parts.get(slot) is not None]
+        return None if not cols else (cols[0] if len(cols) == 1 else jnp.concatenate(cols, -1))
+
+    def rolling_force(self, c: Coeffs, v_rl, fn_abs, u, in_contact, dt, n):
+        """The rolling force f_r (its torque R_eff n x f_r) and the rolling history: the rolling
+        sub-model (jaxgran.submodels.ROLLING), zero out of contact."""
+        m = ROLLING[self.rolling]
+        with jax.named_scope(m.effect):
+            f_r, u_new = m.fn(c, v_rl, fn_abs, u, in_contact, dt, n)
+        return jnp.where(in_contact[..., None], f_r, 0.0), u_new
 
     def normal_force(self, c: Coeffs, overlap, dist, reach, v_n, epsilon):
         """Signed normal force magnitude along n (positive = repulsive): the normal
@@ -85,17 +107,20 @@ class ContactLaw:
         return f_t, u_new
 
     def without_tangential(self) -> "ContactLaw":
+        """The law of a smooth contact: normal force and damping only (no friction, spring or rolling)."""
         return ContactLaw(self.normal, self.damping, False, "none", self.damping_model, self.friction_model)
+
+    def without_history(self) -> "ContactLaw":
+        """The law of a contact that carries no history (the wall's fixed spheres)."""
+        return ContactLaw(self.normal, self.damping, self.friction, "none", self.damping_model,
+                          self.friction_model)
 
 
 def law_for(scene) -> ContactLaw:
     c = scene.contact
     return ContactLaw(scene.normal, scene.damping, scene.friction, scene.history,
                       c.damping if scene.damping else "viscous",
-                      c.friction if scene.friction else "viscous_coulomb")
-
-
-from .submodels import COEFFS  # noqa: E402  (the coefficient order, shared with the native tables)
+                      c.friction if scene.friction else "viscous_coulomb", c.rolling)
 
 
 def gather_coeffs(params, code_a, code_b) -> Coeffs:

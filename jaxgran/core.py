@@ -28,6 +28,7 @@ growth and replay, NaN reports, files).
 from __future__ import annotations
 
 import collections
+import os
 from functools import partial
 
 import numpy as np
@@ -85,7 +86,12 @@ def engine(model, neighbours: str = "auto", kernel: str = "auto") -> Engine:
     model, builder and kernel."""
     model = as_model(model)
     nb, k = resolve(model, neighbours, kernel)
-    return _lru(_ENGINES, (model, nb, k), lambda: Engine(model, nb, k), ENGINE_CACHE)
+    return _lru(_ENGINES, (model, nb, k, _threads()), lambda: Engine(model, nb, k), ENGINE_CACHE)
+
+
+def _threads():
+    # the native kernels read their thread count when built: a later setting is another engine
+    return os.environ.get("JAXGRAN_NATIVE_THREADS", "0")
 
 
 def cache_info() -> dict:
@@ -131,7 +137,7 @@ def chunk(model, pair_list: PairList, n: int, batched: bool = False, params_batc
     model = as_model(model)
     nb, k = resolve(model, neighbours, kernel)
     eng = engine(model, nb, k)
-    key = (model, nb, k, _lists_key(pair_list), int(n), bool(batched), bool(params_batched))
+    key = (model, nb, k, _threads(), _lists_key(pair_list), int(n), bool(batched), bool(params_batched))
 
     def make():
         def f(params, state):
@@ -207,8 +213,8 @@ def init(model, position, velocity=None, particles: Particles = None, omega=None
     om = None
     if model.spin:
         om = jnp.asarray(np.zeros((N, 3)) if omega is None else np.asarray(omega, np.float64), dt)
-    hist = model.history != "none"
-    H = submodels.HISTORY[model.history].history       # floats of history per contact, from the registry
+    H = model.history_width          # floats of history per contact, from the registry's entries
+    hist = H > 0
     wall_u = jnp.zeros((N, H), dt) if (hist and model.cylinder is not None and model.cylinder.rough) else None
     nr = len(model.rough_planes)
     plane_u = jnp.zeros((nr, N, H), dt) if (hist and nr) else None

@@ -116,6 +116,7 @@ class Engine:
             fn = law.normal_force(c, overlap, r, dij, v_n, params.epsilon)
             f = fn[:, None] * n
             out = dict(fn=fn, contact=contact, t_i=None, t_j=None, u=None, f_t=None)
+            hist = law.split_history(pr.u)
             if law.tangential:
                 v_s = vij - v_n[:, None] * n
                 wi = (di / (di + dj))[:, None]
@@ -123,11 +124,22 @@ class Engine:
                 if om is not None:
                     # Eq. 4: the contact point divides r_ij in the ratio d_i : d_j
                     v_s = v_s - jnp.cross(wi * gi[:, 6:9] + wj * gj[:, 6:9], rij)
-                f_t, u_new = law.tangential_force(c, v_s, jnp.abs(fn), pr.u, contact, scene.dt,
-                                                  params.u_reset, n)
+                f_t, hist["history"] = law.tangential_force(c, v_s, jnp.abs(fn), hist.get("history"), contact,
+                                                            scene.dt, params.u_reset, n)
                 f = f + f_t
                 arm = jnp.cross(rij, f_t)
-                out.update(t_i=-wi * arm, t_j=-wj * arm, u=u_new, f_t=f_t)
+                out.update(t_i=-wi * arm, t_j=-wj * arm, f_t=f_t)
+            if law.rolls:
+                # LAMMPS's rolling velocity R_eff (omega_i - omega_j) x n, R_eff = r_i r_j / (r_i + r_j)
+                reff = (0.5 * di * dj / (di + dj))[:, None]
+                v_rl = reff * jnp.cross(gi[:, 6:9] - gj[:, 6:9], n)
+                f_r, hist["rolling"] = law.rolling_force(c, v_rl, jnp.abs(fn), hist.get("rolling"), contact,
+                                                         scene.dt, n)
+                t_r = reff * jnp.cross(n, f_r)
+                zero = jnp.zeros_like(t_r)
+                out.update(t_i=(zero if out["t_i"] is None else out["t_i"]) + t_r,
+                           t_j=(zero if out["t_j"] is None else out["t_j"]) - t_r)
+            out["u"] = law.join_history(hist)
             out["f"] = f
         return out
 

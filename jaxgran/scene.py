@@ -41,35 +41,7 @@ def _finite(x) -> bool:
 # ----------------------------------------------------------------------------
 # Differentiable coefficients
 # ----------------------------------------------------------------------------
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
-class Params:
-    """Coefficients the step is differentiable in (and vmappable over).
-
-    Species-pair tables are ``(S, S)`` symmetric arrays.  Particle-wall
-    coefficients are ``(S,)`` tables, one entry per species against the wall
-    (``wall_k_n`` ... ``wall_k_s``); ``None`` (the default of each) means the
-    particle's own species-pair value, the diagonal entry, read live from the pair
-    table so that a change of the pair table reaches the walls too (the reading
-    "the particle-wall values are identical"; docs/model.md, "Particle-wall
-    coefficients", for the other readings and the evidence).
-    ``k_n``/``gamma_n`` Eqs. 1-2, ``gamma_s``/``mu`` Eq. 3, ``k_s`` Eq. 5.
-    """
-    k_n: jax.Array
-    gamma_n: jax.Array
-    gamma_s: jax.Array
-    mu: jax.Array
-    k_s: jax.Array
-    u_reset: jax.Array      # |u| above which the restoring spring resets (Eq. 5)
-    epsilon: jax.Array      # strength of the repulsive LJ normal model
-    gravity: jax.Array      # (3,) acceleration vector
-    omega: jax.Array        # drum angular velocity about +z
-    wall_k_n: Optional[jax.Array] = None      # (S,) or None: the species' own k_n
-    wall_gamma_n: Optional[jax.Array] = None
-    wall_gamma_s: Optional[jax.Array] = None
-    wall_mu: Optional[jax.Array] = None
-    wall_k_s: Optional[jax.Array] = None
-
+class _ParamsMethods:
     def wall_table(self, name: str):
         """The (S,) particle-wall table of coefficient ``name`` (e.g. ``'mu'``)."""
         t = getattr(self, "wall_" + name)
@@ -88,6 +60,32 @@ class Params:
         t = getattr(self, name)
         t = t.at[a, b].set(value).at[b, a].set(value)
         return dataclasses.replace(self, **{name: t})
+
+
+def _params_class():
+    """Params, with one species-pair table and one wall table per coefficient of the registry
+    (submodels.COEFFS): a sub-model's own coefficients are fields like the paper's."""
+    fields = ([(k, jax.Array) for k in _sm.COEFFS]
+              + [("u_reset", jax.Array), ("epsilon", jax.Array), ("gravity", jax.Array), ("omega", jax.Array)]
+              + [("wall_" + k, Optional[jax.Array], dataclasses.field(default=None)) for k in _sm.COEFFS])
+    cls = dataclasses.make_dataclass("Params", fields, bases=(_ParamsMethods,), frozen=True)
+    cls.__module__ = __name__
+    cls.__qualname__ = "Params"
+    cls.__doc__ = """Coefficients the step is differentiable in (and vmappable over).
+
+    Species-pair tables are ``(S, S)`` symmetric arrays, one per coefficient of the sub-model
+    registry (``jaxgran.submodels.COEFFS``: ``k_n``/``gamma_n`` Eqs. 1-2, ``gamma_s``/``mu``
+    Eq. 3, ``k_s`` Eq. 5, then the tables of further sub-models, e.g. rolling resistance).
+    Particle-wall coefficients are ``(S,)`` tables, one entry per species against the wall
+    (``wall_k_n`` ...); ``None`` (the default of each) means the particle's own species-pair
+    value, the diagonal entry, read live from the pair table so that a change of the pair table
+    reaches the walls too (docs/model.md, "Particle-wall coefficients").  Scalars: ``u_reset``
+    (|u| above which the restoring spring resets, Eq. 5), ``epsilon`` (the LJ normal model),
+    ``gravity`` (3,), ``omega`` (the drum's angular velocity about +z)."""
+    return jax.tree_util.register_dataclass(cls)
+
+
+Params = _params_class()
 
 
 PAIR_TABLES = _sm.COEFFS   # the per-pair tables are the contact coefficients, named once (submodels.COEFFS)
@@ -203,6 +201,7 @@ class ContactModel:
     damping: str = "viscous"
     friction: str = "viscous_coulomb"
     history: str = "spring"
+    rolling: str = "none"           # rolling resistance (not in the paper; LAMMPS's ``rolling`` slot)
 
 
 # ----------------------------------------------------------------------------
@@ -267,6 +266,10 @@ class _Structure:
     def history(self) -> str:
         return self.contact.history
 
+    @property
+    def rolling(self) -> str:
+        return self.contact.rolling
+
     # -- derived, structural: a Model answers them as its Scene does ----------
     @property
     def n_species(self) -> int:
@@ -293,8 +296,13 @@ class _Structure:
 
     @property
     def spin(self) -> bool:
-        """Spins exist only when some tangential force can produce a torque."""
-        return self.tangential
+        """Spins exist only when some tangential force or rolling torque can act."""
+        return self.tangential or self.rolling != "none"
+
+    @property
+    def history_width(self) -> int:
+        """Floats of history per contact (the registry's widths of the named sub-models)."""
+        return _sm.history_width(self.contact)
 
     @property
     def d_max(self) -> float:
@@ -426,6 +434,8 @@ def default_params(n_species: int = 2, **kw) -> Params:
         mu[1, 1] = 0.5
     base = dict(k_n=1000.0, gamma_n=5.0, gamma_s=gs, mu=mu, k_s=500.0, u_reset=0.1,
                 epsilon=1.0, gravity=(0.0, -5.0, 0.0), omega=0.0)
+    # a further sub-model's tables are 0 unless given (its sub-model is off unless named)
+    base.update({k: 0.0 for k in PAIR_TABLES if k not in base})
     base.update(kw)
     return _make_params(base, S)
 
@@ -496,6 +506,10 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
     planes = tuple(planes)
     for p in planes:
         _check(isinstance(p, Plane), "planes", p, "Plane objects")
+    if contact.rolling != "none":
+        _check(cylinder is None or not cylinder.lined, "contact.rolling", contact.rolling,
+               "'none' with a sphere-lined wall (its fixed spheres carry no history, so they would roll "
+               "without resistance while the pairs have it): use wall type 'smooth'")
 
     kn = np.asarray(params.k_n)
     if contact.normal in ("linear", "hertz"):

@@ -24,8 +24,10 @@ import jax.numpy as jnp
 
 LJ_RC = 2.0 ** (1.0 / 6.0)
 
-# column order of the (S*S, 5) coefficient tables the native kernels read
-COEFFS = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+# the paper's coefficient tables (Eqs. 1-5); a sub-model's own tables follow them, in registry order
+CORE_COEFFS = ("k_n", "gamma_n", "gamma_s", "mu", "k_s")
+# coefficients that are scalars, not species-pair tables
+SCALAR_COEFFS = ("u_reset", "epsilon")
 # the scalar arguments of the native pair and wall kernels, in order
 PAIR_SCALARS = ("dt", "u_reset", "epsilon", "L")
 WALL_SCALARS = ("dt", "u_reset", "epsilon", "L", "R", "omega", "bumps", "phi0", "dth", "nz", "dz")
@@ -63,6 +65,7 @@ class SubModel:
     fn: Optional[Callable] = None    # the jnp function (None for "none")
     effect: str = ""                 # its name in ``Scene.effects`` (and the step's named scopes)
     replaces_friction: bool = False  # a history model that is the whole tangential force (LAMMPS's)
+    doc: dict = None                 # {coefficient: what it means}, for the config schema and docs
 
 
 # ---------------------------------------------------------------- normal
@@ -131,29 +134,37 @@ def spring_projected(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction
     return spring(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction, projected=True)
 
 
-def lammps(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction):
-    """LAMMPS ``tangential linear_history`` + ``damping velocity`` (gran_sub_mod_tangential.cpp):
+def spring_dashpot_slider(k, gamma, v, limit, u, in_contact, dt, n):
+    """LAMMPS GRANULAR's history spring with a dashpot and a slider, shared by its tangential
+    ``linear_history`` and its ``rolling sds`` (gran_sub_mod_tangential.cpp, gran_sub_mod_rolling.cpp):
 
         xi <- |xi| (xi - (xi.n) n)/|xi - (xi.n) n|          (frame update)
-        xi <- xi + v_s dt
-        f_t = -k_t xi - gamma_t v_s                          (replaces the viscous friction)
-        |f_t| > mu |f_n|:  f_t <- f_t mu|f_n|/|f_t|,  xi <- -(f_t + gamma_t v_s)/k_t
-                           (and f_t = 0 where xi = 0, as LAMMPS does)
-    """
+        xi <- xi + v dt
+        f = -k xi - gamma v
+        |f| > limit:  f <- f limit/|f|,  xi <- -(f + gamma v)/k   (and f = 0 where xi = 0, as LAMMPS does)
+
+    ``k``, ``gamma``, ``limit``: per contact; ``gamma`` may be 0.  Returns (f, xi), xi = 0 out of contact."""
     u = _rotate_into_plane(u, n)
-    u_new = u + v_s * dt
-    g = c.gamma_s[..., None] if friction else 0.0
-    f = -c.k_s[..., None] * u_new - g * v_s
+    u_new = u + v * dt
+    g = gamma[..., None] if jnp.ndim(gamma) else gamma
+    f = -k[..., None] * u_new - g * v
     f_abs = safe_norm(f)
     over = f_abs > limit
     f_c = coulomb_cap(f, f_abs, limit)
     has_u = safe_norm(u_new) > 0
     f_c = jnp.where((over & ~has_u)[..., None], 0.0, f_c)
-    ks = jnp.where(c.k_s > 0, c.k_s, 1.0)[..., None]
-    u_cap = jnp.where((c.k_s > 0)[..., None], -(f_c + g * v_s) / ks, u_new)
+    ks = jnp.where(k > 0, k, 1.0)[..., None]
+    u_cap = jnp.where((k > 0)[..., None], -(f_c + g * v) / ks, u_new)
     u_new = jnp.where((over & has_u)[..., None], u_cap, u_new)
     u_new = jnp.where(in_contact[..., None], u_new, 0.0)
     return f_c, u_new
+
+
+def lammps(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction):
+    """LAMMPS ``tangential linear_history`` + ``damping velocity`` (gran_sub_mod_tangential.cpp):
+    :func:`spring_dashpot_slider` with k_t = k_s and gamma_t = gamma_s (0 without friction), one
+    force -k_t xi - gamma_t v_s capped as a whole at mu |f_n|; it replaces the viscous friction."""
+    return spring_dashpot_slider(c.k_s, c.gamma_s if friction else 0.0, v_s, limit, u, in_contact, dt, n)
 
 
 NORMAL = {m.name: m for m in (
@@ -181,7 +192,56 @@ HISTORY = {m.name: m for m in (
              history=3, spin=True, native=None, fn=lammps, effect="history_lammps", replaces_friction=True),
     SubModel("history", "none", "-", (), native=0),
 )}
-REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY}
+# ---------------------------------------------------------------- rolling resistance
+# fn(c, v_rl, fn_abs, u, in_contact, dt, n) -> (f_r, u_new): the rolling force f_r of a contact
+# with rolling velocity v_rl = R_eff (omega_i - omega_j) x n; the torque R_eff n x f_r acts on i
+# and its opposite on j (LAMMPS GRANULAR's rolling sub-models).
+ROLLING = {m.name: m for m in (
+    SubModel("rolling", "none", "-", (), native=0),
+)}
+REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY,
+            "rolling": ROLLING}
+# the slots whose sub-models carry history, in the order of their columns in the history arrays
+HISTORY_SLOTS = ("history", "rolling")
+
+
+def _table_coeffs():
+    extra = [c for models in REGISTRY.values() for m in models.values() for c in m.coefficients
+             if c not in CORE_COEFFS and c not in SCALAR_COEFFS]
+    return CORE_COEFFS + tuple(dict.fromkeys(extra))
+
+
+# the species-pair coefficient tables, by name: the fields of Params and of the per-contact
+# Coeffs, the walls' tables, the config's entries and the columns of the native kernels' table
+COEFFS = _table_coeffs()
+
+
+def coefficient_docs() -> dict:
+    """{table: what it means} of the registry's coefficient tables beyond the paper's."""
+    out = {}
+    for models in REGISTRY.values():
+        for m in models.values():
+            for c in m.coefficients:
+                if c in COEFFS and c not in CORE_COEFFS:
+                    out.setdefault(c, (m.doc or {}).get(c, f"coefficient of the {m.slot} model {m.name!r}"))
+    return out
+
+
+def history_layout(contact) -> dict:
+    """{slot: (first column, width)} of the per-contact history of a ContactModel's sub-models
+    (the tangential spring's first, then the rolling spring's)."""
+    out, off = {}, 0
+    for slot in HISTORY_SLOTS:
+        w = REGISTRY[slot][getattr(contact, slot)].history
+        if w:
+            out[slot] = (off, w)
+            off += w
+    return out
+
+
+def history_width(contact) -> int:
+    """Floats of history per contact (0: the state carries no history arrays)."""
+    return sum(w for _, w in history_layout(contact).values())
 
 
 def register(model: SubModel) -> SubModel:
@@ -194,6 +254,11 @@ def register(model: SubModel) -> SubModel:
         raise ValueError(f"{model.slot} model {model.name!r} is already registered")
     if model.name != "none" and (model.fn is None or not model.effect):
         raise ValueError(f"{model.slot} model {model.name!r}: a jnp function (fn) and an effect name are needed")
+    new = [c for c in model.coefficients if c not in COEFFS and c not in SCALAR_COEFFS]
+    if new:
+        raise ValueError(f"{model.slot} model {model.name!r}: coefficients {new} are not tables of Params "
+                         f"{COEFFS}; the tables are made when jaxgran is imported, so a sub-model with "
+                         f"coefficients of its own is declared in jaxgran/submodels.py (docs/model.md)")
     REGISTRY[model.slot][model.name] = model
     return model
 
@@ -212,16 +277,27 @@ def native_supports(contact) -> bool:
 
 def header() -> str:
     """The C++ view of the registry (``jaxgran/native/registry.h``)."""
-    def enum(name, models):
-        cname = {"spring_projected": "PROJECTED"}      # the C++ enumerator names
-        items = ", ".join(f"{cname.get(m.name, m.name.upper())} = {m.native}"
-                          for m in models.values() if m.native is not None)
+    def cname(prefix, m):
+        return prefix + {"spring_projected": "PROJECTED"}.get(m.name, m.name.upper())   # the C++ names
+
+    def enum(name, models, prefix=""):
+        items = ", ".join(f"{cname(prefix, m)} = {m.native}" for m in models.values() if m.native is not None)
         return f"enum {name} {{ {items} }};"
+
+    def codes(macro, models, prefix):
+        return f"#define {macro}(X) " + " ".join(f"X({cname(prefix, m)})" for m in models.values()
+                                                 if m.native is not None)
+    widths = {slot: max(m.history for m in REGISTRY[slot].values()) for slot in HISTORY_SLOTS}
     lines = ["// Generated from jaxgran/submodels.py by `python -m jaxgran.submodels`; do not edit.",
              "// The sub-model codes, flag bits, coefficient columns and scalar slots that the",
              "// Python side passes to the native kernels.",
              "#pragma once", "#include <cstdint>", "", "namespace jaxgran {", "",
-             enum("Normal", NORMAL), enum("History", HISTORY), ""]
+             enum("Normal", NORMAL), enum("History", HISTORY), enum("Rolling", ROLLING, "ROLLING_"), "",
+             "// the rolling codes the kernels are compiled for (their dispatch is generated from this list)",
+             codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), "",
+             "// floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model",
+             f"constexpr int HISTORY_FLOATS = {widths['history']};",
+             f"constexpr int ROLLING_FLOATS = {widths['rolling']};", ""]
     lines += [f"constexpr int64_t FLAG_{n.upper()} = {v};" for n, v in FLAGS.items()]
     lines += [""] + [f"constexpr int C_{k.upper()} = {i};" for i, k in enumerate(COEFFS)]
     lines += [f"constexpr int N_COEFFS = {len(COEFFS)};", ""]

@@ -18,11 +18,13 @@ import jax.numpy as jnp
 from .contact import ContactLaw, gather_wall_coeffs, safe_norm
 
 
-def wall_contact(law: ContactLaw, params, species, diameter, h, n, v_rel, omega, u, dt, with_history=True):
+def wall_contact(law: ContactLaw, params, species, diameter, h, n, v_rel, omega, u, dt, wall_spin=None):
     """Force and torque of one wall on every particle.
 
     h: (N,) distance centre-wall; n: (N,3) unit normal from wall into particle;
-    v_rel: (N,3) particle velocity minus wall surface velocity at the contact.
+    v_rel: (N,3) particle velocity minus wall surface velocity at the contact;
+    wall_spin: the wall's angular velocity (3,) (None: a wall at rest), which a rolling
+    resistance measures the particle's spin against.
     Returns (force, torque or None, new u or None)."""
     c = gather_wall_coeffs(params, species)
     reach = 0.5 * diameter
@@ -31,16 +33,26 @@ def wall_contact(law: ContactLaw, params, species, diameter, h, n, v_rel, omega,
     v_n = jnp.sum(v_rel * n, -1)
     fn = law.normal_force(c, overlap, h, reach, v_n, params.epsilon)
     force = fn[:, None] * n
-    torque, u_new = None, None
+    torque = None
+    hist = law.split_history(u)
     if law.tangential:
         v_s = v_rel - v_n[:, None] * n
         if omega is not None:
             # surface velocity of the particle at the contact point: omega x (-h n)  (Eq. 4 with the wall)
             v_s = v_s - h[:, None] * jnp.cross(omega, n)
-        f_t, u_new = law.tangential_force(c, v_s, jnp.abs(fn), u, contact, dt, params.u_reset, n)
+        f_t, hist["history"] = law.tangential_force(c, v_s, jnp.abs(fn), hist.get("history"), contact, dt,
+                                                    params.u_reset, n)
         force = force + f_t
         torque = -h[:, None] * jnp.cross(n, f_t)
-    return force, torque, u_new
+    if law.rolls and omega is not None:
+        # as LAMMPS's flat wall: R_eff = the particle's radius
+        reff = reach[:, None]
+        rel = omega if wall_spin is None else omega - wall_spin
+        f_r, hist["rolling"] = law.rolling_force(c, reff * jnp.cross(rel, n), jnp.abs(fn), hist.get("rolling"),
+                                                 contact, dt, n)
+        t_r = reff * jnp.cross(n, f_r)
+        torque = t_r if torque is None else torque + t_r
+    return force, torque, law.join_history(hist)
 
 
 def cylinder_geometry(position, R):
@@ -62,7 +74,7 @@ def cylinder_forces(law, scene, params, pos, vel, omega, parts, u, dt):
         v_wall = params.omega * jnp.cross(jnp.broadcast_to(zhat, c.shape), c)
         wlaw = law if scene.cylinder.rough else law.without_tangential()
         return wall_contact(wlaw, params, parts.species, parts.diameter, h, n, vel - v_wall,
-                            omega, u, dt)
+                            omega, u, dt, wall_spin=params.omega * zhat)
 
 
 def bump_lattice(cyl):
@@ -88,7 +100,7 @@ def bump_forces(law, scene, params, pos, vel, omega, parts, t):
     R, L, dw = cyl.R, cyl.L, cyl.bumps
     dth, n_z, dz = bump_lattice(cyl)
     dt_ = pos.dtype
-    blaw = ContactLaw(law.normal, law.damping, law.friction, "none", law.damping_model)
+    blaw = law.without_history()          # bump contacts carry no history (no spring, no rolling)
     with jax.named_scope("bumps"):
         om = jnp.asarray(params.omega, dt_)
         phi0 = bump_phase(params.omega, t, dt_)

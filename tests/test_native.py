@@ -42,16 +42,26 @@ def _dense_state(sc, n, side, seed, ends=None):
     return st
 
 
-CASES = [(nm, d, f, h) for nm in ("linear",) for d in ("viscous", "none") for f in ("viscous_coulomb", "none")
-         for h in ("spring", "spring_projected", "none")] + [("hertz", "viscous", "viscous_coulomb", "spring"),
-                                                             ("lj", "viscous", "viscous_coulomb", "spring")]
+# the cross-check table: (normal, damping, friction, history, rolling)
+CASES = [(nm, d, f, h, "none") for nm in ("linear",) for d in ("viscous", "none") for f in ("viscous_coulomb", "none")
+         for h in ("spring", "spring_projected", "none")] + [
+    ("hertz", "viscous", "viscous_coulomb", "spring", "none"),
+    ("lj", "viscous", "viscous_coulomb", "spring", "none"),
+]
+# coefficients of the sub-models beyond the paper's, so that each row's sub-models act
+EXTRA = dict(k_r=300.0, gamma_r=0.5, mu_r=0.05)
 
 
-@pytest.mark.parametrize("normal,damping,friction,history", CASES)
-def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, history):
-    cm = ContactModel(normal=normal, damping=damping, friction=friction, history=history)
-    sc = scenes.box_scene(half=9.0, dtype="float64", contact=cm)
-    st = _dense_state(sc, 1500, 12.0, seed=zlib.crc32(f"{normal}{damping}{friction}{history}".encode()) % 1000)
+def _extra():
+    return {k: v for k, v in EXTRA.items() if k in jg.submodels.COEFFS}
+
+
+@pytest.mark.parametrize("normal,damping,friction,history,rolling", CASES)
+def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, history, rolling):
+    cm = ContactModel(normal=normal, damping=damping, friction=friction, history=history, rolling=rolling)
+    sc = scenes.box_scene(half=9.0, dtype="float64", contact=cm, **_extra())
+    st = _dense_state(sc, 1500, 12.0,
+                      seed=zlib.crc32(f"{normal}{damping}{friction}{history}".encode()) % 1000)
     assert int(jnp.sum(st.pairs.i < st.n)) > 4096                # the threaded split is used
     nat, ref = Engine(sc, kernel="native"), Engine(sc, kernel="jnp")
     assert (nat.kernel, ref.kernel) == ("native", "jnp")
@@ -59,26 +69,27 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
     got = jax.jit(lambda s: nat.pair_accumulate(p, s))(st)
     want = jax.jit(lambda s: ref.pair_accumulate(p, s))(st)
     assert (got[1] is None) == (want[1] is None) == (not sc.spin)
-    assert (got[2] is None) == (want[2] is None) == (history == "none")
+    assert (got[2] is None) == (want[2] is None) == (history == "none" and rolling == "none")
     for g, w in zip(got, want):
         if w is not None:
             scale = float(jnp.max(jnp.abs(w)))
             assert scale > 0
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-9, atol=1e-11 * scale)
-    if history != "none":   # resets happened and contacts ended: both paths zeroed the same slots
+    if got[2] is not None:   # resets happened and contacts ended: both paths zeroed the same slots
         assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
 
 
-WALL_CASES = [(ends, rough, fric, hist) for ends in ("caps", "periodic") for rough in (True, False)
+# (ends, rough, friction, history, rolling)
+WALL_CASES = [(ends, rough, fric, hist, "none") for ends in ("caps", "periodic") for rough in (True, False)
               for fric, hist in (("viscous_coulomb", "spring"), ("viscous_coulomb", "none"), ("none", "spring"),
                                  ("viscous_coulomb", "spring_projected"), ("none", "none"))]
 
 
-@pytest.mark.parametrize("ends,rough,friction,history", WALL_CASES)
-def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history):
+@pytest.mark.parametrize("ends,rough,friction,history,rolling", WALL_CASES)
+def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history, rolling):
     from jaxgran import walls
-    cm = ContactModel(friction=friction, history=history)
-    sc0 = scenes.drum(D=12, L=10, ends=ends, dtype="float64", contact=cm)
+    cm = ContactModel(friction=friction, history=history, rolling=rolling)
+    sc0 = scenes.drum(D=12, L=10, ends=ends, dtype="float64", contact=cm, **_extra())
     sc = dataclasses.replace(sc0, cylinder=jg.Cylinder(12.0, 10.0, ends=ends, rough=rough))
     st = _dense_state(sc, 900, None, seed=11)
     p = sc.params.astype(sc.jdtype)
@@ -102,7 +113,7 @@ def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history
         scale = float(jnp.max(jnp.abs(w)))
         assert scale > 0
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12 * scale)
-    assert (got[2] is None) == (not (rough and history != "none"))
+    assert (got[2] is None) == (not (rough and (history != "none" or rolling != "none")))
 
 
 @pytest.mark.parametrize("ends,friction", [("caps", "viscous_coulomb"), ("periodic", "viscous_coulomb"),

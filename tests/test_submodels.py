@@ -10,7 +10,8 @@ from jaxgran import submodels as SM
 from jaxgran.contact import Coeffs, ContactLaw
 
 K_N, G_N, G_S, MU, K_S = 1000.0, 5.0, 10.0, 0.5, 500.0
-C = Coeffs(*(jnp.asarray([v]) for v in (K_N, G_N, G_S, MU, K_S)))
+VALUES = dict(k_n=K_N, gamma_n=G_N, gamma_s=G_S, mu=MU, k_s=K_S)
+C = Coeffs(**{k: jnp.asarray([VALUES.get(k, 0.0)]) for k in SM.COEFFS})     # by name, every table
 N = jnp.asarray([[1.0, 0.0, 0.0]])
 DT, U_RESET = 0.005, 0.1
 

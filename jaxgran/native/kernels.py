@@ -25,6 +25,7 @@ load_state = {"loaded": None, "why": None}
 # them for the C++ side (registry.h): one source for both
 NORMAL_CODES = {n: m.native for n, m in _sm.NORMAL.items() if m.native is not None}
 HISTORY_CODES = {n: m.native for n, m in _sm.HISTORY.items() if m.native is not None}
+ROLLING_CODES = {n: m.native for n, m in _sm.ROLLING.items() if m.native is not None}
 # bits of the kernels' ``flags`` attribute; each picks a template instance
 FLAG_DAMPING, FLAG_FRICTION, FLAG_SPRING, FLAG_PROJECTED, FLAG_SPIN, FLAG_PERIODIC, FLAG_ROUGH, FLAG_CAPS = (
     _sm.FLAGS[n] for n in _sm.FLAG_BITS)
@@ -43,7 +44,11 @@ def pair_scopes(scene):
     (so the lowered program names the effects it has, as on the jnp path)."""
     return ["native_pairs", f"normal_{scene.normal}"] + [
         n for n, f in (("damping", scene.damping), ("friction", scene.friction),
-                       ("history", scene.history != "none")) if f]
+                       ("history", scene.history != "none")) if f] + _rolling_scope(scene)
+
+
+def _rolling_scope(scene):
+    return [_sm.ROLLING[scene.rolling].effect] if scene.rolling != "none" else []
 
 
 @contextlib.contextmanager
@@ -142,9 +147,11 @@ def wall_kernel(scene):
     jnp walls' (``custom_jvp``)."""
     cyl = scene.cylinder
     spin = scene.spin
-    hist = scene.history != "none" and cyl.rough
+    H = scene.history_width if cyl.rough else 0     # the wall's history columns: the pairs' layout
+    hist = H > 0
     flags = effect_flags(scene) | (FLAG_ROUGH if cyl.rough else 0) | (FLAG_CAPS if scene.caps else 0)
-    attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(flags))
+    attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(flags),
+                 rolling=np.int64(ROLLING_CODES[scene.rolling]))
 
     dth, nz, dz = bump_lattice(cyl) if cyl.lined else (1.0, 1, 1.0)
 
@@ -158,7 +165,7 @@ def wall_kernel(scene):
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_cylinder_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, 6 if spin else 3), dt_),
-                                       jax.ShapeDtypeStruct((N if hist else 1, 3), dt_)),
+                                       jax.ShapeDtypeStruct((N, H) if hist else (1, 3), dt_)),
                                 vmap_method="sequential")
         acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
                       wall_u if hist else dummy, _wall_tables(params, dt_), scal, **attrs)
@@ -173,7 +180,8 @@ def wall_scopes(scene):
     names = (["native_walls", "cylinder" if cyl.rough else "cylinder_smooth"] + (["bumps"] if cyl.lined else [])
              + (["caps"] if scene.caps else []))
     tang = [n for n, on in (("friction", scene.friction), ("history", scene.history != "none")) if on and cyl.rough]
-    return names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang
+    return (names + [f"normal_{scene.normal}"] + (["damping"] if scene.damping else []) + tang
+            + (_rolling_scope(scene) if cyl.rough else []))
 
 
 def pair_kernel(scene):
@@ -183,10 +191,12 @@ def pair_kernel(scene):
     (:meth:`jaxgran.integrate.Engine.pair_accumulate_ref`), whose derivatives the engine
     gives it."""
     spin = scene.spin
-    hist = scene.history != "none"
+    H = scene.history_width
+    hist = H > 0
     periodic = bool(scene.periodic_z)
     L = float(scene.cylinder.L) if periodic else 0.0
     attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(effect_flags(scene)),
+                 rolling=np.int64(ROLLING_CODES[scene.rolling]),
                  threads=np.int64(int(os.environ.get("JAXGRAN_NATIVE_THREADS", "0"))))
 
     def native(params, pos, vel, om, parts, pairs):
@@ -199,7 +209,7 @@ def pair_kernel(scene):
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_pair_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, W), dt_),
-                                       jax.ShapeDtypeStruct((P if hist else 1, 3), dt_)),
+                                       jax.ShapeDtypeStruct((P, H) if hist else (1, 3), dt_)),
                                 vmap_method="sequential")
         acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
                       pairs.i.astype(jnp.int32), pairs.j.astype(jnp.int32),

@@ -85,4 +85,14 @@ inline void tangential_force(T gamma_s, T mu, T k_s, T fn_abs, const T* s, const
   }
 }
 
+// Rolling force f_r of a contact (ContactLaw.rolling_force; its torque R_eff n x f_r is the
+// caller's) with rolling velocity vrl, unit normal n, coefficient row c (C_* columns) and
+// normal force |f_n|; u (ROLLING_FLOATS of history) is advanced in place.  One branch per
+// rolling model of the registry (jaxgran/submodels.py, ROLLING); ROLLING_NONE is never called.
+template <typename T, int ROLL>
+inline void rolling_force(const T* c, T fn_abs, const T* vrl, const T* n, T* u, T dt, T* fr) {
+  (void)c; (void)fn_abs; (void)vrl; (void)n; (void)u; (void)dt;
+  fr[0] = fr[1] = fr[2] = T(0);
+}
+
 }  // namespace jaxgran

@@ -29,7 +29,7 @@ using namespace jaxgran;
 
 template <typename T>
 struct Args {
-  int64_t N, P, S;
+  int64_t N, P, S, H;   // H: floats of history per pair (the tangential spring's, then the rolling's)
   const T *pos, *vel, *om, *diam, *tab, *u;
   const int32_t *spec, *pi, *pj;
   T dt, u_reset, eps, L;
@@ -37,15 +37,17 @@ struct Args {
 };
 
 // Pairs [p0, p1) into acc (N x W, W = 6 with spin, 3 without), zeroed by the caller.
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC, int ROLL>
 void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool TANG = FRIC || HIST != NONE;
+  constexpr bool HAS_U = HIST != NONE || ROLL != ROLLING_NONE;
+  constexpr int UR = HIST != NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
   constexpr int W = SPIN ? 6 : 3;
-  const int64_t N = a.N, S = a.S;
+  const int64_t N = a.N, S = a.S, H = a.H;
   for (int64_t p = p0; p < p1; ++p) {
     const int32_t i = a.pi[p], j = a.pj[p];
     if (i >= N || j >= N) {  // padding slot: no contact, history forgotten
-      if (HIST != NONE) a.unew[3 * p] = a.unew[3 * p + 1] = a.unew[3 * p + 2] = T(0);
+      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
       continue;
     }
     const T* xi = a.pos + 3 * i;
@@ -61,7 +63,7 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     const T overlap = dij - r;
     const bool contact = overlap > 0;
     if (!contact) {
-      if (HIST != NONE) a.unew[3 * p] = a.unew[3 * p + 1] = a.unew[3 * p + 2] = T(0);
+      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
       continue;
     }
     const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
@@ -88,9 +90,9 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       }
       T t[3];
       T u[3] = {0, 0, 0};
-      if (HIST != NONE) { u[0] = a.u[3 * p]; u[1] = a.u[3 * p + 1]; u[2] = a.u[3 * p + 2]; }
+      if (HIST != NONE) { u[0] = a.u[H * p]; u[1] = a.u[H * p + 1]; u[2] = a.u[H * p + 2]; }
       tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), sv, n, u, a.dt, a.u_reset, t);
-      if (HIST != NONE) { a.unew[3 * p] = u[0]; a.unew[3 * p + 1] = u[1]; a.unew[3 * p + 2] = u[2]; }
+      if (HIST != NONE) { a.unew[H * p] = u[0]; a.unew[H * p + 1] = u[1]; a.unew[H * p + 2] = u[2]; }
       const T tx = t[0], ty = t[1], tz = t[2];
       fx += tx; fy += ty; fz += tz;
       if (SPIN) {
@@ -99,12 +101,29 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
         aj[3] -= wj * ax; aj[4] -= wj * ay; aj[5] -= wj * az;
       }
     }
+    if (ROLL != ROLLING_NONE && SPIN) {  // rolling resistance: v_rl = R_eff (omega_i - omega_j) x n
+      const T* oi = a.om + 3 * i;
+      const T* oj = a.om + 3 * j;
+      const T reff = T(0.5) * di * dj / (di + dj);
+      const T w[3] = {oi[0] - oj[0], oi[1] - oj[1], oi[2] - oj[2]};
+      const T vrl[3] = {reff * (w[1] * n[2] - w[2] * n[1]), reff * (w[2] * n[0] - w[0] * n[2]),
+                        reff * (w[0] * n[1] - w[1] * n[0])};
+      T ur[ROLLING_FLOATS > 0 ? ROLLING_FLOATS : 1];
+      for (int k = 0; k < ROLLING_FLOATS; ++k) ur[k] = a.u[H * p + UR + k];
+      T fr[3];
+      rolling_force<T, ROLL>(c, std::fabs(fn), vrl, n, ur, a.dt, fr);
+      for (int k = 0; k < ROLLING_FLOATS; ++k) a.unew[H * p + UR + k] = ur[k];
+      const T tr[3] = {reff * (n[1] * fr[2] - n[2] * fr[1]), reff * (n[2] * fr[0] - n[0] * fr[2]),
+                       reff * (n[0] * fr[1] - n[1] * fr[0])};
+      ai[3] += tr[0]; ai[4] += tr[1]; ai[5] += tr[2];
+      aj[3] -= tr[0]; aj[4] -= tr[1]; aj[5] -= tr[2];
+    }
     ai[0] += fx; ai[1] += fy; ai[2] += fz;
     aj[0] -= fx; aj[1] -= fy; aj[2] -= fz;
   }
 }
 
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC, int ROLL>
 void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   constexpr int W = SPIN ? 6 : 3;
   const int64_t NW = a.N * W;
@@ -119,36 +138,42 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   const int64_t chunk = (a.P + nc - 1) / nc;
   parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
     const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
-    pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, k == 0 ? out : bufs[k - 1].data());
+    pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC, ROLL>(a, p0, p1, k == 0 ? out : bufs[k - 1].data());
   });
   for (auto& b : bufs)
     for (int64_t k = 0; k < NW; ++k) out[k] += b[k];
 }
 
-// Dispatch the runtime flags onto the template instantiations.
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
+// Dispatch the runtime flags onto the template instantiations.  The rolling models are
+// listed by registry.h (JAXGRAN_ROLLING_CODES), so a new one needs no edit here; they exist
+// only with spin (a rolling torque needs it).
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, int ROLL>
 void d5(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool periodic) {
-  if (periodic) run<T, NORMAL, DAMP, FRIC, HIST, SPIN, true>(a, out, pool, nt);
-  else run<T, NORMAL, DAMP, FRIC, HIST, SPIN, false>(a, out, pool, nt);
+  if (periodic) run<T, NORMAL, DAMP, FRIC, HIST, SPIN, true, ROLL>(a, out, pool, nt);
+  else run<T, NORMAL, DAMP, FRIC, HIST, SPIN, false, ROLL>(a, out, pool, nt);
 }
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST>
-void d4(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool spin, bool periodic) {
-  if (spin) d5<T, NORMAL, DAMP, FRIC, HIST, true>(a, out, pool, nt, periodic);
-  else d5<T, NORMAL, DAMP, FRIC, HIST, false>(a, out, pool, nt, periodic);
+void d4(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool spin, bool periodic, int64_t roll) {
+  if (!spin) return d5<T, NORMAL, DAMP, FRIC, HIST, false, ROLLING_NONE>(a, out, pool, nt, periodic);
+#define JAXGRAN_CASE(R) \
+  if (roll == R) return d5<T, NORMAL, DAMP, FRIC, HIST, true, R>(a, out, pool, nt, periodic);
+  JAXGRAN_ROLLING_CODES(JAXGRAN_CASE)
+#undef JAXGRAN_CASE
 }
 template <typename T, int NORMAL, bool DAMP, bool FRIC>
-void d3(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, int64_t hist, bool spin, bool periodic) {
-  if (hist == SPRING) d4<T, NORMAL, DAMP, FRIC, SPRING>(a, out, pool, nt, spin, periodic);
-  else if (hist == PROJECTED) d4<T, NORMAL, DAMP, FRIC, PROJECTED>(a, out, pool, nt, spin, periodic);
-  else d4<T, NORMAL, DAMP, FRIC, NONE>(a, out, pool, nt, spin, periodic);
+void d3(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, int64_t hist, bool spin, bool periodic,
+        int64_t roll) {
+  if (hist == SPRING) d4<T, NORMAL, DAMP, FRIC, SPRING>(a, out, pool, nt, spin, periodic, roll);
+  else if (hist == PROJECTED) d4<T, NORMAL, DAMP, FRIC, PROJECTED>(a, out, pool, nt, spin, periodic, roll);
+  else d4<T, NORMAL, DAMP, FRIC, NONE>(a, out, pool, nt, spin, periodic, roll);
 }
 template <typename T, int NORMAL>
 void d2(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool damp, bool fric, int64_t hist,
-        bool spin, bool periodic) {
-  if (damp && fric) d3<T, NORMAL, true, true>(a, out, pool, nt, hist, spin, periodic);
-  else if (damp) d3<T, NORMAL, true, false>(a, out, pool, nt, hist, spin, periodic);
-  else if (fric) d3<T, NORMAL, false, true>(a, out, pool, nt, hist, spin, periodic);
-  else d3<T, NORMAL, false, false>(a, out, pool, nt, hist, spin, periodic);
+        bool spin, bool periodic, int64_t roll) {
+  if (damp && fric) d3<T, NORMAL, true, true>(a, out, pool, nt, hist, spin, periodic, roll);
+  else if (damp) d3<T, NORMAL, true, false>(a, out, pool, nt, hist, spin, periodic, roll);
+  else if (fric) d3<T, NORMAL, false, true>(a, out, pool, nt, hist, spin, periodic, roll);
+  else d3<T, NORMAL, false, false>(a, out, pool, nt, hist, spin, periodic, roll);
 }
 
 template <ffi::DataType DT>
@@ -156,7 +181,7 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
                       ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<ffi::S32> pi,
                       ffi::Buffer<ffi::S32> pj, ffi::Buffer<DT> u, ffi::Buffer<DT> tab, ffi::Buffer<DT> scal,
                       ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew, int64_t normal, int64_t flags,
-                      int64_t threads) {
+                      int64_t rolling, int64_t threads) {
   using T = ffi::NativeType<DT>;
   // flags: the sub-models switched on; attribute names carry no effect names, so the
   // lowered text of a scene names only the effects it has (through its named scopes)
@@ -172,8 +197,10 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
   if (spin && om.element_count() != size_t(3 * a.N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "omega must be (N, 3)");
-  if (history && u.element_count() != size_t(3 * a.P))
-    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "u must be (P, 3)");
+  const int64_t H = (history ? HISTORY_FLOATS : 0) + (rolling != ROLLING_NONE ? ROLLING_FLOATS : 0);
+  a.H = H;
+  if (H && u.element_count() != size_t(H * a.P))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "u must be (P, H): H floats of history per pair");
   a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data();
   a.diam = diam.typed_data(); a.tab = tab.typed_data(); a.u = u.typed_data();
   a.spec = spec.typed_data(); a.pi = pi.typed_data(); a.pj = pj.typed_data();
@@ -185,9 +212,9 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
   T* out = acc->typed_data();
   const int64_t nt = threads > 0 ? threads : pool.num_threads();
   const bool d = damping, f = friction, sp = spin, per = periodic;
-  if (normal == HERTZ) d2<T, HERTZ>(a, out, pool, nt, d, f, history, sp, per);
-  else if (normal == LJ) d2<T, LJ>(a, out, pool, nt, d, f, history, sp, per);
-  else d2<T, LINEAR>(a, out, pool, nt, d, f, history, sp, per);
+  if (normal == HERTZ) d2<T, HERTZ>(a, out, pool, nt, d, f, history, sp, per, rolling);
+  else if (normal == LJ) d2<T, LJ>(a, out, pool, nt, d, f, history, sp, per, rolling);
+  else d2<T, LINEAR>(a, out, pool, nt, d, f, history, sp, per, rolling);
   return ffi::Error::Success();
 }
 
@@ -200,7 +227,7 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>()   \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                     \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
-      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("threads")
+      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("rolling").Attr<int64_t>("threads")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_pair_forces_f32, PairForces<ffi::F32>, JAXGRAN_BIND(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_pair_forces_f64, PairForces<ffi::F64>, JAXGRAN_BIND(ffi::F64));

@@ -8,6 +8,14 @@ namespace jaxgran {
 
 enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
 enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
+enum Rolling { ROLLING_NONE = 0 };
+
+// the rolling codes the kernels are compiled for (their dispatch is generated from this list)
+#define JAXGRAN_ROLLING_CODES(X) X(ROLLING_NONE)
+
+// floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model
+constexpr int HISTORY_FLOATS = 3;
+constexpr int ROLLING_FLOATS = 0;
 
 constexpr int64_t FLAG_DAMPING = 1;
 constexpr int64_t FLAG_FRICTION = 2;

@@ -18,7 +18,7 @@ using namespace jaxgran;
 
 template <typename T>
 struct WallArgs {
-  int64_t N, S;
+  int64_t N, S, H;   // H: floats of wall history per particle (the tangential spring's, then the rolling's)
   const T *pos, *vel, *om, *diam, *tab, *u;
   const int32_t* spec;
   T dt, u_reset, eps, L, R, omega;
@@ -27,10 +27,14 @@ struct WallArgs {
 };
 
 // Particles [i0, i1): cylinder (rough: the scene's tangential law) and caps (normal only).
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS>
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
 void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   constexpr bool TANG = ROUGH && (FRIC || HIST != NONE);
+  constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
+  constexpr bool HAS_U = ROUGH && (HIST != NONE || ROLLS);
+  constexpr int UR = HIST != NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
   constexpr int W = SPIN ? 6 : 3;
+  const int64_t H = a.H;
   for (int64_t i = i0; i < i1; ++i) {
     const T* x = a.pos + 3 * i;
     const T* v = a.vel + 3 * i;
@@ -47,9 +51,8 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
     const T h = a.R - rho;
     const T overlap = reach - h;
     bool touching = overlap > 0;
-    if (HIST != NONE && ROUGH) {
-      if (!touching) a.unew[3 * i] = a.unew[3 * i + 1] = a.unew[3 * i + 2] = T(0);
-    }
+    if (HAS_U && !touching)
+      for (int64_t k = 0; k < H; ++k) a.unew[H * i + k] = T(0);
     if (touching) {
       // wall surface velocity at the contact point c = -R n: omega z x c
       const T cx = -a.R * n[0], cy = -a.R * n[1];
@@ -66,16 +69,30 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
           s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
         }
         T u[3] = {0, 0, 0};
-        if (HIST != NONE) { u[0] = a.u[3 * i]; u[1] = a.u[3 * i + 1]; u[2] = a.u[3 * i + 2]; }
+        if (HIST != NONE) { u[0] = a.u[H * i]; u[1] = a.u[H * i + 1]; u[2] = a.u[H * i + 2]; }
         T t[3];
         tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), s, n, u, a.dt, a.u_reset, t);
-        if (HIST != NONE) { a.unew[3 * i] = u[0]; a.unew[3 * i + 1] = u[1]; a.unew[3 * i + 2] = u[2]; }
+        if (HIST != NONE) { a.unew[H * i] = u[0]; a.unew[H * i + 1] = u[1]; a.unew[H * i + 2] = u[2]; }
         for (int k = 0; k < 3; ++k) F[k] += t[k];
         if (SPIN) {  // torque = -h n x f_t
           Tq[0] = -h * (n[1] * t[2] - n[2] * t[1]);
           Tq[1] = -h * (n[2] * t[0] - n[0] * t[2]);
           Tq[2] = -h * (n[0] * t[1] - n[1] * t[0]);
         }
+      }
+      if (ROLLS) {  // rolling resistance against the wall's spin Omega z, R_eff = the radius (walls.wall_contact)
+        const T* o = a.om + 3 * i;
+        const T w[3] = {o[0], o[1], o[2] - a.omega};
+        const T vrl[3] = {reach * (w[1] * n[2] - w[2] * n[1]), reach * (w[2] * n[0] - w[0] * n[2]),
+                          reach * (w[0] * n[1] - w[1] * n[0])};
+        T ur[ROLLING_FLOATS > 0 ? ROLLING_FLOATS : 1];
+        for (int k = 0; k < ROLLING_FLOATS; ++k) ur[k] = a.u[H * i + UR + k];
+        T fr[3];
+        rolling_force<T, ROLL>(c, std::fabs(fn), vrl, n, ur, a.dt, fr);
+        for (int k = 0; k < ROLLING_FLOATS; ++k) a.unew[H * i + UR + k] = ur[k];
+        Tq[0] += reach * (n[1] * fr[2] - n[2] * fr[1]);
+        Tq[1] += reach * (n[2] * fr[0] - n[0] * fr[2]);
+        Tq[2] += reach * (n[0] * fr[1] - n[1] * fr[0]);
       }
     }
     // bumps: fixed spheres on the wall turning with it, the pair law without history
@@ -137,49 +154,57 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   }
 }
 
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS>
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
 void wall_run(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool) {
   constexpr int W = SPIN ? 6 : 3;
   std::memset(out, 0, sizeof(T) * a.N * W);
   // One thread: ~0.1 ms for 10^4 particles, and the wall kernel usually runs beside the
   // pair kernel, whose helper should get the pool's other thread.
   (void)pool;
-  wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS>(a, 0, a.N, out);
+  wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL>(a, 0, a.N, out);
 }
 
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH>
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, int ROLL>
 void w6(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool caps) {
-  if (caps) wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, true>(a, out, pool);
-  else wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, false>(a, out, pool);
+  if (caps) wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, true, ROLL>(a, out, pool);
+  else wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, false, ROLL>(a, out, pool);
 }
+// the rolling models are listed by registry.h (JAXGRAN_ROLLING_CODES): a new one needs no edit here
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST>
-void w4(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool spin, bool rough, bool caps) {
-  if (spin && rough) w6<T, NORMAL, DAMP, FRIC, HIST, true, true>(a, out, pool, caps);
-  else if (spin) w6<T, NORMAL, DAMP, FRIC, HIST, true, false>(a, out, pool, caps);
-  else w6<T, NORMAL, DAMP, FRIC, HIST, false, false>(a, out, pool, caps);  // no spin: no tangential at all
+void w4(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool spin, bool rough, bool caps, int64_t roll) {
+  if (spin && rough) {
+#define JAXGRAN_CASE(R) \
+    if (roll == R) return w6<T, NORMAL, DAMP, FRIC, HIST, true, true, R>(a, out, pool, caps);
+    JAXGRAN_ROLLING_CODES(JAXGRAN_CASE)
+#undef JAXGRAN_CASE
+  } else if (spin) {
+    w6<T, NORMAL, DAMP, FRIC, HIST, true, false, ROLLING_NONE>(a, out, pool, caps);
+  } else {
+    w6<T, NORMAL, DAMP, FRIC, HIST, false, false, ROLLING_NONE>(a, out, pool, caps);  // no spin: no tangential
+  }
 }
 template <typename T, int NORMAL, bool DAMP>
 void w2(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool fric, int64_t hist, bool spin, bool rough,
-        bool caps) {
-  if (fric && hist == SPRING) w4<T, NORMAL, DAMP, true, SPRING>(a, out, pool, spin, rough, caps);
-  else if (fric && hist == PROJECTED) w4<T, NORMAL, DAMP, true, PROJECTED>(a, out, pool, spin, rough, caps);
-  else if (fric) w4<T, NORMAL, DAMP, true, NONE>(a, out, pool, spin, rough, caps);
-  else if (hist == SPRING) w4<T, NORMAL, DAMP, false, SPRING>(a, out, pool, spin, rough, caps);
-  else if (hist == PROJECTED) w4<T, NORMAL, DAMP, false, PROJECTED>(a, out, pool, spin, rough, caps);
-  else w4<T, NORMAL, DAMP, false, NONE>(a, out, pool, spin, rough, caps);
+        bool caps, int64_t roll) {
+  if (fric && hist == SPRING) w4<T, NORMAL, DAMP, true, SPRING>(a, out, pool, spin, rough, caps, roll);
+  else if (fric && hist == PROJECTED) w4<T, NORMAL, DAMP, true, PROJECTED>(a, out, pool, spin, rough, caps, roll);
+  else if (fric) w4<T, NORMAL, DAMP, true, NONE>(a, out, pool, spin, rough, caps, roll);
+  else if (hist == SPRING) w4<T, NORMAL, DAMP, false, SPRING>(a, out, pool, spin, rough, caps, roll);
+  else if (hist == PROJECTED) w4<T, NORMAL, DAMP, false, PROJECTED>(a, out, pool, spin, rough, caps, roll);
+  else w4<T, NORMAL, DAMP, false, NONE>(a, out, pool, spin, rough, caps, roll);
 }
 template <typename T, int NORMAL>
 void w1(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool damp, bool fric, int64_t hist, bool spin,
-        bool rough, bool caps) {
-  if (damp) w2<T, NORMAL, true>(a, out, pool, fric, hist, spin, rough, caps);
-  else w2<T, NORMAL, false>(a, out, pool, fric, hist, spin, rough, caps);
+        bool rough, bool caps, int64_t roll) {
+  if (damp) w2<T, NORMAL, true>(a, out, pool, fric, hist, spin, rough, caps, roll);
+  else w2<T, NORMAL, false>(a, out, pool, fric, hist, spin, rough, caps, roll);
 }
 
 template <ffi::DataType DT>
 ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om,
                           ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<DT> u, ffi::Buffer<DT> tab,
                           ffi::Buffer<DT> scal, ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew,
-                          int64_t normal, int64_t flags) {
+                          int64_t normal, int64_t flags, int64_t rolling) {
   using T = ffi::NativeType<DT>;
   const Flags fl(flags);
   const bool damp = fl.damping, fric = fl.friction, spin = fl.spin, rough = fl.rough, caps = fl.caps;
@@ -187,11 +212,13 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   WallArgs<T> a;
   a.N = diam.element_count();
   a.S = species_count(tab.element_count());
-  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*5");
+  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*N_COEFFS");
   if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
-  if (hist && rough && (u.element_count() != size_t(3 * a.N) || unew->element_count() != size_t(3 * a.N)))
-    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "wall_u must be (N, 3)");
+  const int64_t H = rough ? (hist ? HISTORY_FLOATS : 0) + (spin && rolling != ROLLING_NONE ? ROLLING_FLOATS : 0) : 0;
+  a.H = H;
+  if (H && (u.element_count() != size_t(H * a.N) || unew->element_count() != size_t(H * a.N)))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "wall_u must be (N, H): H floats of history per particle");
   a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data(); a.diam = diam.typed_data();
   a.tab = tab.typed_data(); a.u = u.typed_data(); a.spec = spec.typed_data(); a.unew = unew->typed_data();
   const T* s = scal.typed_data();
@@ -201,9 +228,9 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   a.omega = s[WALL_OMEGA]; a.dw = s[WALL_BUMPS]; a.phi0 = s[WALL_PHI0]; a.dth = s[WALL_DTH]; a.nz = s[WALL_NZ];
   a.dz = s[WALL_DZ];
   T* out = acc->typed_data();
-  if (normal == HERTZ) w1<T, HERTZ>(a, out, pool, damp, fric, hist, spin, rough, caps);
-  else if (normal == LJ) w1<T, LJ>(a, out, pool, damp, fric, hist, spin, rough, caps);
-  else w1<T, LINEAR>(a, out, pool, damp, fric, hist, spin, rough, caps);
+  if (normal == HERTZ) w1<T, HERTZ>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
+  else if (normal == LJ) w1<T, LJ>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
+  else w1<T, LINEAR>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
   return ffi::Error::Success();
 }
 
@@ -215,7 +242,7 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
-      .Attr<int64_t>("normal").Attr<int64_t>("flags")
+      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("rolling")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f32, CylinderForces<ffi::F32>, JAXGRAN_BIND_WALLS(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f64, CylinderForces<ffi::F64>, JAXGRAN_BIND_WALLS(ffi::F64));
