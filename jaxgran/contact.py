@@ -13,16 +13,21 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
 
-from .submodels import (COEFFS, DAMPING, FRICTION, HISTORY, LJ_RC, NORMAL, ROLLING, coulomb_cap,  # noqa: F401
+from .submodels import (COEFFS, CORE_COEFFS, DAMPING, FRICTION, HISTORY, LJ_RC, NORMAL, ROLLING, coulomb_cap,  # noqa: F401
                         history_layout, safe_norm)
 
 # Per-contact coefficient arrays gathered from the species tables: one field per table of the
 # registry (submodels.COEFFS), so a sub-model's own coefficients arrive by name with the rest.
-Coeffs = dataclasses.make_dataclass("Coeffs", [(k, jax.Array) for k in COEFFS], frozen=True)
+# The paper's five are required; a further sub-model's default to None (a hand-built Coeffs for
+# the paper's law needs only those, and a sub-model that reads a missing table fails loudly).
+Coeffs = dataclasses.make_dataclass(
+    "Coeffs", [(k, jax.Array) if k in CORE_COEFFS else (k, Optional[jax.Array], dataclasses.field(default=None))
+               for k in COEFFS], frozen=True)
 Coeffs.__module__ = __name__
 Coeffs.__doc__ = "Per-contact coefficient arrays, gathered from the species tables (fields: submodels.COEFFS)."
 
