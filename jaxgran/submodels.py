@@ -193,10 +193,22 @@ HISTORY = {m.name: m for m in (
     SubModel("history", "none", "-", (), native=0),
 )}
 # ---------------------------------------------------------------- rolling resistance
+def sds(c, v_rl, fn_abs, u, in_contact, dt, n):
+    """LAMMPS GRANULAR ``rolling sds`` (gran_sub_mod_rolling.cpp): the spring-dashpot-slider of
+    :func:`spring_dashpot_slider` on the rolling displacement, f_r = -k_r xi_r - gamma_r v_rl
+    capped at mu_r |f_n|, with the rolling velocity v_rl = R_eff (omega_i - omega_j) x n; the
+    torque R_eff n x f_r acts on i, its opposite on j."""
+    return spring_dashpot_slider(c.k_r, c.gamma_r, v_rl, c.mu_r * fn_abs, u, in_contact, dt, n)
+
+
 # fn(c, v_rl, fn_abs, u, in_contact, dt, n) -> (f_r, u_new): the rolling force f_r of a contact
 # with rolling velocity v_rl = R_eff (omega_i - omega_j) x n; the torque R_eff n x f_r acts on i
 # and its opposite on j (LAMMPS GRANULAR's rolling sub-models).
 ROLLING = {m.name: m for m in (
+    SubModel("rolling", "sds", "LAMMPS rolling sds: f_r = -k_r xi_r - gamma_r v_rl, |f_r| <= mu_r |f_n|",
+             ("k_r", "gamma_r", "mu_r"), history=3, spin=True, native=1, fn=sds, effect="rolling_sds",
+             doc=dict(k_r="rolling spring stiffness (rolling sds)", gamma_r="rolling damping (rolling sds)",
+                      mu_r="rolling friction coefficient: |f_r| <= mu_r |f_n| (rolling sds)")),
     SubModel("rolling", "none", "-", (), native=0),
 )}
 REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY,

@@ -47,6 +47,7 @@ CASES = [(nm, d, f, h, "none") for nm in ("linear",) for d in ("viscous", "none"
          for h in ("spring", "spring_projected", "none")] + [
     ("hertz", "viscous", "viscous_coulomb", "spring", "none"),
     ("lj", "viscous", "viscous_coulomb", "spring", "none"),
+    ("linear", "viscous", "viscous_coulomb", "spring", "sds"),
 ]
 # coefficients of the sub-models beyond the paper's, so that each row's sub-models act
 EXTRA = dict(k_r=300.0, gamma_r=0.5, mu_r=0.05)
@@ -82,7 +83,9 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
 # (ends, rough, friction, history, rolling)
 WALL_CASES = [(ends, rough, fric, hist, "none") for ends in ("caps", "periodic") for rough in (True, False)
               for fric, hist in (("viscous_coulomb", "spring"), ("viscous_coulomb", "none"), ("none", "spring"),
-                                 ("viscous_coulomb", "spring_projected"), ("none", "none"))]
+                                 ("viscous_coulomb", "spring_projected"), ("none", "none"))] + [
+    ("caps", True, "viscous_coulomb", "spring", "sds"),
+]
 
 
 @pytest.mark.parametrize("ends,rough,friction,history,rolling", WALL_CASES)

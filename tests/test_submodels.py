@@ -96,11 +96,31 @@ def _row_lammps():
     np.testing.assert_allclose(f, -K_S * u_want - G_S * v, rtol=1e-12)                  # one force, uncapped
 
 
+def _row_sds():
+    k, g, mu_r, fn = 300.0, 0.5, 0.05, 10.0
+    c = Coeffs(**{**{f: C.__dict__[f] for f in SM.COEFFS}, "k_r": jnp.asarray([k]), "gamma_r": jnp.asarray([g]),
+                  "mu_r": jnp.asarray([mu_r])})
+    law = ContactLaw("linear", True, True, "spring", rolling="sds")
+
+    def roll(v, u):
+        f, un = law.rolling_force(c, jnp.asarray([v]), jnp.asarray([fn]), jnp.asarray([u]), jnp.asarray([True]), DT, N)
+        return np.asarray(f[0]), np.asarray(un[0])
+    v = np.array([0.0, 0.2, 0.0])
+    f, u = roll(v, (0.0, 0.0, 0.001))                       # below the slider's limit: spring + dashpot
+    np.testing.assert_allclose(u, [0.0, 0.2 * DT, 0.001], rtol=1e-12)
+    np.testing.assert_allclose(f, -k * u - g * v, rtol=1e-12)
+    f, u = roll(v, (0.0, 0.01, 0.0))                        # beyond it: f on the limit, xi rescaled to it
+    assert abs(np.linalg.norm(f) - mu_r * fn) < 1e-12
+    np.testing.assert_allclose(u, -(f + g * v) / k, rtol=1e-12)
+    f, u = roll(v, (0.01, 0.0, 0.0))                        # xi along n is rotated into the plane first
+    assert abs(u[0]) < 1e-15
+
+
 ROWS = {("normal", "linear"): _row_linear, ("normal", "hertz"): _row_hertz, ("normal", "lj"): _row_lj,
         ("damping", "viscous"): _row_viscous, ("damping", "tsuji"): _row_tsuji,
         ("friction", "viscous_coulomb"): _row_viscous_coulomb,
         ("history", "spring"): _row_spring, ("history", "spring_projected"): _row_spring_projected,
-        ("history", "lammps"): _row_lammps}
+        ("history", "lammps"): _row_lammps, ("rolling", "sds"): _row_sds}
 
 
 def test_every_registered_sub_model_has_a_row():

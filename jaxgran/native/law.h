@@ -93,6 +93,26 @@ template <typename T, int ROLL>
 inline void rolling_force(const T* c, T fn_abs, const T* vrl, const T* n, T* u, T dt, T* fr) {
   (void)c; (void)fn_abs; (void)vrl; (void)n; (void)u; (void)dt;
   fr[0] = fr[1] = fr[2] = T(0);
+  if (ROLL == ROLLING_SDS) {  // LAMMPS rolling sds (submodels.sds): spring-dashpot-slider on xi_r
+    const T k = c[C_K_R], g = c[C_GAMMA_R], limit = c[C_MU_R] * fn_abs;
+    const T u0 = snorm(u[0], u[1], u[2]);                    // frame update: rotate xi_r into the plane, keep |xi_r|
+    const T un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
+    T p[3] = {u[0] - un * n[0], u[1] - un * n[1], u[2] - un * n[2]};
+    const T u1 = snorm(p[0], p[1], p[2]);
+    const T sc = u1 > 0 ? u0 / u1 : T(0);
+    for (int q = 0; q < 3; ++q) u[q] = p[q] * sc + vrl[q] * dt;
+    for (int q = 0; q < 3; ++q) fr[q] = -k * u[q] - g * vrl[q];
+    const T f_abs = snorm(fr[0], fr[1], fr[2]);
+    if (f_abs > limit) {
+      if (snorm(u[0], u[1], u[2]) > 0) {
+        const T s = limit / f_abs;
+        for (int q = 0; q < 3; ++q) fr[q] *= s;
+        if (k > 0) for (int q = 0; q < 3; ++q) u[q] = -(fr[q] + g * vrl[q]) / k;
+      } else {
+        fr[0] = fr[1] = fr[2] = T(0);
+      }
+    }
+  }
 }
 
 }  // namespace jaxgran

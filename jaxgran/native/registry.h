@@ -8,14 +8,14 @@ namespace jaxgran {
 
 enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
 enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
-enum Rolling { ROLLING_NONE = 0 };
+enum Rolling { ROLLING_SDS = 1, ROLLING_NONE = 0 };
 
 // the rolling codes the kernels are compiled for (their dispatch is generated from this list)
-#define JAXGRAN_ROLLING_CODES(X) X(ROLLING_NONE)
+#define JAXGRAN_ROLLING_CODES(X) X(ROLLING_SDS) X(ROLLING_NONE)
 
 // floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model
 constexpr int HISTORY_FLOATS = 3;
-constexpr int ROLLING_FLOATS = 0;
+constexpr int ROLLING_FLOATS = 3;
 
 constexpr int64_t FLAG_DAMPING = 1;
 constexpr int64_t FLAG_FRICTION = 2;
@@ -31,7 +31,10 @@ constexpr int C_GAMMA_N = 1;
 constexpr int C_GAMMA_S = 2;
 constexpr int C_MU = 3;
 constexpr int C_K_S = 4;
-constexpr int N_COEFFS = 5;
+constexpr int C_K_R = 5;
+constexpr int C_GAMMA_R = 6;
+constexpr int C_MU_R = 7;
+constexpr int N_COEFFS = 8;
 
 constexpr int PAIR_DT = 0;
 constexpr int PAIR_U_RESET = 1;
