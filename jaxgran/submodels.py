@@ -205,10 +205,10 @@ def sds(c, v_rl, fn_abs, u, in_contact, dt, n):
 # with rolling velocity v_rl = R_eff (omega_i - omega_j) x n; the torque R_eff n x f_r acts on i
 # and its opposite on j (LAMMPS GRANULAR's rolling sub-models).
 ROLLING = {m.name: m for m in (
-    SubModel("rolling", "sds", "LAMMPS rolling sds: f_r = -k_r xi_r - gamma_r v_rl, |f_r| <= mu_r |f_n|",
+    SubModel("rolling", "sds", "LAMMPS rolling sds: f_r = -k_r xi_r - gamma_r v_rl, capped at mu_r f_n",
              ("k_r", "gamma_r", "mu_r"), history=3, spin=True, native=1, fn=sds, effect="rolling_sds",
              doc=dict(k_r="rolling spring stiffness (rolling sds)", gamma_r="rolling damping (rolling sds)",
-                      mu_r="rolling friction coefficient: |f_r| <= mu_r |f_n| (rolling sds)")),
+                      mu_r="rolling friction coefficient, the cap of f_r in units of f_n (rolling sds)")),
     SubModel("rolling", "none", "-", (), native=0),
 )}
 REGISTRY = {"normal": NORMAL, "damping": DAMPING, "friction": FRICTION, "history": HISTORY,

@@ -22,6 +22,9 @@ Cases (each printed as one line per code, then a JSON summary):
    rotating LAMMPS region wall with the big-big wall coefficients for every particle),
    from one settled bed: bed tilt (free-surface angle) and the centre-of-mass angle about
    the axis over t = 30-50, and particle-steps/s of each code, measured in this run.
+5. rolling resistance (``rolling sds``, the deck ``rolling_sds.in`` beside this script): a small
+   sphere launched rolling without slipping on a rough floor stops where a constant rolling torque
+   mu_r |f_n| R says it must (``--case rolling``)
 """
 from __future__ import annotations
 
@@ -296,18 +299,79 @@ def drum(N=8000, D=30.0, L=60.0, omega=0.2, dt=0.005, t_end=50.0, window=(30.0, 
     return out
 
 
+# ----------------------------------------------------------------------------- 5. rolling to rest
+DECK = Path(__file__).with_name("rolling_sds.in")
+ROLL = dict(k_r=2000.0, gamma_r=1.0, mu=0.5, g=5.0, v0=1.0)
+
+
+def rolling(dt=0.005, mu_rs=(0.1, 0.2), t_end=4.0):
+    """Stopping distance of a sphere rolling on a rough floor under ``rolling sds``: analytic
+    (a constant torque mu_r m g R, rolling about the arm h of jaxgran's wall contact), jaxgran
+    (the paper's tangential law and LAMMPS's) and LAMMPS (the committed deck)."""
+    import tempfile
+    d, g, v0 = D_SMALL, ROLL["g"], ROLL["v0"]
+    m = RHO * math.pi * d ** 3 / 6
+    h = 0.5 * d - m * g / K_N
+    I = m * d ** 2 / 10
+    n = int(round(t_end / dt))
+    rows = []
+    for mu_r in mu_rs:
+        a = mu_r * g * 0.5 * d * h * m / (I + m * h * h)
+        row = dict(mu_r=mu_r, analytic=v0 ** 2 / (2 * a), analytic_h_equals_R=7 * v0 ** 2 / (10 * mu_r * g))
+        for name, hist in (("jaxgran_paper", "spring"), ("jaxgran_lammps", "lammps")):
+            sc = scenes.floor_scene(rough=True, dt=dt, dtype="float64", gravity=(0.0, -g, 0.0),
+                                    contact=ContactModel(history=hist, rolling="sds"), k_n=K_N, gamma_n=G_N,
+                                    k_s=K_S, mu=ROLL["mu"], k_r=ROLL["k_r"], gamma_r=ROLL["gamma_r"], mu_r=mu_r)
+            sim = jg.Simulation(sc)
+            st = sim.init_state([[-3.0, h, 0.0]], [[v0, 0, 0]], omega=[[0, 0, -v0 / h]], diameter=[d], species=[0])
+            _, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
+            x, v = np.asarray(rec[0])[:, 0, 0] + 3.0, np.asarray(rec[1])[:, 0, 0]
+            k = int(np.argmax(v <= 0))
+            row[name], row[name + "_t"] = float(x[k]), dt * (k + 1)
+        from lammps import lammps as L
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "roll.txt"
+            var = dict(dt=dt, n=n, k_n=K_N, gamma_n=G_N, k_s=K_S, x_gt=GS["ss"] / G_N, mu=ROLL["mu"], k_r=ROLL["k_r"],
+                       gamma_r=ROLL["gamma_r"], mu_r=mu_r, g=g, d=d, rho=RHO, y0=h, v0=v0, w0=-v0 / h, out=out)
+            args = ["-log", "none", "-screen", "none", "-nocite"]
+            for k_, v_ in var.items():
+                args += ["-var", k_, f"{v_:.17g}" if isinstance(v_, float) else str(v_)]
+            lmp = L(cmdargs=args)
+            lmp.file(str(DECK))
+            lmp.close()
+            step, x, v = np.loadtxt(out, comments="#").T
+        k = int(np.argmax(v <= 0))
+        row["lammps"], row["lammps_t"] = float(x[k]), float(step[k] * dt)
+        rows.append(row)
+        print(f"rolling mu_r={mu_r:g}  stop at: analytic {row['analytic']:.4f} (h = R: {row['analytic_h_equals_R']:.4f})  "
+              f"jaxgran paper {row['jaxgran_paper']:.4f}  jaxgran lammps {row['jaxgran_lammps']:.4f}  "
+              f"LAMMPS {row['lammps']:.4f}", flush=True)
+    return rows
+
+
+CASES = ("collisions", "sliding", "hold", "drum", "rolling")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a 2,000-particle drum for t = 20 (smoke test)")
+    ap.add_argument("--case", action="append", choices=CASES, help="run only these cases (default: all)")
     ap.add_argument("--json", help="write the results here")
     a = ap.parse_args(argv)
     import lammps as _l
     res = dict(hardware=f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs",
                lammps=_l.__version__ if hasattr(_l, "__version__") else "", jaxgran=jg.__version__)
-    res["collisions"] = collisions()
-    res["sliding"] = sliding()
-    res["hold"] = hold(t_end=30.0, window=(10.0, 30.0)) if a.quick else hold()
-    res["drum"] = drum(N=2000, D=20.0, L=30.0, t_end=20.0, window=(10.0, 20.0)) if a.quick else drum()
+    todo = a.case or CASES
+    if "collisions" in todo:
+        res["collisions"] = collisions()
+    if "sliding" in todo:
+        res["sliding"] = sliding()
+    if "hold" in todo:
+        res["hold"] = hold(t_end=30.0, window=(10.0, 30.0)) if a.quick else hold()
+    if "drum" in todo:
+        res["drum"] = drum(N=2000, D=20.0, L=30.0, t_end=20.0, window=(10.0, 20.0)) if a.quick else drum()
+    if "rolling" in todo:
+        res["rolling"] = rolling()
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     print(json.dumps(res))
