@@ -1,7 +1,8 @@
-"""The ``jaxgran`` command line: run, resume, plot, export, bench, sweep, accuracy."""
+"""The ``jaxgran`` command line: run, resume, plot, export, bench, profile, sweep, accuracy, reproduce."""
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -82,6 +83,16 @@ def cmd_export(a):
     out = Path(a.output) if a.output else d / "snapshots.xyz"
     io.export_xyz(run, out, every=a.every)
     print(out)
+
+
+def cmd_profile(a):
+    from .harness import profile
+    for case in a.case or ["twin", "paper"]:
+        row = profile.profile(case, a.steps, a.repeat, a.experiments)
+        if a.json:
+            print(json.dumps(row), flush=True)
+        else:
+            profile.print_table(row)
 
 
 def cmd_bench(a):
@@ -208,6 +219,15 @@ def build_parser():
     r.add_argument("--parts", default="collisions,energy,drum",
                    help="comma-separated subset of collisions,energy,drum (others kept from OUT/accuracy.json)")
     r.set_defaults(fn=cmd_accuracy)
+
+    r = sub.add_parser("profile", help="where the time of one step goes: each part's share (pairs, walls, "
+                                       "rebuild, integrator, glue, measurement) on the E twin and the paper drum")
+    r.add_argument("--case", action="append", choices=("twin", "paper"), help="twin (E_small) and/or paper")
+    r.add_argument("--steps", type=int, default=400, help="calls per timed scan (default 400)")
+    r.add_argument("--repeat", type=int, default=3, help="timed repeats, median (default 3)")
+    r.add_argument("--experiments", default="experiments", help="folder of the Table I twins")
+    r.add_argument("--json", action="store_true", help="one JSON line per case instead of the table")
+    r.set_defaults(fn=cmd_profile)
     return p
 
 
