@@ -26,6 +26,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import jax
@@ -33,7 +34,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .. import config as C
-from .. import core, initial
+from .. import core, initial, scenes
 from ..driver import Simulation
 from ..measures import make_measure
 from ..precision import x64
@@ -80,7 +81,6 @@ def bed(case: str, experiments="experiments"):
     """(scene, simulation, flowing state, steps per measurement) of a profile case."""
     spec = CASES[case]
     if "config" in spec:
-        from pathlib import Path
         cfg = C.load(Path(experiments) / spec["config"])
         sc = C.scene_from(cfg)
         init = initial.drum_initial(sc, C.n_particles(cfg), seed=0, arrangement=cfg["initial"]["arrangement"])
@@ -88,7 +88,6 @@ def bed(case: str, experiments="experiments"):
         st = sim.fit(initial.settle(sim, init, stages=3, steps_per_stage=150, final_steps=150))
         every = int(round(cfg["run"]["measure_every"] * C.steps_per_revolution(cfg)))
     else:
-        from .. import scenes
         pos, diam, spec_ = settled_bed(spec["D"], spec["L"])
         sc = scenes.drum(D=spec["D"], L=spec["L"], dtype="float32", omega=0.2)
         sim = Simulation(sc, chunk=250)
