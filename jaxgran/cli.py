@@ -86,7 +86,14 @@ def cmd_export(a):
 
 
 def cmd_profile(a):
+    for flag in ("steps", "repeat"):
+        v = getattr(a, flag)
+        if v < 1:
+            raise ConfigError(f"--{flag} {v} is not allowed: expected an integer >= 1")
     from .harness import profile
+    if not (Path(a.experiments) / "E_small.toml").is_file() and "twin" in (a.case or ["twin"]):
+        raise ConfigError(f"--experiments {a.experiments!r}: no E_small.toml there (the E twin the 'twin' case "
+                          f"profiles); run from the repository root or pass the folder")
     for case in a.case or ["twin", "paper"]:
         row = profile.profile(case, a.steps, a.repeat, a.experiments)
         if a.json:

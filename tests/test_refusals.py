@@ -24,6 +24,13 @@ def test_bench_refuses_an_unknown_case_and_zero_steps(capsys):
     assert rc == 2 and "--steps 0 is not allowed" in err
 
 
+def test_profile_refuses_zero_steps_and_a_missing_twin(capsys, tmp_path):
+    rc, err = _err(capsys, ["profile", "--steps", "0"])
+    assert rc == 2 and "--steps 0 is not allowed" in err
+    rc, err = _err(capsys, ["profile", "--case", "twin", "--experiments", str(tmp_path)])
+    assert rc == 2 and "no E_small.toml there" in err
+
+
 def test_accuracy_refuses_an_unknown_part_before_writing(tmp_path, capsys):
     rc, err = _err(capsys, ["accuracy", "--parts", "nosuch", "--out", str(tmp_path / "acc")])
     assert rc == 2 and "--parts 'nosuch'" in err and "collisions" in err
