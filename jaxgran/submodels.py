@@ -31,8 +31,9 @@ SCALAR_COEFFS = ("u_reset", "epsilon")
 # the scalar arguments of the native pair and wall kernels, in order
 PAIR_SCALARS = ("dt", "u_reset", "epsilon", "L")
 WALL_SCALARS = ("dt", "u_reset", "epsilon", "L", "R", "omega", "bumps", "phi0", "dth", "nz", "dz")
-# bit i of the kernels' ``flags`` attribute
-FLAG_BITS = ("damping", "friction", "spring", "projected", "spin", "periodic", "rough", "caps")
+# bit i of the kernels' ``flags`` attribute (on/off switches; the sub-models with more than one
+# native choice, normal, history and rolling, are passed by their codes)
+FLAG_BITS = ("damping", "friction", "spin", "periodic", "rough", "caps")
 FLAGS = {name: 1 << i for i, name in enumerate(FLAG_BITS)}
 
 
@@ -305,8 +306,8 @@ def header() -> str:
              "// Python side passes to the native kernels.",
              "#pragma once", "#include <cstdint>", "", "namespace jaxgran {", "",
              enum("Normal", NORMAL), enum("History", HISTORY), enum("Rolling", ROLLING, "ROLLING_"), "",
-             "// the rolling codes the kernels are compiled for (their dispatch is generated from this list)",
-             codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), "",
+             "// the rolling and history codes the kernels are compiled for (their dispatch is generated from these)",
+             codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), codes("JAXGRAN_HISTORY_CODES", HISTORY, ""), "",
              "// floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model",
              f"constexpr int HISTORY_FLOATS = {widths['history']};",
              f"constexpr int ROLLING_FLOATS = {widths['rolling']};", ""]

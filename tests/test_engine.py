@@ -260,19 +260,24 @@ def test_effects_absent_from_traced_step():
     assert "friction" not in txt_nf and "history" not in txt_nf
     assert "caps" not in txt_p and "caps" in txt_full
     if jg.native.available():
-        # the native kernels: the template instance is picked by the flags attribute
+        # the native kernels: the template instance is picked by the flags and the history code
         def flags(t):
             found = {}
-            for kind, f in re.findall(r"@jaxgran_(\w+?)_f(?:32|64)\([^\n]*?flags = (\d+) : i64", t):
-                found.setdefault(kind, set()).add(int(f))
+            for kind, f, h in re.findall(r"@jaxgran_(\w+?)_f(?:32|64)\([^\n]*?flags = (\d+) : i64, "
+                                         r"hcode = (\d+) : i64", t):
+                found.setdefault(kind, set()).add((int(f), int(h)))
             return found
         N = jg.native
-        tang = N.FLAG_DAMPING | N.FLAG_FRICTION | N.FLAG_SPRING | N.FLAG_SPIN
-        assert flags(txt_full) == {"pair_forces": {tang}, "cylinder_forces": {tang | N.FLAG_ROUGH | N.FLAG_CAPS}}
-        assert flags(txt_nf) == {"pair_forces": {N.FLAG_DAMPING},
-                                 "cylinder_forces": {N.FLAG_DAMPING | N.FLAG_ROUGH | N.FLAG_CAPS}}
-        assert flags(txt_p) == {"pair_forces": {tang | N.FLAG_PERIODIC},
-                                "cylinder_forces": {tang | N.FLAG_PERIODIC | N.FLAG_ROUGH}}
+        tang = (N.FLAG_DAMPING | N.FLAG_FRICTION | N.FLAG_SPIN, N.HISTORY_CODES["spring"])
+        none = N.HISTORY_CODES["none"]
+
+        def plus(fh, bits):
+            return (fh[0] | bits, fh[1])
+        assert flags(txt_full) == {"pair_forces": {tang}, "cylinder_forces": {plus(tang, N.FLAG_ROUGH | N.FLAG_CAPS)}}
+        assert flags(txt_nf) == {"pair_forces": {(N.FLAG_DAMPING, none)},
+                                 "cylinder_forces": {(N.FLAG_DAMPING | N.FLAG_ROUGH | N.FLAG_CAPS, none)}}
+        assert flags(txt_p) == {"pair_forces": {plus(tang, N.FLAG_PERIODIC)},
+                                "cylinder_forces": {plus(tang, N.FLAG_PERIODIC | N.FLAG_ROUGH)}}
     # no spin and no history arrays at all
     assert st_nf.omega is None and st_nf.pairs.u is None and st_nf.wall_u is None
     assert st_full.omega is not None and st_full.pairs.u is not None and st_full.wall_u is not None

@@ -145,9 +145,13 @@ def test_native_codes_and_flags_come_from_the_registry():
     from jaxgran import native
     assert native.NORMAL_CODES == {"linear": 0, "hertz": 1, "lj": 2}
     assert set(native.HISTORY_CODES) == {n for n, m in SM.HISTORY.items() if m.native is not None}
-    bits = [native.FLAG_DAMPING, native.FLAG_FRICTION, native.FLAG_SPRING, native.FLAG_PROJECTED,
-            native.FLAG_SPIN, native.FLAG_PERIODIC, native.FLAG_ROUGH, native.FLAG_CAPS]
-    assert bits == [1 << i for i in range(8)]
+    bits = [native.FLAG_DAMPING, native.FLAG_FRICTION, native.FLAG_SPIN, native.FLAG_PERIODIC, native.FLAG_ROUGH,
+            native.FLAG_CAPS]
+    assert bits == [1 << i for i in range(6)]
+    header = SM.header()
+    for slot, macro in (("history", "JAXGRAN_HISTORY_CODES"), ("rolling", "JAXGRAN_ROLLING_CODES")):
+        line = next(x for x in header.splitlines() if x.startswith(f"#define {macro}"))
+        assert line.count("X(") == sum(m.native is not None for m in SM.REGISTRY[slot].values())
 
 
 def test_gravity_is_a_named_switch_not_a_value():

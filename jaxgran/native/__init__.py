@@ -34,7 +34,7 @@ from __future__ import annotations
 # by concern: build.py (compiler, cache key, lock, compile), kernels.py (load, FFI, the kernels);
 # the kernels' self-test against the engine is jaxgran.core.check_native (it needs the engine)
 from .build import build, library_path  # noqa: F401
-from .kernels import (FLAG_CAPS, FLAG_DAMPING, FLAG_FRICTION, FLAG_PERIODIC, FLAG_PROJECTED, FLAG_ROUGH,  # noqa: F401
-                      FLAG_SPIN, FLAG_SPRING, HISTORY_CODES, NORMAL_CODES, available, build_pairs, effect_flags,
+from .kernels import (FLAG_CAPS, FLAG_DAMPING, FLAG_FRICTION, FLAG_PERIODIC, FLAG_ROUGH,  # noqa: F401
+                      FLAG_SPIN, HISTORY_CODES, NORMAL_CODES, available, build_pairs, effect_flags,
                       pair_kernel, pair_scopes, packed, reason, refuse, scopes, self_test_marker, supports,
                       wall_kernel, wall_scopes)

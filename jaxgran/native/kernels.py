@@ -27,16 +27,21 @@ NORMAL_CODES = {n: m.native for n, m in _sm.NORMAL.items() if m.native is not No
 HISTORY_CODES = {n: m.native for n, m in _sm.HISTORY.items() if m.native is not None}
 ROLLING_CODES = {n: m.native for n, m in _sm.ROLLING.items() if m.native is not None}
 # bits of the kernels' ``flags`` attribute; each picks a template instance
-FLAG_DAMPING, FLAG_FRICTION, FLAG_SPRING, FLAG_PROJECTED, FLAG_SPIN, FLAG_PERIODIC, FLAG_ROUGH, FLAG_CAPS = (
-    _sm.FLAGS[n] for n in _sm.FLAG_BITS)
+FLAG_DAMPING, FLAG_FRICTION, FLAG_SPIN, FLAG_PERIODIC, FLAG_ROUGH, FLAG_CAPS = (_sm.FLAGS[n] for n in _sm.FLAG_BITS)
 
 
 def effect_flags(scene) -> int:
     """The ``flags`` attribute the pair kernel is called with for ``scene``."""
     return ((FLAG_DAMPING if scene.damping else 0) | (FLAG_FRICTION if scene.friction else 0)
-            | (FLAG_SPRING if scene.history == "spring" else 0)
-            | (FLAG_PROJECTED if scene.history == "spring_projected" else 0)
             | (FLAG_SPIN if scene.spin else 0) | (FLAG_PERIODIC if scene.periodic_z else 0))
+
+
+def model_codes(scene) -> dict:
+    """The sub-models' codes the kernels are called with (attributes ``normal``, ``hcode``: the
+    history model, ``rcode``: the rolling model), from the registry's entries.  The attribute names
+    are no effect names, so the lowered text of a scene names only the effects it has."""
+    return dict(normal=np.int64(NORMAL_CODES[scene.normal]), hcode=np.int64(HISTORY_CODES[scene.history]),
+                rcode=np.int64(ROLLING_CODES[scene.rolling]))
 
 
 def pair_scopes(scene):
@@ -150,8 +155,7 @@ def wall_kernel(scene):
     H = scene.history_width if cyl.rough else 0     # the wall's history columns: the pairs' layout
     hist = H > 0
     flags = effect_flags(scene) | (FLAG_ROUGH if cyl.rough else 0) | (FLAG_CAPS if scene.caps else 0)
-    attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(flags),
-                 rolling=np.int64(ROLLING_CODES[scene.rolling]))
+    attrs = dict(**model_codes(scene), flags=np.int64(flags))
 
     dth, nz, dz = bump_lattice(cyl) if cyl.lined else (1.0, 1, 1.0)
 
@@ -195,8 +199,7 @@ def pair_kernel(scene):
     hist = H > 0
     periodic = bool(scene.periodic_z)
     L = float(scene.cylinder.L) if periodic else 0.0
-    attrs = dict(normal=np.int64(NORMAL_CODES[scene.normal]), flags=np.int64(effect_flags(scene)),
-                 rolling=np.int64(ROLLING_CODES[scene.rolling]),
+    attrs = dict(**model_codes(scene), flags=np.int64(effect_flags(scene)),
                  threads=np.int64(int(os.environ.get("JAXGRAN_NATIVE_THREADS", "0"))))
 
     def native(params, pos, vel, om, parts, pairs):

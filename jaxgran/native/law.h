@@ -10,14 +10,13 @@
 
 namespace jaxgran {
 
-// The kernels' ``flags`` attribute, decoded once for both kernels.
+// The kernels' ``flags`` attribute, decoded once for both kernels (the sub-models with more than
+// one native choice come as their codes: attributes ``normal``, ``hcode``, ``rcode``).
 struct Flags {
   bool damping, friction, spin, periodic, rough, caps;
-  int history;
   explicit Flags(int64_t f)
       : damping(f & FLAG_DAMPING), friction(f & FLAG_FRICTION), spin(f & FLAG_SPIN), periodic(f & FLAG_PERIODIC),
-        rough(f & FLAG_ROUGH), caps(f & FLAG_CAPS),
-        history((f & FLAG_PROJECTED) ? PROJECTED : ((f & FLAG_SPRING) ? SPRING : NONE)) {}
+        rough(f & FLAG_ROUGH), caps(f & FLAG_CAPS) {}
 };
 
 // Number of species S of a flattened (S*S, N_COEFFS) coefficient table, or -1 if it is not one.
@@ -113,6 +112,24 @@ inline void rolling_force(const T* c, T fn_abs, const T* vrl, const T* n, T* u, 
       }
     }
   }
+}
+
+// The rolling torque of a contact: the rolling velocity v_rl = R_eff w x n of the relative spin w,
+// the rolling force of the rolling model (rolling_force), the torque tq = R_eff n x f_r on the first
+// body (its opposite on a pair's second); the history is read from u_in and written to u_out.
+template <typename T, int ROLL>
+inline void rolling_torque(const T* c, T fn_abs, const T* w, const T* n, T reff, const T* u_in, T* u_out, T dt,
+                           T* tq) {
+  const T vrl[3] = {reff * (w[1] * n[2] - w[2] * n[1]), reff * (w[2] * n[0] - w[0] * n[2]),
+                    reff * (w[0] * n[1] - w[1] * n[0])};
+  T u[ROLLING_FLOATS > 0 ? ROLLING_FLOATS : 1];
+  for (int k = 0; k < ROLLING_FLOATS; ++k) u[k] = u_in[k];
+  T fr[3];
+  rolling_force<T, ROLL>(c, fn_abs, vrl, n, u, dt, fr);
+  for (int k = 0; k < ROLLING_FLOATS; ++k) u_out[k] = u[k];
+  tq[0] = reff * (n[1] * fr[2] - n[2] * fr[1]);
+  tq[1] = reff * (n[2] * fr[0] - n[0] * fr[2]);
+  tq[2] = reff * (n[0] * fr[1] - n[1] * fr[0]);
 }
 
 }  // namespace jaxgran

@@ -101,20 +101,13 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
         aj[3] -= wj * ax; aj[4] -= wj * ay; aj[5] -= wj * az;
       }
     }
-    if (ROLL != ROLLING_NONE && SPIN) {  // rolling resistance: v_rl = R_eff (omega_i - omega_j) x n
+    if (ROLL != ROLLING_NONE && SPIN) {  // rolling resistance, R_eff = r_i r_j / (r_i + r_j) (law.h)
       const T* oi = a.om + 3 * i;
       const T* oj = a.om + 3 * j;
-      const T reff = T(0.5) * di * dj / (di + dj);
       const T w[3] = {oi[0] - oj[0], oi[1] - oj[1], oi[2] - oj[2]};
-      const T vrl[3] = {reff * (w[1] * n[2] - w[2] * n[1]), reff * (w[2] * n[0] - w[0] * n[2]),
-                        reff * (w[0] * n[1] - w[1] * n[0])};
-      T ur[ROLLING_FLOATS > 0 ? ROLLING_FLOATS : 1];
-      for (int k = 0; k < ROLLING_FLOATS; ++k) ur[k] = a.u[H * p + UR + k];
-      T fr[3];
-      rolling_force<T, ROLL>(c, std::fabs(fn), vrl, n, ur, a.dt, fr);
-      for (int k = 0; k < ROLLING_FLOATS; ++k) a.unew[H * p + UR + k] = ur[k];
-      const T tr[3] = {reff * (n[1] * fr[2] - n[2] * fr[1]), reff * (n[2] * fr[0] - n[0] * fr[2]),
-                       reff * (n[0] * fr[1] - n[1] * fr[0])};
+      T tr[3];
+      rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, T(0.5) * di * dj / (di + dj), a.u + H * p + UR,
+                              a.unew + H * p + UR, a.dt, tr);
       ai[3] += tr[0]; ai[4] += tr[1]; ai[5] += tr[2];
       aj[3] -= tr[0]; aj[4] -= tr[1]; aj[5] -= tr[2];
     }
@@ -144,9 +137,9 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
     for (int64_t k = 0; k < NW; ++k) out[k] += b[k];
 }
 
-// Dispatch the runtime flags onto the template instantiations.  The rolling models are
-// listed by registry.h (JAXGRAN_ROLLING_CODES), so a new one needs no edit here; they exist
-// only with spin (a rolling torque needs it).
+// Dispatch the runtime flags onto the template instantiations.  The history and rolling models
+// are listed by registry.h (JAXGRAN_HISTORY_CODES, JAXGRAN_ROLLING_CODES), so a new one needs no
+// edit here; rolling models exist only with spin (a rolling torque needs it).
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, int ROLL>
 void d5(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool periodic) {
   if (periodic) run<T, NORMAL, DAMP, FRIC, HIST, SPIN, true, ROLL>(a, out, pool, nt);
@@ -163,9 +156,10 @@ void d4(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool spin, 
 template <typename T, int NORMAL, bool DAMP, bool FRIC>
 void d3(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, int64_t hist, bool spin, bool periodic,
         int64_t roll) {
-  if (hist == SPRING) d4<T, NORMAL, DAMP, FRIC, SPRING>(a, out, pool, nt, spin, periodic, roll);
-  else if (hist == PROJECTED) d4<T, NORMAL, DAMP, FRIC, PROJECTED>(a, out, pool, nt, spin, periodic, roll);
-  else d4<T, NORMAL, DAMP, FRIC, NONE>(a, out, pool, nt, spin, periodic, roll);
+#define JAXGRAN_CASE(C) \
+  if (hist == C) return d4<T, NORMAL, DAMP, FRIC, C>(a, out, pool, nt, spin, periodic, roll);
+  JAXGRAN_HISTORY_CODES(JAXGRAN_CASE)
+#undef JAXGRAN_CASE
 }
 template <typename T, int NORMAL>
 void d2(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool damp, bool fric, int64_t hist,
@@ -181,13 +175,12 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
                       ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<ffi::S32> pi,
                       ffi::Buffer<ffi::S32> pj, ffi::Buffer<DT> u, ffi::Buffer<DT> tab, ffi::Buffer<DT> scal,
                       ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew, int64_t normal, int64_t flags,
-                      int64_t rolling, int64_t threads) {
+                      int64_t history, int64_t rolling, int64_t threads) {
   using T = ffi::NativeType<DT>;
   // flags: the sub-models switched on; attribute names carry no effect names, so the
   // lowered text of a scene names only the effects it has (through its named scopes)
   const Flags fl(flags);
   const int64_t damping = fl.damping, friction = fl.friction, spin = fl.spin, periodic = fl.periodic;
-  const int64_t history = fl.history;
   Args<T> a;
   a.N = diam.element_count();
   a.P = pi.element_count();
@@ -227,7 +220,8 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>()   \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                     \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
-      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("rolling").Attr<int64_t>("threads")
+      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("hcode").Attr<int64_t>("rcode")     \
+      .Attr<int64_t>("threads")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_pair_forces_f32, PairForces<ffi::F32>, JAXGRAN_BIND(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_pair_forces_f64, PairForces<ffi::F64>, JAXGRAN_BIND(ffi::F64));

@@ -10,8 +10,9 @@ enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
 enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
 enum Rolling { ROLLING_SDS = 1, ROLLING_NONE = 0 };
 
-// the rolling codes the kernels are compiled for (their dispatch is generated from this list)
+// the rolling and history codes the kernels are compiled for (their dispatch is generated from these)
 #define JAXGRAN_ROLLING_CODES(X) X(ROLLING_SDS) X(ROLLING_NONE)
+#define JAXGRAN_HISTORY_CODES(X) X(SPRING) X(PROJECTED) X(NONE)
 
 // floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model
 constexpr int HISTORY_FLOATS = 3;
@@ -19,12 +20,10 @@ constexpr int ROLLING_FLOATS = 3;
 
 constexpr int64_t FLAG_DAMPING = 1;
 constexpr int64_t FLAG_FRICTION = 2;
-constexpr int64_t FLAG_SPRING = 4;
-constexpr int64_t FLAG_PROJECTED = 8;
-constexpr int64_t FLAG_SPIN = 16;
-constexpr int64_t FLAG_PERIODIC = 32;
-constexpr int64_t FLAG_ROUGH = 64;
-constexpr int64_t FLAG_CAPS = 128;
+constexpr int64_t FLAG_SPIN = 4;
+constexpr int64_t FLAG_PERIODIC = 8;
+constexpr int64_t FLAG_ROUGH = 16;
+constexpr int64_t FLAG_CAPS = 32;
 
 constexpr int C_K_N = 0;
 constexpr int C_GAMMA_N = 1;

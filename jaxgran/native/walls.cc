@@ -83,16 +83,9 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
       if (ROLLS) {  // rolling resistance against the wall's spin Omega z, R_eff = the radius (walls.wall_contact)
         const T* o = a.om + 3 * i;
         const T w[3] = {o[0], o[1], o[2] - a.omega};
-        const T vrl[3] = {reach * (w[1] * n[2] - w[2] * n[1]), reach * (w[2] * n[0] - w[0] * n[2]),
-                          reach * (w[0] * n[1] - w[1] * n[0])};
-        T ur[ROLLING_FLOATS > 0 ? ROLLING_FLOATS : 1];
-        for (int k = 0; k < ROLLING_FLOATS; ++k) ur[k] = a.u[H * i + UR + k];
-        T fr[3];
-        rolling_force<T, ROLL>(c, std::fabs(fn), vrl, n, ur, a.dt, fr);
-        for (int k = 0; k < ROLLING_FLOATS; ++k) a.unew[H * i + UR + k] = ur[k];
-        Tq[0] += reach * (n[1] * fr[2] - n[2] * fr[1]);
-        Tq[1] += reach * (n[2] * fr[0] - n[0] * fr[2]);
-        Tq[2] += reach * (n[0] * fr[1] - n[1] * fr[0]);
+        T tr[3];
+        rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, reach, a.u + H * i + UR, a.unew + H * i + UR, a.dt, tr);
+        for (int k = 0; k < 3; ++k) Tq[k] += tr[k];
       }
     }
     // bumps: fixed spheres on the wall turning with it, the pair law without history
@@ -183,15 +176,20 @@ void w4(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool spin, bool rou
     w6<T, NORMAL, DAMP, FRIC, HIST, false, false, ROLLING_NONE>(a, out, pool, caps);  // no spin: no tangential
   }
 }
+// the history models are listed by registry.h (JAXGRAN_HISTORY_CODES): a new one needs no edit here
+template <typename T, int NORMAL, bool DAMP, bool FRIC>
+void w3(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, int64_t hist, bool spin, bool rough, bool caps,
+        int64_t roll) {
+#define JAXGRAN_CASE(C) \
+  if (hist == C) return w4<T, NORMAL, DAMP, FRIC, C>(a, out, pool, spin, rough, caps, roll);
+  JAXGRAN_HISTORY_CODES(JAXGRAN_CASE)
+#undef JAXGRAN_CASE
+}
 template <typename T, int NORMAL, bool DAMP>
 void w2(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool fric, int64_t hist, bool spin, bool rough,
         bool caps, int64_t roll) {
-  if (fric && hist == SPRING) w4<T, NORMAL, DAMP, true, SPRING>(a, out, pool, spin, rough, caps, roll);
-  else if (fric && hist == PROJECTED) w4<T, NORMAL, DAMP, true, PROJECTED>(a, out, pool, spin, rough, caps, roll);
-  else if (fric) w4<T, NORMAL, DAMP, true, NONE>(a, out, pool, spin, rough, caps, roll);
-  else if (hist == SPRING) w4<T, NORMAL, DAMP, false, SPRING>(a, out, pool, spin, rough, caps, roll);
-  else if (hist == PROJECTED) w4<T, NORMAL, DAMP, false, PROJECTED>(a, out, pool, spin, rough, caps, roll);
-  else w4<T, NORMAL, DAMP, false, NONE>(a, out, pool, spin, rough, caps, roll);
+  if (fric) w3<T, NORMAL, DAMP, true>(a, out, pool, hist, spin, rough, caps, roll);
+  else w3<T, NORMAL, DAMP, false>(a, out, pool, hist, spin, rough, caps, roll);
 }
 template <typename T, int NORMAL>
 void w1(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool damp, bool fric, int64_t hist, bool spin,
@@ -204,11 +202,11 @@ template <ffi::DataType DT>
 ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om,
                           ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<DT> u, ffi::Buffer<DT> tab,
                           ffi::Buffer<DT> scal, ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew,
-                          int64_t normal, int64_t flags, int64_t rolling) {
+                          int64_t normal, int64_t flags, int64_t history, int64_t rolling) {
   using T = ffi::NativeType<DT>;
   const Flags fl(flags);
   const bool damp = fl.damping, fric = fl.friction, spin = fl.spin, rough = fl.rough, caps = fl.caps;
-  const int64_t hist = fl.history;
+  const int64_t hist = history;
   WallArgs<T> a;
   a.N = diam.element_count();
   a.S = species_count(tab.element_count());
@@ -242,7 +240,7 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
-      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("rolling")
+      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("hcode").Attr<int64_t>("rcode")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f32, CylinderForces<ffi::F32>, JAXGRAN_BIND_WALLS(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f64, CylinderForces<ffi::F64>, JAXGRAN_BIND_WALLS(ffi::F64));
