@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -94,12 +93,7 @@ def cmd_profile(a):
     if not (Path(a.experiments) / "E_small.toml").is_file() and "twin" in (a.case or ["twin"]):
         raise ConfigError(f"--experiments {a.experiments!r}: no E_small.toml there (the E twin the 'twin' case "
                           f"profiles); run from the repository root or pass the folder")
-    for case in a.case or ["twin", "paper"]:
-        row = profile.profile(case, a.steps, a.repeat, a.experiments)
-        if a.json:
-            print(json.dumps(row), flush=True)
-        else:
-            profile.print_table(row)
+    profile.report(a.case, a.steps, a.repeat, a.experiments, a.json)
 
 
 def cmd_bench(a):

@@ -76,6 +76,13 @@ class ContactLaw:
             f_r, u_new = m.fn(c, v_rl, fn_abs, u, in_contact, dt, n)
         return jnp.where(in_contact[..., None], f_r, 0.0), u_new
 
+    def rolling_torque(self, c: Coeffs, w, n, reff, fn_abs, u, in_contact, dt):
+        """The rolling torque R_eff n x f_r on the first body (its opposite on a pair's second)
+        and the rolling history, for the relative spin ``w``: v_rl = R_eff w x n (LAMMPS's rolling
+        velocity); shared by pairs and walls, as law.h's ``rolling_torque``."""
+        f_r, u_new = self.rolling_force(c, reff * jnp.cross(w, n), fn_abs, u, in_contact, dt, n)
+        return reff * jnp.cross(n, f_r), u_new
+
     def normal_force(self, c: Coeffs, overlap, dist, reach, v_n, epsilon):
         """Signed normal force magnitude along n (positive = repulsive): the normal
         sub-model (Eq. 1: linear; hertz; lj) plus the damping sub-model (Eq. 2)."""

@@ -132,10 +132,8 @@ class Engine:
             if law.rolls:
                 # LAMMPS's rolling velocity R_eff (omega_i - omega_j) x n, R_eff = r_i r_j / (r_i + r_j)
                 reff = (0.5 * di * dj / (di + dj))[:, None]
-                v_rl = reff * jnp.cross(gi[:, 6:9] - gj[:, 6:9], n)
-                f_r, hist["rolling"] = law.rolling_force(c, v_rl, jnp.abs(fn), hist.get("rolling"), contact,
-                                                         scene.dt, n)
-                t_r = reff * jnp.cross(n, f_r)
+                t_r, hist["rolling"] = law.rolling_torque(c, gi[:, 6:9] - gj[:, 6:9], n, reff, jnp.abs(fn),
+                                                          hist.get("rolling"), contact, scene.dt)
                 zero = jnp.zeros_like(t_r)
                 out.update(t_i=(zero if out["t_i"] is None else out["t_i"]) + t_r,
                            t_j=(zero if out["t_j"] is None else out["t_j"]) - t_r)

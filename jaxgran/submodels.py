@@ -300,14 +300,21 @@ def header() -> str:
     def codes(macro, models, prefix):
         return f"#define {macro}(X) " + " ".join(f"X({cname(prefix, m)})" for m in models.values()
                                                  if m.native is not None)
+
+    def dispatch(fn, macro):
+        # with_<slot>(code, f) calls f(std::integral_constant<int, CODE>{}): the kernels' one dispatch
+        return [f"template <typename F>", f"inline void {fn}(int64_t code, F&& f) {{",
+                f"#define JAXGRAN_WITH(C) if (code == C) return f(std::integral_constant<int, C>{{}});",
+                f"  {macro}(JAXGRAN_WITH)", "#undef JAXGRAN_WITH", "}"]
     widths = {slot: max(m.history for m in REGISTRY[slot].values()) for slot in HISTORY_SLOTS}
     lines = ["// Generated from jaxgran/submodels.py by `python -m jaxgran.submodels`; do not edit.",
              "// The sub-model codes, flag bits, coefficient columns and scalar slots that the",
              "// Python side passes to the native kernels.",
-             "#pragma once", "#include <cstdint>", "", "namespace jaxgran {", "",
+             "#pragma once", "#include <cstdint>", "#include <type_traits>", "", "namespace jaxgran {", "",
              enum("Normal", NORMAL), enum("History", HISTORY), enum("Rolling", ROLLING, "ROLLING_"), "",
              "// the rolling and history codes the kernels are compiled for (their dispatch is generated from these)",
              codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), codes("JAXGRAN_HISTORY_CODES", HISTORY, ""), "",
+             *dispatch("with_rolling", "JAXGRAN_ROLLING_CODES"), *dispatch("with_history", "JAXGRAN_HISTORY_CODES"), "",
              "// floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model",
              f"constexpr int HISTORY_FLOATS = {widths['history']};",
              f"constexpr int ROLLING_FLOATS = {widths['rolling']};", ""]

@@ -46,11 +46,9 @@ def wall_contact(law: ContactLaw, params, species, diameter, h, n, v_rel, omega,
         torque = -h[:, None] * jnp.cross(n, f_t)
     if law.rolls and omega is not None:
         # as LAMMPS's flat wall: R_eff = the particle's radius
-        reff = reach[:, None]
         rel = omega if wall_spin is None else omega - wall_spin
-        f_r, hist["rolling"] = law.rolling_force(c, reff * jnp.cross(rel, n), jnp.abs(fn), hist.get("rolling"),
-                                                 contact, dt, n)
-        t_r = reff * jnp.cross(n, f_r)
+        t_r, hist["rolling"] = law.rolling_torque(c, rel, n, reach[:, None], jnp.abs(fn), hist.get("rolling"),
+                                                  contact, dt)
         torque = t_r if torque is None else torque + t_r
     return force, torque, law.join_history(hist)
 

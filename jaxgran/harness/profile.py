@@ -88,10 +88,10 @@ def bed(case: str, experiments="experiments"):
         st = sim.fit(initial.settle(sim, init, stages=3, steps_per_stage=150, final_steps=150))
         every = int(round(cfg["run"]["measure_every"] * C.steps_per_revolution(cfg)))
     else:
-        pos, diam, spec_ = settled_bed(spec["D"], spec["L"])
+        pos, diam, species = settled_bed(spec["D"], spec["L"])
         sc = scenes.drum(D=spec["D"], L=spec["L"], dtype="float32", omega=0.2)
         sim = Simulation(sc, chunk=250)
-        st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, spec_)))
+        st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, species)))
         every = int(round(0.05 * sc.steps_per_revolution()))
     st = sim.run(st, 1000)                      # a flowing bed and its rebuild rate
     return sc, sim, st, every
@@ -152,6 +152,16 @@ def print_table(row, out=sys.stdout):
         print(f"  {k:15s} {ms:8.4f} ms  {100 * row['shares'][k]:5.1f} %", file=out)
 
 
+def report(cases, steps=400, repeat=3, experiments="experiments", as_json=False, out=sys.stdout):
+    """Profile each case and print its table (or one JSON line)."""
+    for case in cases or ["twin", "paper"]:
+        row = profile(case, steps, repeat, experiments)
+        if as_json:
+            print(json.dumps(row), file=out, flush=True)
+        else:
+            print_table(row, out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="jaxgran profile", description=__doc__.split("\n\n")[0])
     ap.add_argument("--case", action="append", choices=sorted(CASES), help="twin (E_small) and/or paper")
@@ -160,12 +170,7 @@ def main(argv=None):
     ap.add_argument("--experiments", default="experiments", help="folder of the Table I twins")
     ap.add_argument("--json", action="store_true", help="one JSON line per case instead of the table")
     a = ap.parse_args(argv)
-    for case in a.case or ["twin", "paper"]:
-        row = profile(case, a.steps, a.repeat, a.experiments)
-        if a.json:
-            print(json.dumps(row), flush=True)
-        else:
-            print_table(row)
+    report(a.case, a.steps, a.repeat, a.experiments, a.json)
 
 
 if __name__ == "__main__":

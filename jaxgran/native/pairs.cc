@@ -138,7 +138,7 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
 }
 
 // Dispatch the runtime flags onto the template instantiations.  The history and rolling models
-// are listed by registry.h (JAXGRAN_HISTORY_CODES, JAXGRAN_ROLLING_CODES), so a new one needs no
+// are dispatched by registry.h (with_history, with_rolling, generated), so a new one needs no
 // edit here; rolling models exist only with spin (a rolling torque needs it).
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, int ROLL>
 void d5(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool periodic) {
@@ -148,18 +148,12 @@ void d5(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool period
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST>
 void d4(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool spin, bool periodic, int64_t roll) {
   if (!spin) return d5<T, NORMAL, DAMP, FRIC, HIST, false, ROLLING_NONE>(a, out, pool, nt, periodic);
-#define JAXGRAN_CASE(R) \
-  if (roll == R) return d5<T, NORMAL, DAMP, FRIC, HIST, true, R>(a, out, pool, nt, periodic);
-  JAXGRAN_ROLLING_CODES(JAXGRAN_CASE)
-#undef JAXGRAN_CASE
+  with_rolling(roll, [&](auto R) { d5<T, NORMAL, DAMP, FRIC, HIST, true, decltype(R)::value>(a, out, pool, nt, periodic); });
 }
 template <typename T, int NORMAL, bool DAMP, bool FRIC>
 void d3(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, int64_t hist, bool spin, bool periodic,
         int64_t roll) {
-#define JAXGRAN_CASE(C) \
-  if (hist == C) return d4<T, NORMAL, DAMP, FRIC, C>(a, out, pool, nt, spin, periodic, roll);
-  JAXGRAN_HISTORY_CODES(JAXGRAN_CASE)
-#undef JAXGRAN_CASE
+  with_history(hist, [&](auto H) { d4<T, NORMAL, DAMP, FRIC, decltype(H)::value>(a, out, pool, nt, spin, periodic, roll); });
 }
 template <typename T, int NORMAL>
 void d2(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nt, bool damp, bool fric, int64_t hist,

@@ -3,6 +3,7 @@
 // Python side passes to the native kernels.
 #pragma once
 #include <cstdint>
+#include <type_traits>
 
 namespace jaxgran {
 
@@ -13,6 +14,19 @@ enum Rolling { ROLLING_SDS = 1, ROLLING_NONE = 0 };
 // the rolling and history codes the kernels are compiled for (their dispatch is generated from these)
 #define JAXGRAN_ROLLING_CODES(X) X(ROLLING_SDS) X(ROLLING_NONE)
 #define JAXGRAN_HISTORY_CODES(X) X(SPRING) X(PROJECTED) X(NONE)
+
+template <typename F>
+inline void with_rolling(int64_t code, F&& f) {
+#define JAXGRAN_WITH(C) if (code == C) return f(std::integral_constant<int, C>{});
+  JAXGRAN_ROLLING_CODES(JAXGRAN_WITH)
+#undef JAXGRAN_WITH
+}
+template <typename F>
+inline void with_history(int64_t code, F&& f) {
+#define JAXGRAN_WITH(C) if (code == C) return f(std::integral_constant<int, C>{});
+  JAXGRAN_HISTORY_CODES(JAXGRAN_WITH)
+#undef JAXGRAN_WITH
+}
 
 // floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model
 constexpr int HISTORY_FLOATS = 3;

@@ -162,28 +162,22 @@ void w6(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool caps) {
   if (caps) wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, true, ROLL>(a, out, pool);
   else wall_run<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, false, ROLL>(a, out, pool);
 }
-// the rolling models are listed by registry.h (JAXGRAN_ROLLING_CODES): a new one needs no edit here
+// the rolling models are dispatched by registry.h (with_rolling, generated): a new one needs no edit here
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST>
 void w4(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool spin, bool rough, bool caps, int64_t roll) {
   if (spin && rough) {
-#define JAXGRAN_CASE(R) \
-    if (roll == R) return w6<T, NORMAL, DAMP, FRIC, HIST, true, true, R>(a, out, pool, caps);
-    JAXGRAN_ROLLING_CODES(JAXGRAN_CASE)
-#undef JAXGRAN_CASE
+    with_rolling(roll, [&](auto R) { w6<T, NORMAL, DAMP, FRIC, HIST, true, true, decltype(R)::value>(a, out, pool, caps); });
   } else if (spin) {
     w6<T, NORMAL, DAMP, FRIC, HIST, true, false, ROLLING_NONE>(a, out, pool, caps);
   } else {
     w6<T, NORMAL, DAMP, FRIC, HIST, false, false, ROLLING_NONE>(a, out, pool, caps);  // no spin: no tangential
   }
 }
-// the history models are listed by registry.h (JAXGRAN_HISTORY_CODES): a new one needs no edit here
+// the history models are dispatched by registry.h (with_history, generated): a new one needs no edit here
 template <typename T, int NORMAL, bool DAMP, bool FRIC>
 void w3(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, int64_t hist, bool spin, bool rough, bool caps,
         int64_t roll) {
-#define JAXGRAN_CASE(C) \
-  if (hist == C) return w4<T, NORMAL, DAMP, FRIC, C>(a, out, pool, spin, rough, caps, roll);
-  JAXGRAN_HISTORY_CODES(JAXGRAN_CASE)
-#undef JAXGRAN_CASE
+  with_history(hist, [&](auto H) { w4<T, NORMAL, DAMP, FRIC, decltype(H)::value>(a, out, pool, spin, rough, caps, roll); });
 }
 template <typename T, int NORMAL, bool DAMP>
 void w2(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool, bool fric, int64_t hist, bool spin, bool rough,
