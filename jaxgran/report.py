@@ -330,6 +330,125 @@ def verdicts(by, outs):
     return v
 
 
+# what the twin's smaller drum changes: E as a twin (D/2, L/2), at full D with L/2, and at the
+# paper's size; compact results in <data>/sizes/ (collected from runs/sizes/<NAME>/s<seed>/run.h5)
+SIZES = (("E", "twin (D/2, L/2)", "experiments/E_small.toml"),
+         ("E_halfL", "full D, L/2", "experiments/E_halfL.toml"),
+         ("E_full", "the paper's size", "experiments/E.toml"))
+PAPER_E = dict(bands=6, revolutions=2940, radial="T")
+
+
+def _bands_at(series, rev0, width=10.0):
+    """Median band count over the ``width`` revolutions before ``rev0``."""
+    rev, b = np.asarray(series["revolutions"]), np.asarray(series["bands"])
+    sel = (rev > rev0 - width) & (rev <= rev0 + 1e-9)
+    return float(np.median(b[sel])) if np.any(sel) else math.nan
+
+
+def size_rows(by, sizes) -> list:
+    """One row per drum size of run E (the twin's seeds from the study, the larger drums from
+    ``sizes``), every number from the series; the band counts also at the horizon all reached."""
+    runs = []
+    for rid, label, cfg in SIZES:
+        rs = by.get(rid, []) if rid == "E" else sizes.get(rid, [])
+        if rs:
+            runs.append((rid, label, cfg, rs))
+    if not runs:
+        return []
+    horizon = min(float(np.asarray(r["series"]["revolutions"])[-1]) for _, _, _, rs in runs for r in rs)
+    rows = []
+    for rid, label, cfg, rs in runs:
+        sc = rs[0]["meta"]["config"]["scene"]
+        oc = [outcome(r) for r in rs]
+        at_h = [_bands_at(r["series"], horizon) for r in rs]
+        rows.append(dict(id=rid, label=label, config=cfg, D=sc["D"], L=sc["L"], n=rs[0]["meta"]["n"],
+                         seeds=[r["meta"]["seed"] for r in rs], revolutions=[r["meta"]["revolutions"] for r in rs],
+                         outcomes=oc, bands_horizon=at_h, horizon=horizon,
+                         cpu_min=sum(r["meta"]["wall_s"] for r in rs) / 60,
+                         wavelength=[sc["L"] / b / sc["D"] if b and b > 0 else math.nan for b in at_h]))
+    return rows
+
+
+def fig_sizes(by, sizes, path):
+    picks = [(rid, label, (by.get(rid) if rid == "E" else sizes.get(rid)) or []) for rid, label, _ in SIZES]
+    picks = [(rid, label, rs[0]) for rid, label, rs in picks if rs]
+    if len(picks) < 2:
+        return None
+    fig = Figure(figsize=(12, 5.6), constrained_layout=True)
+    gs = fig.add_gridspec(2, len(picks), height_ratios=[1.2, 1])
+    im = None
+    for j, (rid, label, r) in enumerate(picks):
+        ax = fig.add_subplot(gs[0, j])
+        st, rev = r["spacetime"].get("axial"), r["series"]["revolutions"]
+        sc = r["meta"]["config"]["scene"]
+        if st is not None and len(st):
+            im = ax.imshow(st.T, origin="lower", aspect="auto", cmap=CMAP, vmin=0, vmax=1,
+                           extent=(rev[0], rev[-1], 0, sc["L"]), interpolation="nearest")
+        ax.set_title(f"E, {label}: D = {sc['D']:g}, L = {sc['L']:g}, N = {r['meta']['n']}", fontsize=9)
+        ax.set_xlabel("revolutions", fontsize=8)
+        ax.set_ylabel("z", fontsize=8)
+        ax.tick_params(labelsize=7)
+    if im is not None:
+        fig.colorbar(im, ax=fig.axes, shrink=0.5, location="right").set_label("big volume fraction", fontsize=8)
+    ax = fig.add_subplot(gs[1, :])
+    for rid, label, r in picks:
+        s = r["series"]
+        rev = s["revolutions"]
+        ok = rev > 0.5
+        ax.plot(rev[ok], O.smooth(rev[ok], s["bands"][ok], width=4.0), lw=1.2, label=f"E, {label}")
+    ax.axhline(PAPER_E["bands"], color="0.5", ls="--", lw=0.8)
+    ax.text(ax.get_xlim()[0], PAPER_E["bands"], f" paper's E: {PAPER_E['bands']} bands at {PAPER_E['revolutions']} rev",
+            fontsize=7, va="bottom", color="0.4")
+    ax.set_xscale("log")
+    ax.set_xlabel("revolutions (log scale)", fontsize=8)
+    ax.set_ylabel("band count (4-revolution mean)", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def size_section(by, sizes, fig) -> list:
+    rows = size_rows(by, sizes)
+    if not any(r["id"] != "E" for r in rows):
+        return []
+    h = rows[0]["horizon"]
+    L = ["## What the twin's size changes: run E at full diameter and at the paper's size", "",
+         "The twins halve D and L. Run E was also run at the paper's diameter with half its length, and at the "
+         "paper's size (its configurations below; `jaxgran run CONFIG --out runs/sizes/<NAME>/s0 --revolutions R`, "
+         "continued in pieces by `jaxgran resume runs/sizes/<NAME>/s0 --revolutions R`; `jaxgran reproduce "
+         "--report` collects `runs/sizes/` into `docs/reproduction/sizes/`). Band counts are the median over the "
+         f"10 revolutions before revolution {h:.0f}, the horizon every run reached, and at the end; the "
+         "wavelength is L / bands in units of D.", "",
+         "| E as | config | D, L, N | rev | radial (S_r peak at rev, end) | bands onset (rev) | bands onset → end "
+         f"| bands at rev {h:.0f} | wavelength / D | CPU min |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        oc = r["outcomes"]
+        L.append(f"| {r['label']} | `{r['config']}` | {r['D']:g}, {r['L']:g}, {r['n']} | "
+                 + ", ".join(f"{x:.0f}" for x in r["revolutions"]) + " | "
+                 + ", ".join(f"{x['radial']} ({x['peak']:.3f} at {x['peak_rev']:.0f}, {x['end']:+.3f})" for x in oc)
+                 + " | " + ", ".join(_fmt(x["onset"], 0) for x in oc) + " | " + ", ".join(x["bands"] for x in oc)
+                 + " | " + ", ".join(_fmt(b, 1) for b in r["bands_horizon"]) + " | "
+                 + ", ".join(_fmt(w, 2) for w in r["wavelength"]) + f" | {r['cpu_min']:.0f} |")
+    L.append(f"| the paper's E | | 30, 120, 18800 | {PAPER_E['revolutions']} | {PAPER_E['radial']} | | "
+             f"{PAPER_E['bands']} | | {120 / PAPER_E['bands'] / 30:.2f} | |")
+    full = next((r for r in rows if r["id"] == "E_full"), None)
+    twin = next((r for r in rows if r["id"] == "E"), None)
+    if full and twin:
+        fo, fb = full["outcomes"][0], full["bands_horizon"][0]
+        tw = [w for w in twin["wavelength"] if math.isfinite(w)]
+        L += ["", f"At the paper's size E formed bands from revolution {_fmt(fo['onset'], 0)} (the twin's seeds: "
+              + ", ".join(_fmt(x["onset"], 0) for x in twin["outcomes"]) + f") and held {_fmt(fb, 1)} at revolution "
+              f"{h:.0f} (twin: " + ", ".join(_fmt(b, 1) for b in twin["bands_horizon"])
+              + f"); the paper's E ended with {PAPER_E['bands']} after {PAPER_E['revolutions']} revolutions. "
+              f"In units of D the full-size wavelength is {_fmt(full['wavelength'][0], 2)} against the twin's "
+              f"{_fmt(float(np.mean(tw)) if tw else math.nan, 2)} and the paper's {120 / PAPER_E['bands'] / 30:.2f}; "
+              f"the full-size radial class is {fo['radial']} (paper: {PAPER_E['radial']}), peak S_r {fo['peak']:.3f}."]
+    if fig:
+        L += ["", f"![E at three sizes: axial space-time plots and band counts]({fig})"]
+    return L + [""]
+
+
 def _rel_to_cwd(p) -> str:
     p = Path(p).resolve()
     try:
@@ -398,6 +517,8 @@ def write_page(data, page, experiments=None):
     f2 = rel(fig_series(by, figs / "segregation.png"))
     f3 = rel(fig_bands(by, figs / "bands_log.png"))
     f4 = rel(fig_end_states(by, table, figs / "end_states.png"))
+    sizes = _by_run(load(data / "sizes")) if (data / "sizes" / "index.json").is_file() else {}
+    f5 = rel(fig_sizes(by, sizes, figs / "sizes.png")) if sizes else None
     L = ["# Reproduction of Rapaport's Table I at laptop scale", "",
          f"Generated by `jaxgran reproduce --report` from the compact results in `{_rel_to_cwd(data)}/` "
          f"(regenerate without rerunning: `jaxgran reproduce --report --no-collect --data {_rel_to_cwd(data)} "
@@ -443,6 +564,7 @@ def write_page(data, page, experiments=None):
         verdict, ev = vs.get(k, ("not run", "no run of this claim has been made yet"))
         L += [f"**Claim {k}. {text}.** Verdict: **{verdict}** (at twin scale and the revolutions run). "
               f"Evidence: {ev}", ""]
+    L += size_section(by, sizes, f5)
     L += ["## Where the study stands", ""]
     L += standing(table, by, outs, vs)
     L += ["## Figures", ""]
@@ -456,10 +578,13 @@ def write_page(data, page, experiments=None):
 
 
 def main(out="runs/reproduce", data="docs/reproduction", page="docs/reproduction.md", collect=True,
-         experiments=None):
+         experiments=None, sizes_out="runs/sizes"):
     if collect:
         keys = collect_(out, data)
         print(f"jaxgran report: {len(keys)} runs in {data}")
+        if Path(sizes_out).is_dir():
+            keys = collect_(sizes_out, Path(data) / "sizes")
+            print(f"jaxgran report: {len(keys)} runs of other sizes in {Path(data) / 'sizes'}")
     p = write_page(data, page, experiments)
     print(f"jaxgran report: wrote {p}")
 

@@ -190,7 +190,8 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
 def cli(a):
     if a.report:
         from . import report
-        report.main(out=a.out, data=a.data, page=a.page, collect=not a.no_collect, experiments=a.experiments)
+        report.main(out=a.out, data=a.data, page=a.page, collect=not a.no_collect, experiments=a.experiments,
+                    sizes_out=a.sizes_out)
         return
     cap = a.max_revolutions
     if cap is not None and not (math.isfinite(cap) and cap > 0):
@@ -225,6 +226,9 @@ def add_parser(sub):
     r.add_argument("--report", action="store_true", help="collect compact results and write the results page")
     r.add_argument("--data", default="docs/reproduction", help="compact results folder (with --report)")
     r.add_argument("--page", default="docs/reproduction.md", help="results page (with --report)")
+    r.add_argument("--sizes-out", default="runs/sizes", metavar="DIR",
+                   help="with --report: also collect runs of other drum sizes, DIR/<NAME>/s<seed>/run.h5 (E_halfL, "
+                        "E_full; default runs/sizes)")
     r.add_argument("--no-collect", action="store_true",
                    help="with --report: regenerate the page from --data only, without reading runs")
     r.set_defaults(fn=cli)

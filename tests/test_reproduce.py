@@ -123,3 +123,39 @@ def test_mixing_contrast_of_presegregated_runs():
     by["U"] = by["U"][:1]
     assert report.mixing_contrast(by)["sigma"] is None    # one seed: no error bar claimed
     assert report.mixing_contrast({"T": by["T"]}) is None
+
+
+def test_size_section_counts_bands_at_the_common_horizon_and_writes_the_figure(tmp_path):
+    """E at three sizes: each row's band count is the median over the 10 revolutions before the
+    horizon every run reached (the shortest run), the wavelength L/bands in units of D, and the
+    page's sentence quotes the same numbers; the figure is written."""
+    from jaxgran import report
+
+    def run(rid, D, L, n, revs, bands_of_t, sr_peak):
+        t = np.arange(0, revs + 1e-9, 0.1)
+        b = np.array([bands_of_t(x) for x in t], float)
+        sa = np.where(b >= 2, 0.5, 0.11)           # banded once the count reaches 2
+        sr = sr_peak * np.exp(-((t - 8) / 4) ** 2)    # a core that forms and decays: class T
+        cfg = dict(scene=dict(D=D, L=L, omega=0.2, dt=0.005), initial=dict(arrangement="mixed"))
+        return dict(meta=dict(run=rid, seed=0, config=cfg, n=n, revolutions=revs, wall_s=60.0),
+                    series=dict(revolutions=t, bands=b, S_a=sa, S_a_mixed=np.full_like(t, 0.11), S_r=sr,
+                                S_r_mixed=np.zeros_like(t)),
+                    spacetime=dict(axial=np.random.default_rng(0).random((t.size, 8))))
+
+    by = {"E": [run("E", 15.0, 60.0, 2350, 150.0, lambda x: 0 if x < 20 else 4, 0.1)]}
+    sizes = {"E_full": [run("E_full", 30.0, 120.0, 18800, 60.0, lambda x: 0 if x < 30 else 6, 0.2)],
+             "E_halfL": [run("E_halfL", 30.0, 60.0, 9400, 80.0, lambda x: 0 if x < 25 else 3, 0.2)]}
+    rows = {r["id"]: r for r in report.size_rows(by, sizes)}
+    assert set(rows) == {"E", "E_halfL", "E_full"}
+    assert all(r["horizon"] == pytest.approx(60.0) for r in rows.values())
+    assert rows["E"]["bands_horizon"] == [4.0] and rows["E_full"]["bands_horizon"] == [6.0]
+    assert rows["E_full"]["wavelength"][0] == pytest.approx(120 / 6 / 30)
+    assert rows["E_halfL"]["outcomes"][0]["onset"] == pytest.approx(25.0, abs=1.0)   # the 2-revolution smoothing
+    assert rows["E"]["outcomes"][0]["radial"] == "T"
+    fig = report.fig_sizes(by, sizes, tmp_path / "sizes.png")
+    assert fig.stat().st_size > 10_000
+    text = "\n".join(report.size_section(by, sizes, "sizes.png"))
+    assert "held 6.0 at revolution 60 (twin: 4.0)" in text and "bands at rev 60" in text
+    assert "from revolution 30" in text
+    assert report.size_section(by, {}, None) == []    # no larger drum: no section
+    assert report.size_rows({}, {}) == []
