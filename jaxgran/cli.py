@@ -1,4 +1,4 @@
-"""The ``jaxgran`` command line: run, resume, plot, export, bench, profile, sweep, accuracy, reproduce."""
+"""The ``jaxgran`` command line: run, resume, plot, export, bench, profile, sweep, accuracy, reproduce, calibrate."""
 from __future__ import annotations
 
 import argparse
@@ -137,6 +137,11 @@ def cmd_sweep(a):
     ensemble.cli(a)
 
 
+def cmd_calibrate(a):
+    from . import calibration
+    calibration.cli(a)
+
+
 def cmd_accuracy(a):
     from .harness import accuracy
     parts = tuple(p.strip() for p in a.parts.split(",") if p.strip())
@@ -212,6 +217,24 @@ def build_parser():
 
     from . import reproduce
     reproduce.add_parser(sub)
+
+    r = sub.add_parser("calibrate", help="fit contact coefficients to a drum's measured repose angle and flow speed")
+    r.add_argument("config", help="TOML configuration of the drum, e.g. experiments/calibration_drum.toml "
+                   "(its values are the starting point)")
+    r.add_argument("--target", help="measured values, NAME=VALUE[+-ERROR],... (repose, speed or any series)")
+    r.add_argument("--synthetic", metavar="KEY=VALUE,...",
+                   help="make the targets with jaxgran at these hidden values (independent seeds), then fit")
+    r.add_argument("--measures", help="with --synthetic: the measures to target (default repose,speed)")
+    r.add_argument("--fit", required=True, help="coefficients to fit, e.g. params.mu.bb,params.gamma_s.bb")
+    r.add_argument("--start", default="", help="starting values KEY=VALUE,... (default: the config's)")
+    r.add_argument("--h", default="", help="difference steps KEY=VALUE,... (default: 20 %% of each current value)")
+    r.add_argument("--seeds", type=int, default=6, help="seeds per difference (default 6)")
+    r.add_argument("--window", help="averaging window in revolutions, START,END (default 1,4)")
+    r.add_argument("--steps", type=int, default=8, help="at most this many evaluations (default 8)")
+    r.add_argument("--out", default="runs/calibrate", help="folder of calibration.json (default runs/calibrate)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config entry")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(fn=cmd_calibrate)
 
     r = sub.add_parser("accuracy", help="measure error against cost (the data of docs/accuracy.md)")
     r.add_argument("--quick", action="store_true", help="fewer time steps and seeds (about 20 minutes)")

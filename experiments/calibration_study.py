@@ -1,0 +1,196 @@
+"""Calibration by gradient against brute force, on the small drum (docs/sensitivity.md, "Calibration").
+
+    python experiments/calibration_study.py run [--out docs/sensitivity/calibration.json]   # ~25 CPU-min
+    python experiments/calibration_study.py report [--out ...]   # figure + the page's table, from the JSON
+
+1. Targets: the dynamic angle of repose and the surface-flow speed of experiments/calibration_drum.toml
+   at hidden mu_bb = 0.5, gamma_s^bb = 10 (the paper's values), from 12 independent seeds
+   (revolutions 1-5): what a laboratory would have measured.
+2. Calibration: ``jaxgran.calibration.calibrate`` from the wrong start mu_bb = 0.3, gamma_s^bb = 4,
+   8 seeds per difference (CRN), the diagnostics of every iteration kept.
+3. Brute force: a 5 x 5 grid over mu_bb in [0.3, 0.7] and gamma_s^bb in [4, 16] (the start and
+   beyond the answer), 4 independent seeds per point; the root of the targets is read off the
+   interpolated grid, and the cost of a grid fine enough to reach the calibration's error bars is
+   the number of points that spacing needs.
+
+Each step's result is written into the JSON as it finishes; ``run`` skips what is there (resumable).
+"""
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+KEYS = ["params.mu.bb", "params.gamma_s.bb"]
+HIDDEN = {KEYS[0]: 0.5, KEYS[1]: 10.0}
+START = {KEYS[0]: 0.3, KEYS[1]: 4.0}
+NAMES = ["repose_deg", "surface_speed"]
+WINDOW = (1.0, 5.0)
+GRID = {KEYS[0]: [0.3, 0.4, 0.5, 0.6, 0.7], KEYS[1]: [4.0, 7.0, 10.0, 13.0, 16.0]}
+
+
+def _save(path, res):
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(res, indent=1))
+    tmp.replace(path)
+
+
+def run(out: Path):
+    from jaxgran import calibration as K, config as C
+    cfg = C.load(ROOT / "experiments" / "calibration_drum.toml")
+    res = json.loads(out.read_text()) if out.exists() else {}
+    res.update(config="experiments/calibration_drum.toml", hidden=HIDDEN, start=START, window=WINDOW,
+               n_particles=C.n_particles(cfg), steps_per_revolution=C.steps_per_revolution(cfg))
+    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
+    if "targets" not in res:
+        tg = K.measure_targets(cfg, HIDDEN, NAMES, seeds=12, window=WINDOW, log=log)
+        res["targets"] = {k: list(v) for k, v in tg.items()}
+        _save(out, res)
+        log(f"targets: {res['targets']}")
+    if "calibration" not in res:
+        tg = {k: tuple(v) for k, v in res["targets"].items()}
+        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=8, window=WINDOW, steps=8, log=log)
+        res["calibration"] = cal
+        _save(out, res)
+    if "grid" not in res:
+        points = [{KEYS[0]: a, KEYS[1]: b} for a in GRID[KEYS[0]] for b in GRID[KEYS[1]]]
+        y, cost, wall = K.simulate_means(cfg, points, NAMES, 4, WINDOW, seed0=20_000, log=log)
+        res["grid"] = dict(points=points, y={n: v.tolist() for n, v in y.items()}, particle_steps=int(cost),
+                           wall_s=wall, seeds=4)
+        _save(out, res)
+    return res
+
+
+def grid_root(res):
+    """The grid's answer: the point of a fine interpolation of the grid means that fits the
+    targets best (in units of the targets' errors), and its spread over bootstrap resamples of the
+    grid's seeds."""
+    g = res["grid"]
+    a, b = np.array(GRID[KEYS[0]]), np.array(GRID[KEYS[1]])
+    t = np.array([res["targets"][n][0] for n in NAMES])
+    te = np.array([res["targets"][n][1] for n in NAMES])
+    Y = {n: np.array(g["y"][n]).reshape(len(a), len(b), -1) for n in NAMES}
+    fa, fb = np.linspace(a[0], a[-1], 161), np.linspace(b[0], b[-1], 161)
+
+    def interp(M):
+        from scipy.interpolate import RegularGridInterpolator as R
+        f = R((a, b), M, method="cubic" if min(len(a), len(b)) >= 4 else "linear")
+        A, B = np.meshgrid(fa, fb, indexing="ij")
+        return f(np.c_[A.ravel(), B.ravel()]).reshape(A.shape)
+
+    def root(means):
+        chi = sum(((interp(means[n]) - t[i]) / te[i]) ** 2 for i, n in enumerate(NAMES))
+        i, j = np.unravel_index(np.argmin(chi), chi.shape)
+        return fa[i], fb[j], chi
+
+    mean = {n: Y[n].mean(-1) for n in NAMES}
+    ra, rb, chi = root(mean)
+    rng = np.random.default_rng(0)
+    boots = []
+    for _ in range(100):
+        idx = rng.integers(0, Y[NAMES[0]].shape[-1], Y[NAMES[0]].shape[-1])
+        boots.append(root({n: Y[n][..., idx].mean(-1) for n in NAMES})[:2])
+    boots = np.array(boots)
+    return dict(theta={KEYS[0]: float(ra), KEYS[1]: float(rb)},
+                stderr={KEYS[0]: float(boots[:, 0].std()), KEYS[1]: float(boots[:, 1].std())},
+                chi=chi, fa=fa, fb=fb, mean=mean)
+
+
+def report(out: Path, fig_path: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from jaxgran import calibration as K
+    res = json.loads(out.read_text())
+    cal = res["calibration"]
+    lines = []
+    hist = cal["history"]
+    lines += ["| iteration | mu_bb | gamma_s^bb | repose (°) | surface speed | loss ± noise | gain | |J|/se "
+              "(repose: mu, gamma; speed: mu, gamma) | accepted |", "|---|---|---|---|---|---|---|---|---|"]
+    for e in hist:
+        lines.append(f"| {e['iteration']} | {e['theta'][KEYS[0]]:.3f} | {e['theta'][KEYS[1]]:.2f} | "
+                     f"{e['y'][0]:.2f} ± {e['y_se'][0]:.2f} | {e['y'][1]:.3f} ± {e['y_se'][1]:.3f} | "
+                     f"{e['loss']:.3g} ± {e['loss_se']:.2g} | {e.get('gain', float('nan')):.2f} | "
+                     + ", ".join(f"{x:.1f}" for row in e["t_ratio"] for x in row) + f" | {'yes' if e['accepted'] else 'no'} |")
+    g = grid_root(res)
+    pps_cal = cal["particle_steps"]
+    gc = K.grid_cost(cal, {k: min(GRID[k]) for k in KEYS}, {k: max(GRID[k]) for k in KEYS})
+    tgt = res["targets"]
+    summ = [f"Targets (12 independent seeds at the hidden mu_bb = {HIDDEN[KEYS[0]]}, gamma_s^bb = {HIDDEN[KEYS[1]]}, "
+            f"revolutions {WINDOW[0]:g}-{WINDOW[1]:g}): repose {tgt['repose_deg'][0]:.2f} ± {tgt['repose_deg'][1]:.2f}°, "
+            f"surface speed {tgt['surface_speed'][0]:.3f} ± {tgt['surface_speed'][1]:.3f}.", "",
+            "| method | mu_bb | gamma_s^bb | correlation | simulated particle-steps |", "|---|---|---|---|---|"]
+    det = cal.get("determined", {k: True for k in KEYS})
+    summ.append(f"| calibration (CRN Gauss-Newton via optax, {len(hist)} evaluations, "
+                f"{'converged' if cal['converged'] else 'not converged'}) | "
+                + " | ".join(f"{cal['theta'][k]:.3f} ± {cal['stderr'][k]:.3f}" + ("" if det[k] else " (not determined)")
+                             for k in KEYS)
+                + f" | {cal['correlation'][0][1]:+.2f} | {pps_cal:.3g} |")
+    summ.append(f"| brute-force 5 x 5 grid, 4 seeds per point (bootstrap error) | "
+                + " | ".join(f"{g['theta'][k]:.3f} ± {g['stderr'][k]:.3f}" for k in KEYS)
+                + f" | | {res['grid']['particle_steps']:.3g} |")
+    summ.append(f"| a grid reaching the calibration's error bars ({gc['points']} points, as many members per point "
+                f"as one evaluation) | | | | {gc['particle_steps']:.3g} ({gc['ratio']:.1f} x the calibration) |")
+    summ.append(f"| hidden | {HIDDEN[KEYS[0]]} | {HIDDEN[KEYS[1]]} | | |")
+    z = {k: (cal["theta"][k] - HIDDEN[k]) / cal["stderr"][k] for k in KEYS}
+    summ += ["", "Calibration minus hidden, in its own error bars: "
+             + ", ".join(f"{k.split('.', 1)[1]} {z[k]:+.1f}" for k in KEYS) + "."]
+    # figure: the grid's chi^2 landscape with the calibration's path, and the loss per iteration
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw=dict(width_ratios=[1.5, 1]))
+    A, B = np.meshgrid(g["fa"], g["fb"], indexing="ij")
+    cs = a1.contourf(A, B, np.log10(g["chi"] + 1e-3), levels=20, cmap="viridis")
+    fig.colorbar(cs, ax=a1, label="log10 chi^2 of the grid (interpolated)")
+    path = np.array([[e["theta"][KEYS[0]], e["theta"][KEYS[1]]] for e in hist])
+    a1.plot(path[:, 0], path[:, 1], "w.-", lw=1, label="calibration iterates")
+    rej = [i for i, e in enumerate(hist) if not e["accepted"]]
+    if rej:
+        a1.plot(path[rej, 0], path[rej, 1], "rx", label="rejected steps")
+    c = np.array(cal["covariance"])
+    w, v = np.linalg.eigh(c)
+    tt = np.linspace(0, 2 * np.pi, 100)
+    ell = (v @ (2 * np.sqrt(np.maximum(w, 0))[:, None] * np.vstack([np.cos(tt), np.sin(tt)]))).T
+    a1.plot(cal["theta"][KEYS[0]] + ell[:, 0], cal["theta"][KEYS[1]] + ell[:, 1], "w--", lw=1,
+            label="calibration, 2 s.e.")
+    a1.plot(*[HIDDEN[k] for k in KEYS], "r*", ms=12, label="hidden")
+    a1.plot(*[g["theta"][k] for k in KEYS], "cs", ms=6, label="grid's root")
+    a1.set_xlabel("mu_bb")
+    a1.set_ylabel("gamma_s^bb")
+    a1.set_xlim(GRID[KEYS[0]][0], GRID[KEYS[0]][-1])
+    a1.set_ylim(GRID[KEYS[1]][0], GRID[KEYS[1]][-1])
+    a1.legend(fontsize=7, loc="upper right")
+    a2.errorbar(range(len(hist)), [e["loss"] for e in hist], yerr=[e["loss_se"] for e in hist], marker="o")
+    a2.set_yscale("log")
+    a2.set_xlabel("evaluation (each 2 x 2 x 8 members)")
+    a2.set_ylabel("loss (chi^2 against the targets)")
+    fig.tight_layout()
+    fig.savefig(fig_path, dpi=110)
+    return "\n".join(summ + ["", "Iterations (the diagnostics `jaxgran calibrate` prints):", ""] + lines)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("what", choices=["run", "report"])
+    ap.add_argument("--out", default=str(ROOT / "docs" / "sensitivity" / "calibration.json"))
+    ap.add_argument("--page", default=str(ROOT / "docs" / "sensitivity.md"))
+    a = ap.parse_args()
+    out = Path(a.out)
+    if a.what == "run":
+        out.parent.mkdir(parents=True, exist_ok=True)
+        run(out)
+        return
+    text = report(out, out.with_name("calibration.png"))
+    page = Path(a.page)
+    s = page.read_text()
+    start, end = "<!-- calibration-table -->", "<!-- /calibration-table -->"
+    if start in s:
+        s = s[:s.index(start) + len(start)] + "\n" + text + "\n" + s[s.index(end):]
+        page.write_text(s)
+    print(text)
+
+
+if __name__ == "__main__":
+    __import__("jax").config.update("jax_enable_x64", True)
+    main()

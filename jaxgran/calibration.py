@@ -1,0 +1,361 @@
+"""Calibration of contact coefficients to measured bulk observables of a drum.
+
+    jaxgran calibrate CONFIG --target repose=31.2+-0.3,speed=1.25+-0.02 --fit params.mu.bb,params.gamma_s.bb
+
+This is how DEM users calibrate: a drum is run in the laboratory, its dynamic angle of repose
+and the speed of its flowing layer are measured, and the contact coefficients are chosen so
+that the simulated drum shows the same.  Both observables are time averages of a chaotic
+flow, so the derivative that matters is the derivative of the *ensemble mean* of the average.
+The pathwise (window) gradient is the response within the chaos horizon, another and much
+smaller quantity (docs/sensitivity.md: 270 times smaller for S_r), so it is biased here by
+construction; the gradient is taken by central differences with common random numbers
+(:func:`jaxgran.sensitivity.crn_derivative`'s estimator) for every fitted coefficient at
+once: one vmapped ensemble of ``2 p x seeds`` members per iteration.
+
+The step is Gauss-Newton on the residuals weighted by their noise, damped (Levenberg-Marquardt)
+and applied through optax: the optimiser receives the Gauss-Newton direction as its gradient
+(``optax.sgd(1.0)`` applies it as it is; ``optax.adam(lr)`` receives the plain gradient of
+the loss instead, ``preconditioned=False``).
+
+**Validity diagnostic, at every step**: the t-ratio |J|/stderr of every Jacobian entry (below
+2 the column is noise, the step along it is not to be trusted), and the gain ratio of the
+step just taken (the loss's actual change over the change its linear model predicted; near 1:
+the model holds; a loss that rose by more than its noise rejects the step, which is undone
+and the damping raised).
+
+**Uncertainty**: the covariance of the fitted coefficients is (A^T A)^-1, A the Jacobian with
+each row divided by the combined noise of its target and of the simulated mean; the Jacobian's
+own noise is not propagated (its t-ratios say when it matters).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .errors import ConfigError
+from .precision import x64
+
+# the observables a target may name: short names for the two a drum is calibrated on, and any series
+ALIASES = {"repose": "repose_deg", "speed": "surface_speed"}
+REL_H = 0.2   # default difference step, relative to the coefficient's current value
+
+
+def measure_name(name: str) -> str:
+    from .measures import SERIES
+    m = ALIASES.get(name, name)
+    if m not in SERIES:
+        raise ConfigError(f"--target {name!r} is not a measure: expected one of "
+                          f"{', '.join(list(ALIASES) + [s for s in SERIES if s not in ALIASES.values()])}")
+    return m
+
+
+def parse_targets(text: str) -> dict:
+    """``"repose=31.2+-0.3,speed=1.25"`` -> {"repose_deg": (31.2, 0.3), "surface_speed": (1.25, None)}."""
+    out = {}
+    for part in [p.strip() for p in (text or "").split(",") if p.strip()]:
+        if "=" not in part:
+            raise ConfigError(f"--target {part!r}: expected NAME=VALUE or NAME=VALUE+-ERROR, e.g. repose=31.2+-0.3")
+        name, val = (s.strip() for s in part.split("=", 1))
+        m = measure_name(name)
+        if m in out:
+            raise ConfigError(f"--target {name} is given twice")
+        v, _, e = val.replace("±", "+-").partition("+-")
+        try:
+            value, err = float(v), (float(e) if e.strip() else None)
+        except ValueError:
+            raise ConfigError(f"--target {part!r}: {val!r} is not a number (or NUMBER+-ERROR)") from None
+        if not math.isfinite(value) or (err is not None and not (math.isfinite(err) and err > 0)):
+            raise ConfigError(f"--target {part!r}: expected a finite value and an error > 0")
+        out[m] = (value, err)
+    if not out:
+        raise ConfigError("--target: no targets given, e.g. --target repose=31.2+-0.3,speed=1.25+-0.02")
+    return out
+
+
+def parse_assignments(text: str, what: str) -> dict:
+    """``"params.mu.bb=0.3,params.gamma_s.bb=4"`` -> {key: float}."""
+    out = {}
+    for part in [p.strip() for p in (text or "").split(",") if p.strip()]:
+        k, eq, v = part.partition("=")
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise ConfigError(f"{what} {part!r}: expected KEY=NUMBER, e.g. params.mu.bb=0.5") from None
+        if not eq or not math.isfinite(out[k.strip()]):
+            raise ConfigError(f"{what} {part!r}: expected KEY=NUMBER, e.g. params.mu.bb=0.5")
+    return out
+
+
+def _apply(cfg, theta: dict, seed: int = None):
+    """The config with ``theta``'s coefficients (and a seed), validated in the config's words."""
+    from . import config as C
+    sets = [f"{k}={v!r}" for k, v in theta.items()] + ([f"initial.seed={seed}"] if seed is not None else [])
+    return C.validate(C.apply_sets(cfg, sets))
+
+
+def check_fit(cfg, keys, h: dict):
+    """Refuse, before any work, a key that is not a single float coefficient, or a step h that
+    would take it out of its allowed range (every coefficient here is >= 0)."""
+    from .sensitivity import config_value
+    if not keys:
+        raise ConfigError("--fit: no coefficients given, e.g. --fit params.mu.bb,params.gamma_s.bb")
+    if len(set(keys)) < len(keys):
+        raise ConfigError(f"--fit {','.join(keys)}: a coefficient is named twice")
+    for k in keys:
+        if not k.startswith(("params.", "wall.")):
+            raise ConfigError(f"--fit {k}: only contact coefficients (params.* or wall.*) can be fitted")
+        v = config_value(cfg, k)
+        if not h[k] > 0 or v - h[k] < 0:
+            raise ConfigError(f"--fit {k} = {v:g} with step h = {h[k]:g}: expected 0 < h <= {k} "
+                              f"(the difference runs at {k} - h, which must stay >= 0)")
+        _apply(cfg, {k: v - h[k]})   # validated up front, in the config's words
+
+
+def _window_means(series, names, window):
+    from .sensitivity import _time_mean
+    return {m: _time_mean(series, m, *window) for m in names}
+
+
+@x64
+def simulate_means(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+    """Time means over ``window`` of every measure in ``names``, for every point in ``points``
+    (dicts of coefficient values) x seeds seed0 ... seed0 + seeds - 1, as one ensemble.
+    Returns ({name: array (points, seeds)}, particle-steps, wall seconds)."""
+    from . import config as C, ensemble
+    mem = [(_apply(cfg, p, seed0 + s), dict(p, **{"initial.seed": seed0 + s}))
+           for p in points for s in range(seeds)]
+    ens = ensemble.Ensemble(cfg, mem, log=lambda *a: None)
+    ens.run(revolutions=window[1], progress=progress)
+    y = _window_means(ens.series, names, window)
+    steps = int(round(window[1] * C.steps_per_revolution(cfg)))
+    return ({m: v.reshape(len(points), seeds) for m, v in y.items()},
+            len(mem) * C.n_particles(cfg) * steps, ens.wall_s)
+
+
+def measure_targets(cfg, theta: dict, names, seeds: int = 6, window=(1.0, 4.0), seed0: int = 10_000, log=print,
+                    progress=False) -> dict:
+    """Synthetic measurements: the ensemble mean (and its standard error) of each measure at
+    ``theta``, from independent seeds (seed0 and up: none shared with a calibration's)."""
+    y, cost, wall = simulate_means(cfg, [theta], names, seeds, window, seed0, log, progress)
+    return {m: (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size))) for m, v in y.items()}
+
+
+def evaluate(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False):
+    """Value and CRN Jacobian of the measures' ensemble means at ``theta``: member pairs at
+    theta_k -/+ h_k from the same seed.  The value is the mean over every member (to O(h^2))."""
+    points = []
+    for k in keys:
+        for sgn in (-1, 1):
+            points.append(dict(theta, **{k: theta[k] + sgn * h[k]}))
+    y, cost, wall = simulate_means(cfg, points, names, seeds, window, seed0, log, progress)
+    m, p = len(names), len(keys)
+    J, J_se = np.zeros((m, p)), np.zeros((m, p))
+    val, val_se = np.zeros(m), np.zeros(m)
+    for i, n in enumerate(names):
+        a = y[n].reshape(p, 2, seeds)
+        per = (a[:, 1] - a[:, 0]) / (2 * np.array([h[k] for k in keys]))[:, None]
+        J[i], J_se[i] = per.mean(1), per.std(1, ddof=1) / math.sqrt(seeds)
+        # the seeds are the independent units: one mean per seed over its 2p members
+        per_seed = a.mean(axis=(0, 1))
+        val[i], val_se[i] = per_seed.mean(), per_seed.std(ddof=1) / math.sqrt(seeds)
+    return dict(theta=dict(theta), y=val, y_se=val_se, J=J, J_se=J_se, particle_steps=cost, wall_s=wall)
+
+
+def _gn(ev, t, scale, lam):
+    """Damped Gauss-Newton step on r = (y - t)/scale, and the loss change its model predicts."""
+    A = ev["J"] / scale[:, None]
+    r = (ev["y"] - t) / scale
+    H = A.T @ A
+    g = A.T @ r
+    step = -np.linalg.solve(H + lam * np.diag(np.diag(H)) + 1e-12 * np.eye(len(g)), g)
+    predicted = float(np.sum((r + A @ step) ** 2) - np.sum(r ** 2))
+    return step, 2 * g, predicted
+
+
+def _covariance(ev, t_err):
+    s = np.sqrt(t_err ** 2 + ev["y_se"] ** 2)
+    A = ev["J"] / s[:, None]
+    try:
+        return np.linalg.inv(A.T @ A)
+    except np.linalg.LinAlgError:
+        return np.full((A.shape[1],) * 2, np.inf)
+
+
+@x64
+def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, window=(1.0, 4.0), h: dict = None,
+              steps: int = 8, optimizer=None, preconditioned: bool = True, seed0: int = None, log=print,
+              progress=False) -> dict:
+    """Fit the coefficients ``keys`` so that the ensemble means of the measures in ``targets``
+    ({measure: (value, error or None)}) match them.  Starts at ``start`` (default: the config's
+    values).  ``h``: {key: step} of the central differences (default ``REL_H`` = 20 % of each current value).
+    Returns dict(theta (the linearised root from the last evaluation), stderr, covariance,
+    theta_evaluated, y, y_se, history (one entry per iteration, with its diagnostics),
+    particle_steps, wall_s, converged)."""
+    import optax
+    from .sensitivity import config_value
+    keys = list(keys)
+    start = dict(start or {})
+    unknown = [k for k in start if k not in keys]
+    if unknown:
+        raise ConfigError(f"--start names {unknown}, which are not fitted (--fit {','.join(keys)})")
+    theta = {k: float(start.get(k, config_value(cfg, k))) for k in keys}
+    # the difference steps: as given (absolute), else REL_H of the current value at every iteration
+    # (a step that stays small while the coefficient grows drowns its column in seed noise)
+    fixed_h = {k: float(v) for k, v in (h or {}).items()}
+    bad = [k for k in fixed_h if k not in keys]
+    if bad:
+        raise ConfigError(f"--h names {bad}, which are not fitted (--fit {','.join(keys)})")
+    steps_of = lambda th: {k: fixed_h.get(k, REL_H * abs(th[k])) for k in keys}   # noqa: E731
+    h = steps_of(theta)
+    check_fit(_apply(cfg, theta), keys, h)
+    if int(seeds) < 2:
+        raise ConfigError(f"--seeds {seeds}: expected >= 2 (the error bars are the scatter over seeds)")
+    w0, w1 = map(float, window)
+    if not (0 <= w0 < w1):
+        raise ConfigError(f"--window {w0:g},{w1:g}: expected 0 <= start < end (revolutions)")
+    names = list(targets)
+    t = np.array([targets[n][0] for n in names])
+    t_err = np.array([targets[n][1] or 0.0 for n in names])
+    seed0 = cfg["initial"]["seed"] if seed0 is None else int(seed0)
+    opt = optimizer or optax.sgd(1.0)
+    opt_state = opt.init({k: np.float64(v) for k, v in theta.items()})
+    lo = {k: fixed_h.get(k, 0.0) for k in keys}   # theta_k - h_k must stay >= 0
+    lam, history, cost, wall = 1e-3, [], 0, 0.0
+    best, scale = None, None
+    converged = False
+    for it in range(int(steps)):
+        t0 = time.perf_counter()
+        h = steps_of(theta)
+        ev = evaluate(cfg, theta, keys, h, names, seeds, (w0, w1), seed0, log, progress)
+        cost += ev["particle_steps"]
+        wall += ev["wall_s"]
+        if scale is None:   # fixed weights, so that losses are comparable between iterations
+            scale = np.where(t_err > 0, np.sqrt(t_err ** 2 + ev["y_se"] ** 2), np.maximum(ev["y_se"], 1e-12))
+        r = (ev["y"] - t) / scale
+        loss = float(np.sum(r ** 2))
+        # the loss's own noise, from the noise of the simulated means
+        loss_se = float(2 * math.sqrt(np.sum((r * ev["y_se"] / scale) ** 2)) + np.sum((ev["y_se"] / scale) ** 2))
+        tr = np.abs(ev["J"]) / np.maximum(ev["J_se"], 1e-300)
+        entry = dict(iteration=it, theta=dict(theta), h=dict(h), y=ev["y"].tolist(), y_se=ev["y_se"].tolist(),
+                     J=ev["J"].tolist(), J_se=ev["J_se"].tolist(), t_ratio=tr.tolist(), loss=loss, loss_se=loss_se,
+                     particle_steps=ev["particle_steps"], seconds=time.perf_counter() - t0)
+        accepted = True
+        if best is not None:
+            actual = loss - best["loss"]
+            gain = actual / best["predicted"] if best["predicted"] < 0 else math.nan
+            entry["gain"] = gain
+            if actual > 2 * (loss_se + best["loss_se"]):   # worse beyond noise: undo and damp
+                accepted = False
+                lam = max(lam * 4, 1e-2)
+            else:
+                lam = max(lam / 3, 1e-4)
+        entry["accepted"], entry["lambda"] = accepted, lam
+        if accepted:
+            best = dict(ev=ev, loss=loss, loss_se=loss_se, theta=dict(theta), opt_state=opt_state, entry=entry)
+        ev_b = best["ev"]
+        step, grad, predicted = _gn(ev_b, t, scale, lam)
+        best["predicted"] = predicted
+        resid_ok = bool(np.all(np.abs(ev_b["y"] - t) <= 2 * np.sqrt(t_err ** 2 + ev_b["y_se"] ** 2)))
+        sig = np.sqrt(np.abs(np.diag(_covariance(ev_b, t_err))))
+        entry["consistent"] = resid_ok
+        history.append(entry)
+        log(_line(entry, keys, names, t, accepted))
+        # a coefficient whose Jacobian column is noise in every row is not determined by the targets
+        # at this noise: its error bar would be an underestimate, so that is not convergence
+        determined = np.max(np.abs(ev_b["J"]) / np.maximum(ev_b["J_se"], 1e-300), axis=0) >= 2
+        entry["determined"] = determined.tolist()
+        if accepted and resid_ok and np.all(np.abs(step) <= sig) and np.all(determined):
+            converged = True
+            break
+        if it == int(steps) - 1:
+            break
+        # the optimiser's update from the stored point: the Gauss-Newton direction given as its
+        # gradient (sgd(1) applies it), or the loss gradient (adam and friends)
+        g = -step if preconditioned else grad
+        upd, opt_state = opt.update({k: np.float64(g[j]) for j, k in enumerate(keys)}, best["opt_state"],
+                                    best["theta"])
+        # a trust region of a factor two per step: a noisy Jacobian must not throw theta across the range
+        theta = {k: float(np.clip(best["theta"][k] + upd[k], max(lo[k], 0.5 * best["theta"][k]),
+                                  2 * best["theta"][k])) for k in keys}
+        best["opt_state"] = opt_state
+    ev_b = best["ev"]
+    step, _, _ = _gn(ev_b, t, scale, 0.0)
+    cov = _covariance(ev_b, t_err)
+    root = {k: float(best["theta"][k] + step[j]) for j, k in enumerate(keys)}
+    sd = np.sqrt(np.abs(np.diag(cov)))
+    corr = cov / np.outer(sd, sd) if np.all(np.isfinite(sd)) and np.all(sd > 0) else np.full_like(cov, np.nan)
+    det = best["entry"].get("determined", [True] * len(keys))
+    return dict(theta=root, stderr={k: float(sd[j]) for j, k in enumerate(keys)},
+                determined=dict(zip(keys, map(bool, det))), correlation=corr.tolist(),
+                covariance=cov.tolist(), theta_evaluated=best["theta"], y=dict(zip(names, ev_b["y"].tolist())),
+                y_se=dict(zip(names, ev_b["y_se"].tolist())), targets={n: list(targets[n]) for n in names},
+                keys=keys, h=best["entry"]["h"], seeds=int(seeds), window=[w0, w1], history=history, particle_steps=int(cost),
+                wall_s=wall, converged=converged)
+
+
+def _line(e, keys, names, t, accepted):
+    th = ", ".join(f"{k.split('.', 1)[1]} = {e['theta'][k]:.4g}" for k in keys)
+    ys = ", ".join(f"{n} {y:.4g}±{s:.2g} (target {tt:.4g})" for n, y, s, tt in zip(names, e["y"], e["y_se"], t))
+    tr = " ".join(f"{x:.1f}" for row in e["t_ratio"] for x in row)
+    gain = f", gain {e['gain']:.2f}" if "gain" in e and math.isfinite(e["gain"]) else ""
+    weak = " (some |J|/se < 2: that direction is noise)" if min(x for row in e["t_ratio"] for x in row) < 2 else ""
+    return (f"jaxgran calibrate: iteration {e['iteration']}: {th}: {ys}; loss {e['loss']:.3g}±{e['loss_se']:.2g}"
+            f"{gain}{'' if accepted else ', rejected (loss rose beyond its noise): step undone, damping raised'}; "
+            f"|J|/se {tr}{weak}")
+
+
+def grid_cost(result, lo: dict, hi: dict) -> dict:
+    """What a brute-force grid over the box [lo, hi] costs to reach the calibration's accuracy:
+    a spacing of one standard error per coefficient (so that the nearest grid point is within
+    half an error bar), each point run with as many members as one calibration evaluation
+    averages (so that its value is as precise)."""
+    keys = result["keys"]
+    pts = 1
+    for k in keys:
+        pts *= int(math.ceil(abs(hi[k] - lo[k]) / result["stderr"][k])) + 1
+    per_eval = result["history"][0]["particle_steps"]
+    return dict(points=pts, particle_steps=pts * per_eval, ratio=pts * per_eval / result["particle_steps"])
+
+
+def cli(a):
+    import json
+    import sys
+    from pathlib import Path
+    from . import config as C
+    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731  progress on stderr
+    cfg = C.load(a.config, a.set)
+    keys = [k.strip() for k in a.fit.split(",") if k.strip()]
+    start = parse_assignments(a.start, "--start")
+    h = parse_assignments(a.h, "--h")
+    window = [float(x) for x in a.window.split(",")] if a.window else [1.0, 4.0]
+    if len(window) != 2:
+        raise ConfigError(f"--window {a.window!r}: expected START,END in revolutions, e.g. 1,4")
+    out = Path(a.out)
+    if a.synthetic:
+        hidden = parse_assignments(a.synthetic, "--synthetic")
+        names = [measure_name(n) for n in (a.measures or "repose,speed").split(",")]
+        if a.target:
+            raise ConfigError("--target and --synthetic both give the targets: use one")
+        check_fit(_apply(cfg, hidden), list(hidden), {k: 0.0 + 1e-12 for k in hidden})
+        log(f"jaxgran calibrate: measuring the synthetic targets at {hidden} ({a.seeds} independent seeds)")
+        targets = measure_targets(cfg, hidden, names, a.seeds, window, log=log, progress=not a.quiet)
+    else:
+        if not a.target:
+            raise ConfigError("--target is required (or --synthetic KEY=VALUE,... to make the targets)")
+        targets = parse_targets(a.target)
+        hidden = None
+    res = calibrate(cfg, targets, keys, start, a.seeds, window, h, a.steps, log=log, progress=not a.quiet)
+    res["hidden"] = hidden
+    res["config"] = a.config
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "calibration.json").write_text(json.dumps(res, indent=1))
+    for k in keys:
+        print(f"{k} = {res['theta'][k]:.4g} ± {res['stderr'][k]:.2g}"
+              + ("" if res["determined"][k] else "  (NOT determined: its Jacobian column is noise; the error bar "
+                 "is a lower bound)") + (f"   (hidden: {hidden[k]:g})" if hidden and k in hidden else ""))
+    if len(keys) == 2 and math.isfinite(res["correlation"][0][1]):
+        print(f"correlation of the two: {res['correlation'][0][1]:+.2f} (near +-1: the targets fix one combination)")
+    print(f"{'converged' if res['converged'] else 'NOT converged'} after {len(res['history'])} evaluations, "
+          f"{res['particle_steps']:.3g} particle-steps, {res['wall_s']:.0f} s; wrote {out / 'calibration.json'}")

@@ -1,0 +1,145 @@
+"""Calibration by gradient (jaxgran.calibration, `jaxgran calibrate`).
+
+The fast tests replace the drum by an analytic response with seed noise (common to the members
+of a seed, as common random numbers are, plus a decorrelated part), so that the fitting loop,
+its stated uncertainty and its refusals are checked in seconds: the recovered coefficients
+must lie within their error bars as often as the bars say.  The slow test calibrates the small
+drum of experiments/calibration_drum.toml against targets made by jaxgran at hidden values."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from jaxgran import calibration as K, config as C
+from jaxgran.errors import ConfigError
+
+KEYS = ["params.mu.bb", "params.gamma_s.bb"]
+HIDDEN = {"params.mu.bb": 0.5, "params.gamma_s.bb": 10.0}
+
+
+def response(mu, g):
+    """A smooth, non-linear, well-conditioned stand-in for (repose, speed) of a drum."""
+    return np.array([22.0 + 20.0 * mu - 8.0 * mu ** 2 + 0.15 * g, 0.4 + 0.6 * mu + 0.04 * g - 0.0008 * g ** 2])
+
+
+NOISE = np.array([0.5, 0.03])
+
+
+def fake_simulate(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+    out = {n: np.zeros((len(points), seeds)) for n in names}
+    for s in range(seeds):
+        common = np.random.default_rng(seed0 + s).normal(size=2)           # the seed's own noise
+        for i, p in enumerate(points):
+            key = hash((seed0 + s, round(p[KEYS[0]], 12), round(p[KEYS[1]], 12))) % 2 ** 32
+            own = np.random.default_rng(key).normal(size=2)                # decorrelated part
+            y = response(p[KEYS[0]], p[KEYS[1]]) + NOISE * (0.6 * common + 0.8 * own)
+            for j, n in enumerate(names):
+                out[n][i, s] = y[j]
+    return out, len(points) * seeds * 1000, 0.01
+
+
+@pytest.fixture()
+def fake(monkeypatch):
+    monkeypatch.setattr(K, "simulate_means", fake_simulate)
+    return C.load(None, ["scene.D=12.0", "scene.L=7.0", "scene.ends='periodic'", "scene.omega=0.5"])
+
+
+NAMES = ["repose_deg", "surface_speed"]
+
+
+def test_a_wrong_start_is_recovered_within_the_stated_error_as_often_as_it_says(fake):
+    hits, sig = [], []
+    for rep in range(12):
+        tg = K.measure_targets(fake, HIDDEN, NAMES, seeds=8, seed0=10_000 + 100 * rep)
+        res = K.calibrate(fake, tg, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, steps=10, seed0=100 * rep,
+                          log=lambda s: None)
+        assert res["converged"], res["history"][-1]
+        z = [(res["theta"][k] - HIDDEN[k]) / res["stderr"][k] for k in KEYS]
+        hits.append(all(abs(x) < 2 for x in z))
+        sig.append(z)
+        assert res["particle_steps"] == sum(h["particle_steps"] for h in res["history"])
+    # 2-sigma boxes of two coefficients hold the truth ~91 % of the time for honest errors
+    assert sum(hits) >= 9, sig
+    # and the errors are not inflated to make that easy: the scatter of z is of order one
+    assert 0.4 < np.std(np.array(sig)) < 1.6, sig
+
+
+def test_each_iteration_reports_its_diagnostics_and_a_bad_step_is_undone(fake, monkeypatch):
+    lines = []
+    tg = {n: (float(v), 0.05 * abs(float(v))) for n, v in zip(NAMES, response(0.5, 10.0))}
+    # a step that lands where the response jumps: the loss rises, the step is undone and damped
+    real = response
+
+    def jumpy(mu, g):
+        y = real(mu, g)
+        return y + (np.array([15.0, 0.0]) if mu > 0.42 and g < 7 else 0.0)
+    monkeypatch.setattr(__import__(__name__), "response", jumpy)
+    res = K.calibrate(fake, tg, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=4, steps=10, log=lines.append)
+    h = res["history"]
+    assert all(set(e) >= {"t_ratio", "loss", "loss_se", "accepted", "lambda", "theta", "J"} for e in h)
+    assert all("|J|/se" in s and "loss" in s for s in lines) and len(lines) == len(h)
+    if any(not e["accepted"] for e in h):
+        k = next(i for i, e in enumerate(h) if not e["accepted"])
+        assert h[k]["lambda"] > h[k - 1]["lambda"] and "rejected" in lines[k]
+    assert all("gain" in e for e in h[1:])
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(keys=["params.mu"]), "differs between pairs"),
+    (dict(keys=["scene.omega"]), "only contact coefficients"),
+    (dict(keys=["params.mu.bb", "params.mu.bb"]), "named twice"),
+    (dict(seeds=1), "expected >= 2"),
+    (dict(window=(3.0, 1.0)), "expected 0 <= start < end"),
+    (dict(h={"params.mu.bb": 0.9}), "must stay >= 0"),
+    (dict(start={"params.k_n": 3.0}), "not fitted"),
+])
+def test_bad_requests_are_refused_before_any_work(fake, monkeypatch, kw, words):
+    monkeypatch.setattr(K, "simulate_means", lambda *a, **k: pytest.fail("ran before refusing"))
+    args = dict(keys=KEYS, seeds=4, window=(1.0, 4.0), h=None, start=None)
+    args.update(kw)
+    with pytest.raises(ConfigError, match=words):
+        K.calibrate(fake, {"repose_deg": (30.0, 0.3)}, args.pop("keys"), **args)
+
+
+def test_targets_and_assignments_parse_or_say_what_is_wrong():
+    assert K.parse_targets("repose=31.2+-0.3, speed=1.25") == {"repose_deg": (31.2, 0.3), "surface_speed": (1.25, None)}
+    assert K.parse_targets("S_r=0.05±0.01") == {"S_r": (0.05, 0.01)}
+    for bad, words in [("angle=3", "not a measure"), ("repose=x", "not a number"), ("repose=3+-0", "error > 0"),
+                       ("repose", "NAME=VALUE"), ("", "no targets"), ("repose=1,repose=2", "twice")]:
+        with pytest.raises(ConfigError, match=words):
+            K.parse_targets(bad)
+    assert K.parse_assignments("params.mu.bb=0.3,params.gamma_s.bb=4", "--start") == {"params.mu.bb": 0.3,
+                                                                                      "params.gamma_s.bb": 4.0}
+    with pytest.raises(ConfigError, match="KEY=NUMBER"):
+        K.parse_assignments("params.mu.bb", "--start")
+
+
+def test_the_command_writes_its_result_and_reports_progress_on_stderr(fake, tmp_path, capsys):
+    from jaxgran.cli import main
+    cfg = tmp_path / "drum.toml"
+    cfg.write_text('[scene]\nD = 12.0\nL = 7.0\nends = "periodic"\nomega = 0.5\n')
+    rc = main(["calibrate", str(cfg), "--synthetic", "params.mu.bb=0.5,params.gamma_s.bb=10", "--fit",
+               ",".join(KEYS), "--start", "params.mu.bb=0.3,params.gamma_s.bb=4", "--seeds", "6", "--steps", "10",
+               "--out", str(tmp_path / "cal"), "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "iteration 0" in err and "params.mu.bb = " in out and "(hidden: 0.5)" in out
+    res = json.loads((tmp_path / "cal" / "calibration.json").read_text())
+    assert res["hidden"] == HIDDEN and set(res["theta"]) == set(KEYS) and res["converged"], err
+    assert main(["calibrate", str(cfg), "--fit", ",".join(KEYS)]) == 2
+    assert "--target is required" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_small_drum_recovers_hidden_friction_within_its_error_bar(tmp_path):
+    """The real thing (several minutes): targets from jaxgran at hidden mu_bb, gamma_s^bb."""
+    cfg = C.load("experiments/calibration_drum.toml")
+    tg = K.measure_targets(cfg, HIDDEN_DRUM, NAMES, seeds=8)
+    res = K.calibrate(cfg, tg, KEYS, start=START_DRUM, seeds=6, steps=6)
+    for k in KEYS:
+        assert abs(res["theta"][k] - HIDDEN_DRUM[k]) < 2 * res["stderr"][k], res
+
+
+HIDDEN_DRUM = {"params.mu.bb": 0.3, "params.gamma_s.bb": 10.0}
+START_DRUM = {"params.mu.bb": 0.5, "params.gamma_s.bb": 4.0}
