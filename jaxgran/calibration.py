@@ -34,8 +34,11 @@ import time
 
 import numpy as np
 
+from . import config as C, ensemble
 from .errors import ConfigError
+from .measures import SERIES
 from .precision import x64
+from .sensitivity import config_value, time_mean
 
 # the observables a target may name: short names for the two a drum is calibrated on, and any series
 ALIASES = {"repose": "repose_deg", "speed": "surface_speed"}
@@ -43,7 +46,6 @@ REL_H = 0.2   # default difference step, relative to the coefficient's current v
 
 
 def measure_name(name: str) -> str:
-    from .measures import SERIES
     m = ALIASES.get(name, name)
     if m not in SERIES:
         raise ConfigError(f"--target {name!r} is not a measure: expected one of "
@@ -90,7 +92,6 @@ def parse_assignments(text: str, what: str) -> dict:
 
 def _apply(cfg, theta: dict, seed: int = None):
     """The config with ``theta``'s coefficients (and a seed), validated in the config's words."""
-    from . import config as C
     sets = [f"{k}={v!r}" for k, v in theta.items()] + ([f"initial.seed={seed}"] if seed is not None else [])
     return C.validate(C.apply_sets(cfg, sets))
 
@@ -98,7 +99,6 @@ def _apply(cfg, theta: dict, seed: int = None):
 def check_fit(cfg, keys, h: dict):
     """Refuse, before any work, a key that is not a single float coefficient, or a step h that
     would take it out of its allowed range (every coefficient here is >= 0)."""
-    from .sensitivity import config_value
     if not keys:
         raise ConfigError("--fit: no coefficients given, e.g. --fit params.mu.bb,params.gamma_s.bb")
     if len(set(keys)) < len(keys):
@@ -114,8 +114,7 @@ def check_fit(cfg, keys, h: dict):
 
 
 def _window_means(series, names, window):
-    from .sensitivity import _time_mean
-    return {m: _time_mean(series, m, *window) for m in names}
+    return {m: time_mean(series, m, *window) for m in names}
 
 
 @x64
@@ -123,7 +122,6 @@ def simulate_means(cfg, points, names, seeds, window, seed0, log=print, progress
     """Time means over ``window`` of every measure in ``names``, for every point in ``points``
     (dicts of coefficient values) x seeds seed0 ... seed0 + seeds - 1, as one ensemble.
     Returns ({name: array (points, seeds)}, particle-steps, wall seconds)."""
-    from . import config as C, ensemble
     mem = [(_apply(cfg, p, seed0 + s), dict(p, **{"initial.seed": seed0 + s}))
            for p in points for s in range(seeds)]
     ens = ensemble.Ensemble(cfg, mem, log=lambda *a: None)
@@ -194,7 +192,6 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     theta_evaluated, y, y_se, history (one entry per iteration, with its diagnostics),
     particle_steps, wall_s, converged)."""
     import optax
-    from .sensitivity import config_value
     keys = list(keys)
     start = dict(start or {})
     unknown = [k for k in start if k not in keys]
@@ -323,7 +320,6 @@ def cli(a):
     import json
     import sys
     from pathlib import Path
-    from . import config as C
     log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731  progress on stderr
     cfg = C.load(a.config, a.set)
     keys = [k.strip() for k in a.fit.split(",") if k.strip()]

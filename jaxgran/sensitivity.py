@@ -190,7 +190,7 @@ def tangent_growth(sim, state, n_steps: int, window: int = 50, eps: float = 1e-7
                 reliable_steps=reliable, window=window)
 
 
-def _time_mean(series, key, r0, r1):
+def time_mean(series, key, r0, r1):
     rev = np.asarray(series["revolutions"])
     y = np.stack(series[key], 1) if isinstance(series[key], list) else series[key]   # (B, T)
     sel = (rev >= r0) & (rev <= r1)
@@ -222,7 +222,7 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     mem = ensemble.members(cfg, seeds=seeds, grid={key: [base - h, base + h]}, seed0=seed0)
     ens = ensemble.Ensemble(cfg, mem, sharded=sharded, log=log)
     ens.run(revolutions=window[1], progress=progress, callback=callback)
-    y = _time_mean(ens.series, measure, *window)
+    y = time_mean(ens.series, measure, *window)
     lo, hi = y[:seeds], y[seeds:]
     per = (hi - lo) / (2 * h)
     return dict(value=float(np.r_[lo, hi].mean()), derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
@@ -244,7 +244,7 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
         mem += ensemble.members(cfg, seeds=seeds, grid={key: [v]}, seed0=seed0 + k * seeds)
     ens = ensemble.Ensemble(cfg, mem, sharded=sharded, log=log)
     ens.run(revolutions=window[1], progress=progress, callback=callback)
-    y = _time_mean(ens.series, measure, *window).reshape(len(values), seeds)
+    y = time_mean(ens.series, measure, *window).reshape(len(values), seeds)
     x = np.repeat(np.asarray(values, float), seeds)
     A = np.c_[x, np.ones_like(x)]
     coef, res, *_ = np.linalg.lstsq(A, y.ravel(), rcond=None)
