@@ -4,8 +4,11 @@
     python experiments/calibration_study.py report [--out ...]   # figure + the page's table, from the JSON
 
 1. Targets: the dynamic angle of repose and the surface-flow speed of experiments/calibration_drum.toml
-   at hidden mu_bb = 0.5, gamma_s^bb = 10 (the paper's values), from 12 independent seeds
-   (revolutions 1-5): what a laboratory would have measured.
+   at hidden mu_bb = 0.5, gamma_s^bb = 10 (the paper's values), turned at its own Omega = 0.5 and at
+   Omega = 0.25, from 12 independent seeds (revolutions 1-5): what a laboratory would have measured.
+   One speed is not enough: repose and flow speed at one Omega respond to mu_bb and gamma_s^bb in
+   nearly the same proportion (a first run, at Omega = 0.5 alone, wandered along that valley, its
+   gamma_s column noise), while the viscous friction's share changes with the shear rate.
 2. Calibration: ``jaxgran.calibration.calibrate`` from the wrong start mu_bb = 0.3, gamma_s^bb = 4,
    8 seeds per difference (CRN), the diagnostics of every iteration kept.
 3. Brute force: a 5 x 5 grid over mu_bb in [0.3, 0.7] and gamma_s^bb in [4, 16] (the start and
@@ -28,6 +31,7 @@ KEYS = ["params.mu.bb", "params.gamma_s.bb"]
 HIDDEN = {KEYS[0]: 0.5, KEYS[1]: 10.0}
 START = {KEYS[0]: 0.3, KEYS[1]: 4.0}
 NAMES = ["repose_deg", "surface_speed"]
+CONDITIONS = ["", "scene.omega=0.25"]
 WINDOW = (1.0, 5.0)
 GRID = {KEYS[0]: [0.3, 0.4, 0.5, 0.6, 0.7], KEYS[1]: [4.0, 7.0, 10.0, 13.0, 16.0]}
 
@@ -45,8 +49,9 @@ def run(out: Path):
     res.update(config="experiments/calibration_drum.toml", hidden=HIDDEN, start=START, window=WINDOW,
                n_particles=C.n_particles(cfg), steps_per_revolution=C.steps_per_revolution(cfg))
     log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
+    labels = [K.label(c, n) for c in CONDITIONS for n in NAMES]
     if "targets" not in res:
-        tg = K.measure_targets(cfg, HIDDEN, NAMES, seeds=12, window=WINDOW, log=log)
+        tg = K.measure_targets(cfg, HIDDEN, labels, seeds=12, window=WINDOW, log=log)
         res["targets"] = {k: list(v) for k, v in tg.items()}
         _save(out, res)
         log(f"targets: {res['targets']}")
@@ -57,9 +62,12 @@ def run(out: Path):
         _save(out, res)
     if "grid" not in res:
         points = [{KEYS[0]: a, KEYS[1]: b} for a in GRID[KEYS[0]] for b in GRID[KEYS[1]]]
-        y, cost, wall = K.simulate_means(cfg, points, NAMES, 4, WINDOW, seed0=20_000, log=log)
-        res["grid"] = dict(points=points, y={n: v.tolist() for n, v in y.items()}, particle_steps=int(cost),
-                           wall_s=wall, seeds=4)
+        ys, cost, wall = {}, 0, 0.0
+        for c in CONDITIONS:
+            y, c_cost, c_wall = K.simulate_means(K.conditioned(cfg, c), points, NAMES, 4, WINDOW, seed0=20_000, log=log)
+            ys.update({K.label(c, n): v.tolist() for n, v in y.items()})
+            cost, wall = cost + c_cost, wall + c_wall
+        res["grid"] = dict(points=points, y=ys, particle_steps=int(cost), wall_s=wall, seeds=4)
         _save(out, res)
     return res
 
@@ -70,9 +78,10 @@ def grid_root(res):
     grid's seeds."""
     g = res["grid"]
     a, b = np.array(GRID[KEYS[0]]), np.array(GRID[KEYS[1]])
-    t = np.array([res["targets"][n][0] for n in NAMES])
-    te = np.array([res["targets"][n][1] for n in NAMES])
-    Y = {n: np.array(g["y"][n]).reshape(len(a), len(b), -1) for n in NAMES}
+    names = list(res["targets"])
+    t = np.array([res["targets"][n][0] for n in names])
+    te = np.array([res["targets"][n][1] for n in names])
+    Y = {n: np.array(g["y"][n]).reshape(len(a), len(b), -1) for n in names}
     fa, fb = np.linspace(a[0], a[-1], 161), np.linspace(b[0], b[-1], 161)
 
     def interp(M):
@@ -82,17 +91,20 @@ def grid_root(res):
         return f(np.c_[A.ravel(), B.ravel()]).reshape(A.shape)
 
     def root(means):
-        chi = sum(((interp(means[n]) - t[i]) / te[i]) ** 2 for i, n in enumerate(NAMES))
+        chi = sum(((interp(means[n]) - t[i]) / te[i]) ** 2 for i, n in enumerate(names))
         i, j = np.unravel_index(np.argmin(chi), chi.shape)
         return fa[i], fb[j], chi
 
-    mean = {n: Y[n].mean(-1) for n in NAMES}
+    mean = {n: Y[n].mean(-1) for n in names}
     ra, rb, chi = root(mean)
     rng = np.random.default_rng(0)
     boots = []
     for _ in range(100):
-        idx = rng.integers(0, Y[NAMES[0]].shape[-1], Y[NAMES[0]].shape[-1])
-        boots.append(root({n: Y[n][..., idx].mean(-1) for n in NAMES})[:2])
+        idx = rng.integers(0, Y[names[0]].shape[-1], Y[names[0]].shape[-1])
+        tb = t + te * rng.standard_normal(t.shape)    # the targets' own error too
+        chi_b = sum(((interp(Y[n][..., idx].mean(-1)) - tb[i]) / te[i]) ** 2 for i, n in enumerate(names))
+        i, j = np.unravel_index(np.argmin(chi_b), chi_b.shape)
+        boots.append((fa[i], fb[j]))
     boots = np.array(boots)
     return dict(theta={KEYS[0]: float(ra), KEYS[1]: float(rb)},
                 stderr={KEYS[0]: float(boots[:, 0].std()), KEYS[1]: float(boots[:, 1].std())},
@@ -108,20 +120,24 @@ def report(out: Path, fig_path: Path):
     cal = res["calibration"]
     lines = []
     hist = cal["history"]
-    lines += ["| iteration | mu_bb | gamma_s^bb | repose (°) | surface speed | loss ± noise | gain | |J|/se "
-              "(repose: mu, gamma; speed: mu, gamma) | accepted |", "|---|---|---|---|---|---|---|---|---|"]
+    names = list(res["targets"])
+    lines += ["| evaluation | mu_bb | gamma_s^bb | " + " | ".join(n.replace("scene.omega=", "Ω ") for n in names)
+              + " | loss ± noise | gain | |J|/se (per target: mu, gamma) | accepted |",
+              "|---" * (len(names) + 7) + "|"]
     for e in hist:
         lines.append(f"| {e['iteration']} | {e['theta'][KEYS[0]]:.3f} | {e['theta'][KEYS[1]]:.2f} | "
-                     f"{e['y'][0]:.2f} ± {e['y_se'][0]:.2f} | {e['y'][1]:.3f} ± {e['y_se'][1]:.3f} | "
-                     f"{e['loss']:.3g} ± {e['loss_se']:.2g} | {e.get('gain', float('nan')):.2f} | "
-                     + ", ".join(f"{x:.1f}" for row in e["t_ratio"] for x in row) + f" | {'yes' if e['accepted'] else 'no'} |")
+                     + " | ".join(f"{y:.3g} ± {s_:.2g}" for y, s_ in zip(e["y"], e["y_se"]))
+                     + f" | {e['loss']:.3g} ± {e['loss_se']:.2g} | {e.get('gain', float('nan')):.2f} | "
+                     + "; ".join(", ".join(f"{x:.1f}" for x in row) for row in e["t_ratio"])
+                     + f" | {'yes' if e['accepted'] else 'no'} |")
     g = grid_root(res)
     pps_cal = cal["particle_steps"]
     gc = K.grid_cost(cal, {k: min(GRID[k]) for k in KEYS}, {k: max(GRID[k]) for k in KEYS})
     tgt = res["targets"]
     summ = [f"Targets (12 independent seeds at the hidden mu_bb = {HIDDEN[KEYS[0]]}, gamma_s^bb = {HIDDEN[KEYS[1]]}, "
-            f"revolutions {WINDOW[0]:g}-{WINDOW[1]:g}): repose {tgt['repose_deg'][0]:.2f} ± {tgt['repose_deg'][1]:.2f}°, "
-            f"surface speed {tgt['surface_speed'][0]:.3f} ± {tgt['surface_speed'][1]:.3f}.", "",
+            f"revolutions {WINDOW[0]:g}-{WINDOW[1]:g}): "
+            + "; ".join(f"{n.replace('scene.omega=', 'Ω = ').replace(':', ', ') if ':' in n else 'Ω = 0.5, ' + n} "
+                        f"{tgt[n][0]:.3f} ± {tgt[n][1]:.3f}" for n in names) + ".", "",
             "| method | mu_bb | gamma_s^bb | correlation | simulated particle-steps |", "|---|---|---|---|---|"]
     det = cal.get("determined", {k: True for k in KEYS})
     summ.append(f"| calibration (CRN Gauss-Newton via optax, {len(hist)} evaluations, "
@@ -163,7 +179,7 @@ def report(out: Path, fig_path: Path):
     a1.legend(fontsize=7, loc="upper right")
     a2.errorbar(range(len(hist)), [e["loss"] for e in hist], yerr=[e["loss_se"] for e in hist], marker="o")
     a2.set_yscale("log")
-    a2.set_xlabel("evaluation (each 2 x 2 x 8 members)")
+    a2.set_xlabel(f"evaluation (each {len(CONDITIONS)} drums x 2 x 2 x 8 members)")
     a2.set_ylabel("loss (chi^2 against the targets)")
     fig.tight_layout()
     fig.savefig(fig_path, dpi=110)

@@ -53,8 +53,25 @@ def measure_name(name: str) -> str:
     return m
 
 
-def parse_targets(text: str) -> dict:
-    """``"repose=31.2+-0.3,speed=1.25"`` -> {"repose_deg": (31.2, 0.3), "surface_speed": (1.25, None)}."""
+def parse_targets(texts) -> dict:
+    """``"repose=31.2+-0.3,speed=1.25"`` -> {"repose_deg": (31.2, 0.3), "surface_speed": (1.25, None)};
+    ``"scene.omega=0.25: repose=28.6+-0.3"`` -> {"scene.omega=0.25:repose_deg": (28.6, 0.3)} (measured on
+    the drum with that override; several ``;``-separated overrides allowed).  A list of such texts
+    (one per --target) is merged."""
+    out = {}
+    for text in ([texts] if isinstance(texts, str) else list(texts or ())):
+        cond, _, rest = text.rpartition(":")
+        for m, v in _parse_measures(rest).items():
+            lab = label(cond.strip(), m)
+            if lab in out:
+                raise ConfigError(f"--target {lab} is given twice")
+            out[lab] = v
+    if not out:
+        raise ConfigError("--target: no targets given, e.g. --target repose=31.2+-0.3,speed=1.25+-0.02")
+    return out
+
+
+def _parse_measures(text: str) -> dict:
     out = {}
     for part in [p.strip() for p in (text or "").split(",") if p.strip()]:
         if "=" not in part:
@@ -71,8 +88,6 @@ def parse_targets(text: str) -> dict:
         if not math.isfinite(value) or (err is not None and not (math.isfinite(err) and err > 0)):
             raise ConfigError(f"--target {part!r}: expected a finite value and an error > 0")
         out[m] = (value, err)
-    if not out:
-        raise ConfigError("--target: no targets given, e.g. --target repose=31.2+-0.3,speed=1.25+-0.02")
     return out
 
 
@@ -132,17 +147,69 @@ def simulate_means(cfg, points, names, seeds, window, seed0, log=print, progress
             len(mem) * C.n_particles(cfg) * steps, ens.wall_s)
 
 
-def measure_targets(cfg, theta: dict, names, seeds: int = 6, window=(1.0, 4.0), seed0: int = 10_000, log=print,
+def split_label(label: str):
+    """A target's label is ``MEASURE`` (measured on the configured drum) or ``CONDITION:MEASURE``,
+    CONDITION being ``;``-separated config overrides of the drum it was measured on, e.g.
+    ``scene.omega=0.25:repose_deg``: the same drum turned at another speed."""
+    cond, _, m = label.rpartition(":")
+    return cond.strip(), measure_name(m.strip())
+
+
+def label(cond: str, measure: str) -> str:
+    return f"{cond}:{measure}" if cond else measure
+
+
+def conditioned(cfg, cond: str):
+    """The drum of a condition (its overrides applied and validated before any work)."""
+    return _apply_sets(cfg, [x.strip() for x in cond.split(";") if x.strip()]) if cond else cfg
+
+
+def _apply_sets(cfg, sets):
+    return C.validate(C.apply_sets(cfg, sets))
+
+
+def _by_condition(labels):
+    out = {}
+    for lab in labels:
+        c, m = split_label(lab)
+        out.setdefault(c, []).append((lab, m))
+    return out
+
+
+def measure_targets(cfg, theta: dict, labels, seeds: int = 6, window=(1.0, 4.0), seed0: int = 10_000, log=print,
                     progress=False) -> dict:
-    """Synthetic measurements: the ensemble mean (and its standard error) of each measure at
-    ``theta``, from independent seeds (seed0 and up: none shared with a calibration's)."""
-    y, cost, wall = simulate_means(cfg, [theta], names, seeds, window, seed0, log, progress)
-    return {m: (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size))) for m, v in y.items()}
+    """Synthetic measurements: the ensemble mean (and its standard error) of each measure (a
+    label, :func:`split_label`) at ``theta``, from independent seeds (seed0 and up: none shared
+    with a calibration's)."""
+    out = {}
+    for cond, items in _by_condition(labels).items():
+        y, cost, wall = simulate_means(conditioned(cfg, cond), [theta], [m for _, m in items], seeds, window, seed0,
+                                       log, progress)
+        for lab, m in items:
+            v = y[m]
+            out[lab] = (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)))
+    return out
 
 
-def evaluate(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False):
-    """Value and CRN Jacobian of the measures' ensemble means at ``theta``: member pairs at
-    theta_k -/+ h_k from the same seed.  The value is the mean over every member (to O(h^2))."""
+def evaluate(cfg, theta: dict, keys, h: dict, labels, seeds, window, seed0, log=print, progress=False):
+    """Value and CRN Jacobian of the ensemble means of every target label at ``theta``, one
+    ensemble per condition (drum), rows in the order of ``labels``."""
+    parts = {}
+    cost, wall = 0, 0.0
+    for cond, items in _by_condition(labels).items():
+        ev = _evaluate_one(conditioned(cfg, cond), theta, keys, h, [m for _, m in items], seeds, window, seed0, log,
+                           progress)
+        cost += ev["particle_steps"]
+        wall += ev["wall_s"]
+        for i, (lab, _) in enumerate(items):
+            parts[lab] = {k: ev[k][i] for k in ("y", "y_se", "J", "J_se")}
+    return dict(theta=dict(theta), **{k: np.array([parts[lab][k] for lab in labels]) for k in ("y", "y_se", "J", "J_se")},
+                particle_steps=cost, wall_s=wall)
+
+
+def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False):
+    """Value and CRN Jacobian of the measures' ensemble means at ``theta`` on one drum: member
+    pairs at theta_k -/+ h_k from the same seed.  The value is the mean over every member (to O(h^2))."""
     points = []
     for k in keys:
         for sgn in (-1, 1):
@@ -181,6 +248,42 @@ def _covariance(ev, t_err):
         return np.full((A.shape[1],) * 2, np.inf)
 
 
+def identifiability(ev, t_err) -> dict:
+    """Is every direction of the coefficients determined by the targets?  The smallest singular
+    value of A (the Jacobian in units of the targets' noise) against its own noise (first order:
+    the Jacobian's standard errors projected on its singular vectors).  A smallest singular value
+    within two of its standard errors of zero means the targets fix only the other combinations:
+    the linear error bars would then be finite only because of the Jacobian's noise."""
+    s = np.sqrt(t_err ** 2 + ev["y_se"] ** 2)
+    A, dA = ev["J"] / s[:, None], ev["J_se"] / s[:, None]
+    U, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    u, v = U[:, -1], Vt[-1]
+    sd = float(np.sqrt(np.sum(np.outer(u, v) ** 2 * dA ** 2)))
+    return dict(singular_values=sv.tolist(), smallest_se=sd, t=float(sv[-1] / max(sd, 1e-300)),
+                weak_direction=v.tolist(), determined=bool(sv[-1] > 2 * sd))
+
+
+def root_spread(ev, t, t_err, theta, keys, draws: int = 400, seed: int = 0):
+    """The linearised root's spread when both the targets and the Jacobian are redrawn within
+    their errors (the Jacobian's noise propagated, which the linear covariance leaves out):
+    half the 16-84 % range per coefficient, and the correlation of the draws."""
+    rng = np.random.default_rng(seed)
+    s = np.sqrt(t_err ** 2 + ev["y_se"] ** 2)
+    out = []
+    for _ in range(draws):
+        Jb = ev["J"] + ev["J_se"] * rng.standard_normal(ev["J"].shape)
+        rb = (ev["y"] + s * rng.standard_normal(s.shape) - t) / s
+        step, *_ = np.linalg.lstsq(Jb / s[:, None], -rb, rcond=None)
+        out.append([theta[k] + step[j] for j, k in enumerate(keys)])
+    out = np.array(out)
+    lo, hi = np.percentile(out, [16, 84], axis=0)
+    half = 0.5 * (hi - lo)
+    # a robust correlation: of the ranks, so that a few runaway draws along a weak direction do not rule it
+    rk = np.argsort(np.argsort(out, axis=0), axis=0).astype(float)
+    corr = np.corrcoef(rk.T) if len(keys) > 1 else np.ones((1, 1))
+    return half, corr
+
+
 @x64
 def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, window=(1.0, 4.0), h: dict = None,
               steps: int = 8, optimizer=None, preconditioned: bool = True, seed0: int = None, log=print,
@@ -213,6 +316,8 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     if not (0 <= w0 < w1):
         raise ConfigError(f"--window {w0:g},{w1:g}: expected 0 <= start < end (revolutions)")
     names = list(targets)
+    for cond in _by_condition(names):          # every drum validated before any work
+        conditioned(_apply(cfg, theta), cond)
     t = np.array([targets[n][0] for n in names])
     t_err = np.array([targets[n][1] or 0.0 for n in names])
     seed0 = cfg["initial"]["seed"] if seed0 is None else int(seed0)
@@ -220,6 +325,7 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     opt_state = opt.init({k: np.float64(v) for k, v in theta.items()})
     lo = {k: fixed_h.get(k, 0.0) for k in keys}   # theta_k - h_k must stay >= 0
     lam, history, cost, wall = 1e-3, [], 0, 0.0
+    trust = 2.0   # the trust region: a coefficient moves by at most this factor per step
     best, scale = None, None
     converged = False
     for it in range(int(steps)):
@@ -243,12 +349,14 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
             actual = loss - best["loss"]
             gain = actual / best["predicted"] if best["predicted"] < 0 else math.nan
             entry["gain"] = gain
-            if actual > 2 * (loss_se + best["loss_se"]):   # worse beyond noise: undo and damp
+            if actual > 2 * (loss_se + best["loss_se"]):   # worse beyond noise: undo, damp, shrink the region
                 accepted = False
-                lam = max(lam * 4, 1e-2)
+                lam = max(lam * 10, 1e-2)
+                trust = math.sqrt(trust)
             else:
                 lam = max(lam / 3, 1e-4)
-        entry["accepted"], entry["lambda"] = accepted, lam
+                trust = min(2.0, trust * trust)
+        entry["accepted"], entry["lambda"], entry["trust"] = accepted, lam, trust
         if accepted:
             best = dict(ev=ev, loss=loss, loss_se=loss_se, theta=dict(theta), opt_state=opt_state, entry=entry)
         ev_b = best["ev"]
@@ -273,18 +381,26 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
         g = -step if preconditioned else grad
         upd, opt_state = opt.update({k: np.float64(g[j]) for j, k in enumerate(keys)}, best["opt_state"],
                                     best["theta"])
-        # a trust region of a factor two per step: a noisy Jacobian must not throw theta across the range
-        theta = {k: float(np.clip(best["theta"][k] + upd[k], max(lo[k], 0.5 * best["theta"][k]),
-                                  2 * best["theta"][k])) for k in keys}
+        # the trust region (a factor two per step, shrunk after a rejected step): a noisy Jacobian must
+        # not throw theta across the range, nor back onto a point already rejected
+        theta = {k: float(np.clip(best["theta"][k] + upd[k], max(lo[k], best["theta"][k] / trust),
+                                  trust * best["theta"][k])) for k in keys}
         best["opt_state"] = opt_state
     ev_b = best["ev"]
     step, _, _ = _gn(ev_b, t, scale, 0.0)
     cov = _covariance(ev_b, t_err)
     root = {k: float(best["theta"][k] + step[j]) for j, k in enumerate(keys)}
-    sd = np.sqrt(np.abs(np.diag(cov)))
-    corr = cov / np.outer(sd, sd) if np.all(np.isfinite(sd)) and np.all(sd > 0) else np.full_like(cov, np.nan)
-    det = best["entry"].get("determined", [True] * len(keys))
+    # the error bars: the linear ones, or the spread with the Jacobian's noise when that is larger
+    sd_lin = np.sqrt(np.abs(np.diag(cov)))
+    half, corr = root_spread(ev_b, t, t_err, best["theta"], keys)
+    sd = np.maximum(sd_lin, half)
+    ident = identifiability(ev_b, t_err)
+    det = np.array(best["entry"].get("determined", [True] * len(keys)), bool)
+    if not ident["determined"]:   # the coefficients along the weak direction are not determined
+        det &= np.abs(np.array(ident["weak_direction"])) < 0.3
+        converged = False
     return dict(theta=root, stderr={k: float(sd[j]) for j, k in enumerate(keys)},
+                stderr_linear={k: float(sd_lin[j]) for j, k in enumerate(keys)}, identifiability=ident,
                 determined=dict(zip(keys, map(bool, det))), correlation=corr.tolist(),
                 covariance=cov.tolist(), theta_evaluated=best["theta"], y=dict(zip(names, ev_b["y"].tolist())),
                 y_se=dict(zip(names, ev_b["y_se"].tolist())), targets={n: list(targets[n]) for n in names},
@@ -331,7 +447,8 @@ def cli(a):
     out = Path(a.out)
     if a.synthetic:
         hidden = parse_assignments(a.synthetic, "--synthetic")
-        names = [measure_name(n) for n in (a.measures or "repose,speed").split(",")]
+        names = [label(c.strip(), measure_name(n.strip())) for c in (a.at or [""])
+                 for n in (a.measures or "repose,speed").split(",")]
         if a.target:
             raise ConfigError("--target and --synthetic both give the targets: use one")
         check_fit(_apply(cfg, hidden), list(hidden), {k: 0.0 + 1e-12 for k in hidden})
@@ -349,9 +466,14 @@ def cli(a):
     (out / "calibration.json").write_text(json.dumps(res, indent=1))
     for k in keys:
         print(f"{k} = {res['theta'][k]:.4g} ± {res['stderr'][k]:.2g}"
-              + ("" if res["determined"][k] else "  (NOT determined: its Jacobian column is noise; the error bar "
-                 "is a lower bound)") + (f"   (hidden: {hidden[k]:g})" if hidden and k in hidden else ""))
+              + ("" if res["determined"][k] else "  (NOT determined by these targets at this noise: the error "
+                 "bar is a lower bound)") + (f"   (hidden: {hidden[k]:g})" if hidden and k in hidden else ""))
     if len(keys) == 2 and math.isfinite(res["correlation"][0][1]):
         print(f"correlation of the two: {res['correlation'][0][1]:+.2f} (near +-1: the targets fix one combination)")
+    idf = res["identifiability"]
+    if not idf["determined"]:
+        w = ", ".join(f"{c:+.2f} {k}" for c, k in zip(idf["weak_direction"], keys))
+        print(f"the targets do not determine the direction ({w}): its singular value is {idf['t']:.1f} of its own "
+              f"standard errors from zero; add a target that moves along it (e.g. the same drum at another speed, --at)")
     print(f"{'converged' if res['converged'] else 'NOT converged'} after {len(res['history'])} evaluations, "
           f"{res['particle_steps']:.3g} particle-steps, {res['wall_s']:.0f} s; wrote {out / 'calibration.json'}")

@@ -221,10 +221,16 @@ def build_parser():
     r = sub.add_parser("calibrate", help="fit contact coefficients to a drum's measured repose angle and flow speed")
     r.add_argument("config", help="TOML configuration of the drum, e.g. experiments/calibration_drum.toml "
                    "(its values are the starting point)")
-    r.add_argument("--target", help="measured values, NAME=VALUE[+-ERROR],... (repose, speed or any series)")
+    r.add_argument("--target", action="append", default=[],
+                   help="measured values, NAME=VALUE[+-ERROR],... (repose, speed or any series); prefixed "
+                        "'KEY=VALUE[;KEY=VALUE]:' when measured on the drum with those overrides, e.g. "
+                        "'scene.omega=0.25: repose=28.6+-0.3' (repeatable)")
     r.add_argument("--synthetic", metavar="KEY=VALUE,...",
                    help="make the targets with jaxgran at these hidden values (independent seeds), then fit")
     r.add_argument("--measures", help="with --synthetic: the measures to target (default repose,speed)")
+    r.add_argument("--at", action="append", metavar="KEY=VALUE[;...]",
+                   help="with --synthetic: measure also on the drum with these overrides (repeatable; '' is the "
+                        "configured drum; default: the configured drum only)")
     r.add_argument("--fit", required=True, help="coefficients to fit, e.g. params.mu.bb,params.gamma_s.bb")
     r.add_argument("--start", default="", help="starting values KEY=VALUE,... (default: the config's)")
     r.add_argument("--h", default="", help="difference steps KEY=VALUE,... (default: 20 %% of each current value)")

@@ -20,7 +20,7 @@ HIDDEN = {"params.mu.bb": 0.5, "params.gamma_s.bb": 10.0}
 
 def response(mu, g):
     """A smooth, non-linear, well-conditioned stand-in for (repose, speed) of a drum."""
-    return np.array([22.0 + 20.0 * mu - 8.0 * mu ** 2 + 0.15 * g, 0.4 + 0.6 * mu + 0.04 * g - 0.0008 * g ** 2])
+    return np.array([22.0 + 20.0 * mu - 8.0 * mu ** 2 + 0.15 * g, 0.4 + 0.6 * mu + 0.06 * g - 0.0008 * g ** 2])
 
 
 NOISE = np.array([0.5, 0.03])
@@ -46,6 +46,39 @@ def fake(monkeypatch):
 
 
 NAMES = ["repose_deg", "surface_speed"]
+
+
+def degenerate(mu, g, omega):
+    """A drum whose repose and speed depend on one combination mu + c(omega) g only: one speed
+    cannot tell the two coefficients apart, two speeds can (c changes with the shear rate)."""
+    x = mu + 0.02 * (0.5 / omega) ** 2 * g
+    return np.array([22.0 + 18.0 * x - 6.0 * x ** 2, 0.4 + 0.9 * x])
+
+
+def test_one_drum_speed_fixes_one_combination_two_speeds_fix_both(fake, monkeypatch):
+    monkeypatch.setattr(__import__(__name__), "response", None)
+
+    def sim(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+        om = cfg["scene"]["omega"]
+        globals()["response"] = lambda mu, g: degenerate(mu, g, om)
+        return fake_simulate(cfg, points, names, seeds, window, seed0)
+    monkeypatch.setattr(K, "simulate_means", sim)
+    one = K.measure_targets(fake, HIDDEN, NAMES, seeds=8)
+    res1 = K.calibrate(fake, one, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, steps=6, log=lambda s: None)
+    assert abs(res1["correlation"][0][1]) > 0.95 or not all(res1["determined"].values())
+    labels = NAMES + [K.label("scene.omega=0.25", n) for n in NAMES]
+    two = K.measure_targets(fake, HIDDEN, labels, seeds=8)
+    assert set(two) == {"repose_deg", "surface_speed", "scene.omega=0.25:repose_deg", "scene.omega=0.25:surface_speed"}
+    res2 = K.calibrate(fake, two, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, steps=10, log=lambda s: None)
+    assert res2["converged"] and abs(res2["correlation"][0][1]) < 0.95
+    for k in KEYS:
+        assert abs(res2["theta"][k] - HIDDEN[k]) < 2 * res2["stderr"][k], res2["theta"]
+    assert res2["stderr"][KEYS[1]] < res1["stderr"][KEYS[1]]   # the weak direction is mostly gamma_s
+    # the command-line form of the same targets
+    parsed = K.parse_targets(["repose=31+-0.2,speed=1.3", "scene.omega=0.25: repose=29+-0.2"])
+    assert parsed == {"repose_deg": (31.0, 0.2), "surface_speed": (1.3, None), "scene.omega=0.25:repose_deg": (29.0, 0.2)}
+    with pytest.raises(ConfigError, match="Froude"):
+        K.calibrate(fake, {"scene.omega=1.0:repose_deg": (30.0, 0.3)}, KEYS, seeds=4)
 
 
 def test_a_wrong_start_is_recovered_within_the_stated_error_as_often_as_it_says(fake):
@@ -81,7 +114,9 @@ def test_each_iteration_reports_its_diagnostics_and_a_bad_step_is_undone(fake, m
     assert all("|J|/se" in s and "loss" in s for s in lines) and len(lines) == len(h)
     if any(not e["accepted"] for e in h):
         k = next(i for i, e in enumerate(h) if not e["accepted"])
-        assert h[k]["lambda"] > h[k - 1]["lambda"] and "rejected" in lines[k]
+        assert h[k]["lambda"] > h[k - 1]["lambda"] and h[k]["trust"] < h[k - 1]["trust"] and "rejected" in lines[k]
+        if k + 1 < len(h):   # the next point is another one, not the rejected point again
+            assert h[k + 1]["theta"] != h[k]["theta"]
     assert all("gain" in e for e in h[1:])
 
 
@@ -135,11 +170,13 @@ def test_the_command_writes_its_result_and_reports_progress_on_stderr(fake, tmp_
 def test_the_small_drum_recovers_hidden_friction_within_its_error_bar(tmp_path):
     """The real thing (several minutes): targets from jaxgran at hidden mu_bb, gamma_s^bb."""
     cfg = C.load("experiments/calibration_drum.toml")
-    tg = K.measure_targets(cfg, HIDDEN_DRUM, NAMES, seeds=8)
-    res = K.calibrate(cfg, tg, KEYS, start=START_DRUM, seeds=6, steps=6)
+    labels = NAMES + [K.label("scene.omega=0.25", n) for n in NAMES]   # one speed fixes one combination only
+    tg = K.measure_targets(cfg, HIDDEN_DRUM, labels, seeds=12, window=(1.0, 5.0))
+    res = K.calibrate(cfg, tg, KEYS, start=START_DRUM, seeds=8, window=(1.0, 5.0), steps=8)
+    assert all(res["determined"].values()), res["identifiability"]
     for k in KEYS:
         assert abs(res["theta"][k] - HIDDEN_DRUM[k]) < 2 * res["stderr"][k], res
 
 
-HIDDEN_DRUM = {"params.mu.bb": 0.3, "params.gamma_s.bb": 10.0}
-START_DRUM = {"params.mu.bb": 0.5, "params.gamma_s.bb": 4.0}
+HIDDEN_DRUM = {"params.mu.bb": 0.5, "params.gamma_s.bb": 10.0}
+START_DRUM = {"params.mu.bb": 0.3, "params.gamma_s.bb": 4.0}
