@@ -449,6 +449,43 @@ def size_section(by, sizes, fig) -> list:
     return L + [""]
 
 
+# the other wall readings tried, beside the default: the wall-reading study's table (docs/model.md)
+# and the Table I study on the previous default wall (its compact results, judged by the same rules)
+READINGS_TABLE = "wall_readings/table.json"
+OTHER_STUDIES = (("reproduction_spheres", "a wall of fixed spheres (the default until 2026-12-17)"),)
+READING_WORDS = {"smooth": "smooth wall, spring as the pairs (the default)", "smooth_ks500": "smooth wall keeping k_s = 500",
+                 "spheres": "wall of fixed spheres", "smooth_big": "smooth wall, big-big coefficients, k_s = 500"}
+
+
+def readings_section(docs, vs) -> list:
+    """Every reading tried, from committed data: the wall-reading study's claim scores and, for
+    each earlier Table I study, its verdicts under the same rules beside this page's."""
+    docs = Path(docs)
+    L = []
+    t = docs / READINGS_TABLE
+    if t.is_file():
+        tab = json.loads(t.read_text())
+        rows = tab["rows"]
+        L += ["## Other wall readings tried", "",
+              f"The wall-reading study (`docs/model.md`, 'Wall readings'; data `docs/{READINGS_TABLE}`) ran E, M, H, "
+              f"U and Q under each reading, two seeds, {min(r['revolutions'] for r in rows):.0f} revolutions; claims "
+              "met per reading (jobs whose outcome matches the paper's): "
+              + "; ".join(f"{READING_WORDS.get(k, k)}: {a} of {b}" for k, (a, b) in tab["scores"].items())
+              + ". Band onsets there: "
+              + "; ".join(f"{k}: " + ", ".join(f"{r['run']} {_fmt(r['onset'], 0) if r['onset'] is not None else '–'}"
+                                              for r in rows if r["reading"] == k) for k in tab["scores"]) + ".", ""]
+    for folder, words in OTHER_STUDIES:
+        d = docs / folder
+        if not (d / "index.json").is_file():
+            continue
+        other = _by_run(load(d))
+        ov = verdicts(other, {rid: [outcome(r) for r in rs] for rid, rs in other.items()})
+        L += [f"Table I on {words} (`docs/{folder}.md`, rows {', '.join(sorted(other))}), the same rules: "
+              + "; ".join(f"claim {k} {ov[k][0]} (here: {vs[k][0] if k in vs else 'not run'})" for k in sorted(ov))
+              + ".", ""]
+    return L
+
+
 def _rel_to_cwd(p) -> str:
     p = Path(p).resolve()
     try:
@@ -565,6 +602,7 @@ def write_page(data, page, experiments=None):
         L += [f"**Claim {k}. {text}.** Verdict: **{verdict}** (at twin scale and the revolutions run). "
               f"Evidence: {ev}", ""]
     L += size_section(by, sizes, f5)
+    L += readings_section(data.parent, vs)
     L += ["## Where the study stands", ""]
     L += standing(table, by, outs, vs)
     L += ["## Figures", ""]

@@ -159,3 +159,16 @@ def test_size_section_counts_bands_at_the_common_horizon_and_writes_the_figure(t
     assert "from revolution 30" in text
     assert report.size_section(by, {}, None) == []    # no larger drum: no section
     assert report.size_rows({}, {}) == []
+
+
+def test_the_committed_results_page_is_what_its_committed_data_say(tmp_path, monkeypatch):
+    """docs/reproduction.md regenerates, word for word, from docs/reproduction/ (and the
+    wall-reading and earlier-wall data it quotes): no sentence on it is hand-written."""
+    from jaxgran import report
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    for d in ("reproduction", "wall_readings", "reproduction_spheres"):
+        shutil.copytree(ROOT / "docs" / d, docs / d)
+    monkeypatch.chdir(tmp_path)
+    report.write_page(Path("docs/reproduction"), Path("docs/reproduction.md"), experiments=ROOT / "experiments")
+    assert (docs / "reproduction.md").read_text() == (ROOT / "docs" / "reproduction.md").read_text()
