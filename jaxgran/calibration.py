@@ -111,6 +111,14 @@ def _apply(cfg, theta: dict, seed: int = None):
     return C.validate(C.apply_sets(cfg, sets))
 
 
+def fit_value(cfg, k) -> float:
+    try:
+        return config_value(cfg, k)
+    except ConfigError as e:
+        raise ConfigError(f"--fit {k}: {e} (coefficients are params.<name>.<pair> or wall.<name>.<species>, "
+                          f"e.g. params.mu.bb; docs/config.md)") from None
+
+
 def check_fit(cfg, keys, h: dict):
     """Refuse, before any work, a key that is not a single float coefficient, or a step h that
     would take it out of its allowed range (every coefficient here is >= 0)."""
@@ -121,7 +129,7 @@ def check_fit(cfg, keys, h: dict):
     for k in keys:
         if not k.startswith(("params.", "wall.")):
             raise ConfigError(f"--fit {k}: only contact coefficients (params.* or wall.*) can be fitted")
-        v = config_value(cfg, k)
+        v = fit_value(cfg, k)
         if not h[k] > 0 or v - h[k] < 0:
             raise ConfigError(f"--fit {k} = {v:g} with step h = {h[k]:g}: expected 0 < h <= {k} "
                               f"(the difference runs at {k} - h, which must stay >= 0)")
@@ -300,7 +308,9 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     unknown = [k for k in start if k not in keys]
     if unknown:
         raise ConfigError(f"--start names {unknown}, which are not fitted (--fit {','.join(keys)})")
-    theta = {k: float(start.get(k, config_value(cfg, k))) for k in keys}
+    if not keys:
+        raise ConfigError("--fit: no coefficients given, e.g. --fit params.mu.bb,params.gamma_s.bb")
+    theta = {k: float(start.get(k, fit_value(cfg, k))) for k in keys}
     # the difference steps: as given (absolute), else REL_H of the current value at every iteration
     # (a step that stays small while the coefficient grows drowns its column in seed noise)
     fixed_h = {k: float(v) for k, v in (h or {}).items()}
