@@ -397,9 +397,9 @@ def fig_sizes(by, sizes, path):
         ok = rev > 0.5
         ax.plot(rev[ok], O.smooth(rev[ok], s["bands"][ok], width=4.0), lw=1.2, label=f"E, {label}")
     ax.axhline(PAPER_E["bands"], color="0.5", ls="--", lw=0.8)
-    ax.text(ax.get_xlim()[0], PAPER_E["bands"], f" paper's E: {PAPER_E['bands']} bands at {PAPER_E['revolutions']} rev",
-            fontsize=7, va="bottom", color="0.4")
     ax.set_xscale("log")
+    ax.text(0.01, PAPER_E["bands"], f"paper's E: {PAPER_E['bands']} bands at {PAPER_E['revolutions']} rev",
+            fontsize=7, va="bottom", color="0.4", transform=ax.get_yaxis_transform())
     ax.set_xlabel("revolutions (log scale)", fontsize=8)
     ax.set_ylabel("band count (4-revolution mean)", fontsize=8)
     ax.legend(fontsize=7)
