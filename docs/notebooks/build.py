@@ -94,6 +94,27 @@ NOTEBOOKS = {
                  "    ax2.plot(xs, y.mean() + b['slope'] * (xs - x.mean()), 'k-', label=f\"slope {b['slope']:.2g} +- {b['stderr']:.1g}\")\n"
                  "    ax2.set_xlabel('gamma_s^bb'); ax2.set_ylabel('<S_r>, revolutions 5-20'); ax2.legend(fontsize=8)\n"
                  "display(fig)"),
+        ("md", "## Calibration by gradient\n\n"
+               "`jaxgran calibrate` fits contact coefficients to a drum's measured angle of repose and flow speed "
+               "(CRN Gauss-Newton through optax, docs/sensitivity.md). The committed study fits mu_bb and "
+               "gamma_s^bb to targets made at hidden values on the small calibration drum at two speeds "
+               "(`experiments/calibration_study.py`); its result:"),
+        ("code", "cal = json.loads((root / 'docs' / 'sensitivity' / 'calibration.json').read_text())\n"
+                 "c = cal['calibration']\n"
+                 "for k in c['keys']:\n"
+                 "    print(f\"{k}: {c['theta'][k]:.3f} +- {c['stderr'][k]:.3f} (hidden {cal['hidden'][k]})\")\n"
+                 "print(len(c['history']), 'evaluations,', f\"{c['particle_steps']:.3g}\", 'particle-steps')\n"
+                 "from IPython.display import Image\nImage(filename=str(root / 'docs' / 'sensitivity' / 'calibration.png'), width=700)"),
+        ("md", "A small calibration end to end (about a minute): mu_bb alone, from 0.3, to the repose angle and flow "
+               "speed that jaxgran itself gives at a hidden mu_bb = 0.5 (3 seeds and 1.5 revolutions: a demo; "
+               "the study uses 8-12 seeds and 4 revolutions). Each line is one evaluation with its diagnostics."),
+        ("code", "from jaxgran import calibration as K\n"
+                 "drum = config.load(root / 'experiments' / 'calibration_drum.toml')\n"
+                 "tg = K.measure_targets(drum, {'params.mu.bb': 0.5}, ['repose_deg', 'surface_speed'], seeds=3, "
+                 "window=(0.5, 2.0))\n"
+                 "res = K.calibrate(drum, tg, ['params.mu.bb'], start={'params.mu.bb': 0.3}, seeds=3, window=(0.5, 2.0), "
+                 "steps=3)\n"
+                 "print(f\"mu_bb = {res['theta']['params.mu.bb']:.3f} +- {res['stderr']['params.mu.bb']:.3f} (hidden 0.5)\")"),
     ],
 }
 
