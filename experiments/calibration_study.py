@@ -134,14 +134,22 @@ def report(out: Path, fig_path: Path):
     pps_cal = cal["particle_steps"]
     gc = K.grid_cost(cal, {k: min(GRID[k]) for k in KEYS}, {k: max(GRID[k]) for k in KEYS})
     tgt = res["targets"]
+    names = list(tgt)
     summ = [f"Targets (12 independent seeds at the hidden mu_bb = {HIDDEN[KEYS[0]]}, gamma_s^bb = {HIDDEN[KEYS[1]]}, "
             f"revolutions {WINDOW[0]:g}-{WINDOW[1]:g}): "
             + "; ".join(f"{n.replace('scene.omega=', 'Ω = ').replace(':', ', ') if ':' in n else 'Ω = 0.5, ' + n} "
                         f"{tgt[n][0]:.3f} ± {tgt[n][1]:.3f}" for n in names) + ".", "",
             "| method | mu_bb | gamma_s^bb | correlation | simulated particle-steps |", "|---|---|---|---|---|"]
-    det = cal.get("determined", {k: True for k in KEYS})
+    # the identifiability verdict under the current rule, from the stored last accepted evaluation
+    last = [e for e in hist if e["accepted"]][-1]
+    ev = {k: np.array(last[k]) for k in ("y", "y_se", "J", "J_se")}
+    t_err = np.array([tgt[n][1] for n in names])
+    idf = K.identifiability(ev, t_err)
+    weak = ", ".join(f"{c:+.2f} {k.split('.', 1)[1]}" for c, k in zip(idf["weak_direction"], KEYS))
+    det = {k: cal.get("determined", {}).get(k, True) and (idf["determined"] or abs(c) < 0.3)
+           for k, c in zip(KEYS, idf["weak_direction"])}
     summ.append(f"| calibration (CRN Gauss-Newton via optax, {len(hist)} evaluations, "
-                f"{'converged' if cal['converged'] else 'not converged'}) | "
+                f"{'converged' if cal['converged'] and idf['determined'] else 'not converged under the current rule'}) | "
                 + " | ".join(f"{cal['theta'][k]:.3f} ± {cal['stderr'][k]:.3f}" + ("" if det[k] else " (not determined)")
                              for k in KEYS)
                 + f" | {cal['correlation'][0][1]:+.2f} | {pps_cal:.3g} |")
@@ -153,7 +161,13 @@ def report(out: Path, fig_path: Path):
     summ.append(f"| hidden | {HIDDEN[KEYS[0]]} | {HIDDEN[KEYS[1]]} | | |")
     z = {k: (cal["theta"][k] - HIDDEN[k]) / cal["stderr"][k] for k in KEYS}
     summ += ["", "Calibration minus hidden, in its own error bars: "
-             + ", ".join(f"{k.split('.', 1)[1]} {z[k]:+.1f}" for k in KEYS) + "."]
+             + ", ".join(f"{k.split('.', 1)[1]} {z[k]:+.1f}" for k in KEYS) + ". "
+             f"Identifiability at the last evaluation: singular values of the Jacobian in noise units "
+             + ", ".join(f"{x:.2f}" for x in idf["singular_values"]) + f"; the weak direction ({weak}) is "
+             f"{idf['t']:.1f} of its own standard errors from zero, "
+             + ("determined" if idf["determined"] else f"**not determined** under the rule (≥ {K.DETERMINED_T:g}): "
+                "`jaxgran calibrate` now reports this run as not converged")
+             + " (the stored run, made under the earlier rule of 2, called itself converged)."]
     # figure: the grid's chi^2 landscape with the calibration's path, and the loss per iteration
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw=dict(width_ratios=[1.5, 1]))
     A, B = np.meshgrid(g["fa"], g["fb"], indexing="ij")

@@ -43,6 +43,7 @@ from .sensitivity import config_value, time_mean
 # the observables a target may name: short names for the two a drum is calibrated on, and any series
 ALIASES = {"repose": "repose_deg", "speed": "surface_speed"}
 REL_H = 0.2   # default difference step, relative to the coefficient's current value
+DETERMINED_T = 3.0   # a direction is determined when its singular value is this many of its s.e. from zero
 
 
 def measure_name(name: str) -> str:
@@ -268,7 +269,7 @@ def identifiability(ev, t_err) -> dict:
     u, v = U[:, -1], Vt[-1]
     sd = float(np.sqrt(np.sum(np.outer(u, v) ** 2 * dA ** 2)))
     return dict(singular_values=sv.tolist(), smallest_se=sd, t=float(sv[-1] / max(sd, 1e-300)),
-                weak_direction=v.tolist(), determined=bool(sv[-1] > 2 * sd))
+                weak_direction=v.tolist(), determined=bool(sv[-1] > DETERMINED_T * sd))
 
 
 def root_spread(ev, t, t_err, theta, keys, draws: int = 400, seed: int = 0):

@@ -173,9 +173,11 @@ def test_the_small_drum_recovers_hidden_friction_within_its_error_bar(tmp_path):
     labels = NAMES + [K.label("scene.omega=0.25", n) for n in NAMES]   # one speed fixes one combination only
     tg = K.measure_targets(cfg, HIDDEN_DRUM, labels, seeds=12, window=(1.0, 5.0))
     res = K.calibrate(cfg, tg, KEYS, start=START_DRUM, seeds=8, window=(1.0, 5.0), steps=8)
-    assert all(res["determined"].values()), res["identifiability"]
+    # never confidently wrong: each coefficient is within its error bar, or said to be not determined
+    # (docs/sensitivity.md: with 8 seeds gamma_s^bb is the weak direction, t = 2.5 < 3)
     for k in KEYS:
-        assert abs(res["theta"][k] - HIDDEN_DRUM[k]) < 2 * res["stderr"][k], res
+        assert abs(res["theta"][k] - HIDDEN_DRUM[k]) < 2 * res["stderr"][k] or not res["determined"][k], res
+    assert res["determined"]["params.mu.bb"] and abs(res["theta"]["params.mu.bb"] - 0.5) < 0.1
 
 
 HIDDEN_DRUM = {"params.mu.bb": 0.5, "params.gamma_s.bb": 10.0}
