@@ -364,7 +364,7 @@ def size_rows(by, sizes) -> list:
         rows.append(dict(id=rid, label=label, config=cfg, D=sc["D"], L=sc["L"], n=rs[0]["meta"]["n"],
                          seeds=[r["meta"]["seed"] for r in rs], revolutions=[r["meta"]["revolutions"] for r in rs],
                          outcomes=oc, bands_horizon=at_h, horizon=horizon,
-                         cpu_min=sum(r["meta"]["wall_s"] for r in rs) / 60,
+                         run_min=sum(r["meta"]["wall_s"] for r in rs) / 60,
                          wavelength=[sc["L"] / b / sc["D"] if b and b > 0 else math.nan for b in at_h]))
     return rows
 
@@ -418,9 +418,10 @@ def size_section(by, sizes, fig) -> list:
          "continued in pieces by `jaxgran resume runs/sizes/<NAME>/s0 --revolutions R`; `jaxgran reproduce "
          "--report` collects `runs/sizes/` into `docs/reproduction/sizes/`). Band counts are the median over the "
          f"10 revolutions before revolution {h:.0f}, the horizon every run reached, and at the end; the "
-         "wavelength is L / bands in units of D.", "",
+         "wavelength is L / bands in units of D; 'run min' is each job's own wall-clock (one or two threads, "
+         "other work beside it).", "",
          "| E as | config | D, L, N | rev | radial (S_r peak at rev, end) | bands onset (rev) | bands onset → end "
-         f"| bands at rev {h:.0f} | wavelength / D | CPU min |",
+         f"| bands at rev {h:.0f} | wavelength / D | run min |",
          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         oc = r["outcomes"]
@@ -429,7 +430,7 @@ def size_section(by, sizes, fig) -> list:
                  + ", ".join(f"{x['radial']} ({x['peak']:.3f} at {x['peak_rev']:.0f}, {x['end']:+.3f})" for x in oc)
                  + " | " + ", ".join(_fmt(x["onset"], 0) for x in oc) + " | " + ", ".join(x["bands"] for x in oc)
                  + " | " + ", ".join(_fmt(b, 1) for b in r["bands_horizon"]) + " | "
-                 + ", ".join(_fmt(w, 2) for w in r["wavelength"]) + f" | {r['cpu_min']:.0f} |")
+                 + ", ".join(_fmt(w, 2) for w in r["wavelength"]) + f" | {r['run_min']:.0f} |")
     L.append(f"| the paper's E | | 30, 120, 18800 | {PAPER_E['revolutions']} | {PAPER_E['radial']} | | "
              f"{PAPER_E['bands']} | | {120 / PAPER_E['bands'] / 30:.2f} | |")
     full = next((r for r in rows if r["id"] == "E_full"), None)
