@@ -182,3 +182,14 @@ def test_the_small_drum_recovers_hidden_friction_within_its_error_bar(tmp_path):
 
 HIDDEN_DRUM = {"params.mu.bb": 0.5, "params.gamma_s.bb": 10.0}
 START_DRUM = {"params.mu.bb": 0.3, "params.gamma_s.bb": 4.0}
+
+
+def test_any_optax_optimiser_can_take_the_plain_gradient(fake):
+    """preconditioned=False: the optimiser gets the loss gradient itself (here Adam), and the
+    loss falls from the wrong start."""
+    import optax
+    tg = K.measure_targets(fake, HIDDEN, NAMES, seeds=8)
+    res = K.calibrate(fake, tg, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, steps=12, log=lambda s: None,
+                      optimizer=optax.adam(0.5), preconditioned=False)
+    losses = [e["loss"] for e in res["history"] if e["accepted"]]
+    assert losses[-1] < 0.2 * losses[0]
