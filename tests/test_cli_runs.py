@@ -182,7 +182,8 @@ def test_every_experiment_config_loads_and_fits():
     from jaxgran import initial
     root = Path(__file__).resolve().parent.parent / "experiments"
     files = sorted(root.glob("*.toml"))
-    assert len(files) == 44          # 22 runs of Table I and their twins
+    extra = {"E_halfL.toml", "calibration_drum.toml"}   # E at full D with L/2; the calibration drum
+    assert len(files) == 44 + len(extra) and extra <= {f.name for f in files}   # 22 runs of Table I and their twins
     for f in files:
         cfg = C.load(f)
         sc = C.scene_from(cfg)
