@@ -60,6 +60,18 @@ STUDIES = {
               what="d S_a(rev 40)/d gamma_s^sb, T twin (presegregated)",
               figure=dict(theta=r"$\gamma_s^{sb}$", y=r"$S_a$, revolution 40",
                           title="T twin (2,100 particles, presegregated): small-big viscous friction against band mixing")),
+    # issue 22 item 1, prepared 2026-12-18, not run yet: which friction makes the bands. Under the
+    # smooth-wall default the E twin forms bands from a mixed start (onsets 13, 20, 27 in three seeds,
+    # docs/reproduction.md), so S_a after onset, averaged over revolutions 30-40, is a band measure of
+    # the mixed start; about 30 CPU-min per 4-seed CRN job on one core
+    "e_mu_bb": dict(config="E_small.toml", key="params.mu.bb", h=0.2, measure="S_a", window=(30.0, 40.0),
+                    what="d<S_a>(rev 30-40)/d mu_bb, E twin (mixed start, bands)"),
+    "e_gs_bb": dict(config="E_small.toml", key="params.gamma_s.bb", h=5.0, measure="S_a", window=(30.0, 40.0),
+                    what="d<S_a>(rev 30-40)/d gamma_s^bb, E twin (mixed start, bands)"),
+    "e_mu_ss": dict(config="E_small.toml", key="params.mu.ss", h=0.1, measure="S_a", window=(30.0, 40.0),
+                    what="d<S_a>(rev 30-40)/d mu_ss, E twin (mixed start, bands)"),
+    "e_k_s": dict(config="E_small.toml", key="params.k_s", h=250.0, measure="S_a", window=(30.0, 40.0),
+                  what="d<S_a>(rev 30-40)/d k_s (pairs; the wall follows), E twin (mixed start, bands)"),
 }
 SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
 
@@ -75,7 +87,12 @@ def job_list(max_rounds: int):
              "a:brute:1", "a:crn:2",
              # session 3: (a) stood at 13 %; the time went to (b) where the bands mix
              "b40:crn:0", "b40:brute:0", "b40:crn:1", "c:crn:0", "b40:brute:1", "d:crn:0", "b40:crn:2",
-             "c:crn:1", "d:crn:1", "a:brute:2", "a:crn:3"]
+             "c:crn:1", "d:crn:1", "a:brute:2", "a:crn:3",
+             # issue 22 item 1 (not run yet): one CRN job of each band derivative first, then their
+             # brute-force checks, then more seeds
+             "e_mu_bb:crn:0", "e_gs_bb:crn:0", "e_mu_ss:crn:0", "e_k_s:crn:0",
+             "e_mu_bb:brute:0", "e_gs_bb:brute:0", "e_mu_ss:brute:0", "e_k_s:brute:0",
+             "e_mu_bb:crn:1", "e_gs_bb:crn:1", "e_mu_ss:crn:1", "e_k_s:crn:1"]
     for r in range(4, max_rounds):
         order += [f"a:crn:{r}", f"a:brute:{r}"]
     return order
