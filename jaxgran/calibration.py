@@ -170,11 +170,7 @@ def label(cond: str, measure: str) -> str:
 
 def conditioned(cfg, cond: str):
     """The drum of a condition (its overrides applied and validated before any work)."""
-    return _apply_sets(cfg, [x.strip() for x in cond.split(";") if x.strip()]) if cond else cfg
-
-
-def _apply_sets(cfg, sets):
-    return C.validate(C.apply_sets(cfg, sets))
+    return C.validate(C.apply_sets(cfg, [x.strip() for x in cond.split(";") if x.strip()])) if cond else cfg
 
 
 def _by_condition(labels):
@@ -462,7 +458,7 @@ def cli(a):
                  for n in (a.measures or "repose,speed").split(",")]
         if a.target:
             raise ConfigError("--target and --synthetic both give the targets: use one")
-        check_fit(_apply(cfg, hidden), list(hidden), {k: 0.0 + 1e-12 for k in hidden})
+        check_fit(_apply(cfg, hidden), list(hidden), {k: 1e-12 for k in hidden})
         log(f"jaxgran calibrate: measuring the synthetic targets at {hidden} ({a.seeds} independent seeds)")
         targets = measure_targets(cfg, hidden, names, a.seeds, window, log=log, progress=not a.quiet)
     else:

@@ -109,6 +109,15 @@ def _spread(vals, nd=2):
     return f"{np.mean(vals):.{nd}f} ± {np.std(vals, ddof=1):.{nd}f}"
 
 
+def _axial_image(ax, r):
+    """A run's axial space-time plot (big volume fraction against z and revolutions) on ``ax``."""
+    st, rev = r["spacetime"].get("axial"), r["series"]["revolutions"]
+    if st is None or not len(st):
+        return None
+    return ax.imshow(st.T, origin="lower", aspect="auto", cmap=CMAP, vmin=0, vmax=1,
+                     extent=(rev[0], rev[-1], 0, r["meta"]["config"]["scene"]["L"]), interpolation="nearest")
+
+
 def fig_spacetime(by, table, path):
     ids = [t["id"] for t in table if t["id"] in by]
     n = len(ids)
@@ -121,12 +130,7 @@ def fig_spacetime(by, table, path):
     im = None
     for ax, rid in zip(axs.flat, ids):
         r = by[rid][0]
-        st = r["spacetime"].get("axial")
-        rev = r["series"]["revolutions"]
-        L = r["meta"]["config"]["scene"]["L"]
-        if st is not None and len(st):
-            im = ax.imshow(st.T, origin="lower", aspect="auto", cmap=CMAP, vmin=0, vmax=1,
-                           extent=(rev[0], rev[-1], 0, L), interpolation="nearest")
+        im = _axial_image(ax, r) or im
         row = next(t for t in table if t["id"] == rid)
         ax.set_title(f"{rid} (seed {r['meta']['seed']}): paper {row['radial'] or 'none'}, {row['axial_bands']}",
                      fontsize=9)
@@ -379,11 +383,8 @@ def fig_sizes(by, sizes, path):
     im = None
     for j, (rid, label, r) in enumerate(picks):
         ax = fig.add_subplot(gs[0, j])
-        st, rev = r["spacetime"].get("axial"), r["series"]["revolutions"]
         sc = r["meta"]["config"]["scene"]
-        if st is not None and len(st):
-            im = ax.imshow(st.T, origin="lower", aspect="auto", cmap=CMAP, vmin=0, vmax=1,
-                           extent=(rev[0], rev[-1], 0, sc["L"]), interpolation="nearest")
+        im = _axial_image(ax, r) or im
         ax.set_title(f"E, {label}: D = {sc['D']:g}, L = {sc['L']:g}, N = {r['meta']['n']}", fontsize=9)
         ax.set_xlabel("revolutions", fontsize=8)
         ax.set_ylabel("z", fontsize=8)
