@@ -64,13 +64,13 @@ STUDIES = {
     # smooth-wall default the E twin forms bands from a mixed start (onsets 13, 20, 27 in three seeds,
     # docs/reproduction.md), so S_a after onset, averaged over revolutions 30-40, is a band measure of
     # the mixed start; about 30 CPU-min per 4-seed CRN job on one core
-    "e_mu_bb": dict(config="E_small.toml", key="params.mu.bb", h=0.2, measure="S_a", window=(30.0, 40.0),
+    "e_mu_bb": dict(config="E_small.toml", onset=True, key="params.mu.bb", h=0.2, measure="S_a", window=(30.0, 40.0),
                     what="d<S_a>(rev 30-40)/d mu_bb, E twin (mixed start, bands)"),
-    "e_gs_bb": dict(config="E_small.toml", key="params.gamma_s.bb", h=5.0, measure="S_a", window=(30.0, 40.0),
+    "e_gs_bb": dict(config="E_small.toml", onset=True, key="params.gamma_s.bb", h=5.0, measure="S_a", window=(30.0, 40.0),
                     what="d<S_a>(rev 30-40)/d gamma_s^bb, E twin (mixed start, bands)"),
-    "e_mu_ss": dict(config="E_small.toml", key="params.mu.ss", h=0.1, measure="S_a", window=(30.0, 40.0),
+    "e_mu_ss": dict(config="E_small.toml", onset=True, key="params.mu.ss", h=0.1, measure="S_a", window=(30.0, 40.0),
                     what="d<S_a>(rev 30-40)/d mu_ss, E twin (mixed start, bands)"),
-    "e_k_s": dict(config="E_small.toml", key="params.k_s", h=250.0, measure="S_a", window=(30.0, 40.0),
+    "e_k_s": dict(config="E_small.toml", onset=True, key="params.k_s", h=250.0, measure="S_a", window=(30.0, 40.0),
                   what="d<S_a>(rev 30-40)/d k_s (pairs; the wall follows), E twin (mixed start, bands)"),
 }
 SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
@@ -159,7 +159,11 @@ def run_job(name, log):
         # crn_h2 reuses the crn seeds, so the two h are compared on the same members
         out = S.crn_derivative(cfg, spec["key"], h=h, seeds=n, measure=spec["measure"], window=spec["window"],
                                log=log, seed0=r * n, callback=progress_log(log))
-        rec = dict(h=h, seeds=out["seeds"], lo=np.asarray(out["lo"]).tolist(), hi=np.asarray(out["hi"]).tolist())
+        rec = dict(h=h, seeds=out["seeds"], lo=np.asarray(out["lo"]).tolist(), hi=np.asarray(out["hi"]).tolist(),
+                   theta=float(out["theta"]))
+        if spec.get("onset"):
+            on, sa = member_onsets(out["series"])
+            rec.update(onset_lo=on[:n], onset_hi=on[n:], S_a_lo=sa[:n], S_a_hi=sa[n:])
         members = 2 * n
     else:
         base = S.config_value(cfg, spec["key"])
@@ -167,10 +171,87 @@ def run_job(name, log):
         out = S.brute_force_slope(cfg, spec["key"], vals, seeds=n, measure=spec["measure"], window=spec["window"],
                                   seed0=1000 + r * n * len(vals), log=log, callback=progress_log(log))
         rec = dict(values=vals, seeds=out["seeds_per_value"], y=np.asarray(out["y"]).tolist())
+        if spec.get("onset"):
+            on, sa = member_onsets(out["series"])
+            rec.update(onset=[on[k * n:(k + 1) * n] for k in range(len(vals))],
+                       S_a=[sa[k * n:(k + 1) * n] for k in range(len(vals))])
         members = n * len(vals)
     rec.update(wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, members=members,
                revolutions=spec["window"][1], particles=C.n_particles(cfg))
     return rec
+
+
+# the members' S_a series are kept at this spacing (revolutions) for the figure
+SERIES_EVERY = 0.5
+
+
+def member_onsets(series):
+    """Per member: the band onset (revolution, :func:`jaxgran.outcomes.band_outcome`, None where
+    no bands formed within the run) and S_a every ``SERIES_EVERY`` revolutions."""
+    from jaxgran import outcomes
+    rev = np.asarray(series["revolutions"], float)
+    keep = np.flatnonzero(np.isclose(np.mod(rev + 1e-9, SERIES_EVERY), 0.0, atol=1e-6))
+    on, sa = [], []
+    for i in range(np.asarray(series["S_a"]).shape[0]):
+        one = {k: np.asarray(series[k])[i] for k in ("S_a", "S_a_mixed", "bands")}
+        on.append(outcomes.band_outcome(dict(revolutions=rev, **one))["onset"])
+        sa.append(np.round(one["S_a"][keep], 4).tolist())
+    return on, sa
+
+
+def onset_summary(data, st):
+    """The band onset's derivative by CRN (per seed (onset(theta+h) - onset(theta-h)) / 2h) and
+    by brute force (least squares on independent seeds), over the members whose bands formed
+    within the window; members without bands by then are counted, not guessed (their onset is
+    only known to lie beyond the window: leaving them out biases the estimate towards early
+    onsets, so the count is reported beside it)."""
+    out = {}
+    jobs = [j for j in _jobs(data, st, "crn") if "onset_lo" in j]
+    if jobs:
+        h = jobs[0]["h"]
+        lo = [x for j in jobs for x in j["onset_lo"]]
+        hi = [x for j in jobs for x in j["onset_hi"]]
+        per = np.array([(b - a) / (2 * h) for a, b in zip(lo, hi) if a is not None and b is not None])
+        n = len(per)
+        both = [x for x in lo + hi if x is not None]
+        out["crn"] = dict(h=h, seeds=n, censored=sum(x is None for x in lo + hi), members=len(lo + hi),
+                          derivative=float(per.mean()) if n else math.nan,
+                          stderr=float(per.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+                          value=float(np.mean(both)) if both else math.nan,
+                          seed_spread=float(np.std(both, ddof=1)) if len(both) > 1 else math.nan,
+                          cpu_s=float(sum(j["cpu_s"] for j in jobs)))
+    jobs = [j for j in _jobs(data, st, "brute") if "onset" in j]
+    if jobs:
+        x = np.array([v for j in jobs for k, v in enumerate(j["values"]) for o in j["onset"][k] if o is not None])
+        y = np.array([o for j in jobs for k in range(len(j["values"])) for o in j["onset"][k] if o is not None])
+        total = sum(len(o) for j in jobs for o in j["onset"])
+        e = dict(members=total, censored=total - len(y), cpu_s=float(sum(j["cpu_s"] for j in jobs)))
+        if len(y) > 2 and np.ptp(x) > 0:
+            A = np.c_[x, np.ones_like(x)]
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+            resid = y - A @ coef
+            cov = (resid @ resid / max(len(x) - 2, 1)) * np.linalg.inv(A.T @ A)
+            e.update(slope=float(coef[0]), stderr=float(math.sqrt(cov[0, 0])))
+        else:
+            e.update(slope=math.nan, stderr=math.nan)
+        out["brute"] = e
+    for k, e in out.items():
+        d = e.get("derivative", e.get("slope"))
+        e["relative_error"] = abs(e["stderr"] / d) if d and math.isfinite(d) else math.inf
+        e["cpu_s_for_20pct"] = e["cpu_s"] * (e["relative_error"] / 0.2) ** 2 if math.isfinite(e["relative_error"]) else math.inf
+    return out
+
+
+def _theta_of(data, st):
+    """The coefficient's value the study differentiates at: the middle of a CRN pair or of a
+    brute-force sweep (recorded with the jobs)."""
+    for kind in ("crn", "crn_h2"):
+        for j in _jobs(data, st, kind):
+            if "theta" in j:
+                return j["theta"]
+    for j in _jobs(data, st, "brute"):
+        return j["values"][len(j["values"]) // 2]
+    return None
 
 
 def _jobs(data, st, kind):
@@ -191,9 +272,22 @@ ZERO_REL_ERROR = 0.5
 
 
 def save(path, data):
-    tmp = path.with_suffix(".tmp")
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
     tmp.write_text(json.dumps(data, indent=1))
     os.replace(tmp, path)
+
+
+def add_job(path, name, rec, jax_version):
+    """Add one finished job to the results file, under a lock and re-reading the file first, so
+    that several study processes (``--only`` with disjoint jobs, one per core) can share it."""
+    import fcntl
+    with open(path.with_suffix(".lock"), "w") as lk:
+        fcntl.flock(lk, fcntl.LOCK_EX)
+        data = json.loads(path.read_text()) if path.exists() else {"jobs": {}}
+        data["jobs"][name] = rec
+        data["jax"] = jax_version
+        save(path, data)
+    return data
 
 
 def summarise(data):
@@ -201,6 +295,9 @@ def summarise(data):
     out = {}
     for st, spec in STUDIES.items():
         res = dict(what=spec["what"], key=spec["key"], window=spec["window"])
+        th = _theta_of(data, st)
+        if th is not None:
+            res["theta"] = th
         for kind in ("crn", "crn_h2"):
             jobs = _jobs(data, st, kind)
             if not jobs:
@@ -257,9 +354,25 @@ def summarise(data):
                 e["relative_error"] = abs(e["stderr"] / d) if d else math.inf
                 # cost to reach a 20 % error bar, from stderr ~ cost^-1/2
                 e["cpu_s_for_20pct"] = e["cpu_s"] * (e["relative_error"] / 0.2) ** 2
+        if spec.get("onset"):
+            on = onset_summary(data, st)
+            if on:
+                res["onset"] = on
         if any(k in res for k in ("crn", "crn_h2", "brute", "pathwise")):
             out[st] = res
     return out
+
+
+def seeds_for_20pct(e):
+    """Seeds (CRN pairs, or members) a 20 % error bar would need if the derivative is as large as
+    its estimate, from stderr ~ seeds^-1/2 (inf for an estimate of exactly zero)."""
+    d = abs(e.get("derivative", e.get("slope", math.nan)))
+    n = e.get("seeds", e.get("members"))
+    if isinstance(n, list):
+        n = len(n)
+    if not (d > 0 and math.isfinite(e["stderr"])):
+        return math.inf
+    return n * (e["stderr"] / (0.2 * d)) ** 2
 
 
 def markdown(summary):
@@ -278,6 +391,18 @@ def markdown(summary):
             rows.append(f"| ({st}) {r['what']} | {lab} | {h} | {m} | {d:.4g} ± {e['stderr']:.2g} | "
                         + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
                         + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
+    for st, r in summary.items():
+        for k, lab in (("crn", "CRN"), ("brute", "brute force (independent seeds)")):
+            e = r.get("onset", {}).get(k)
+            if not e:
+                continue
+            d = e.get("derivative", e.get("slope"))
+            zero = not math.isfinite(d) or e["relative_error"] > ZERO_REL_ERROR
+            m = f"{e['members']} ({e['censored']} without bands)"
+            rows.append(f"| ({st}) d(band onset)/d {r['key'].split('.', 1)[1]} (revolutions per unit) | {lab} | "
+                        f"{e.get('h', '')} | {m} | {d:.3g} ± {e['stderr']:.2g} | "
+                        + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
+                        + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
     lines = ["\n".join(rows), ""]
     for st, r in summary.items():
         bits = []
@@ -294,11 +419,62 @@ def markdown(summary):
         if "crn" in r and r["crn"]["relative_error"] > ZERO_REL_ERROR:
             bits.append(f"CRN: zero within two standard errors, |derivative| < "
                         f"{abs(r['crn']['derivative']) + 2 * r['crn']['stderr']:.2g}")
+        if "crn" in r and r["crn"]["relative_error"] > ZERO_REL_ERROR:
+            bits.append(f"a 20 % bar at the estimate's size would need about {_count(seeds_for_20pct(r['crn']))} "
+                        "CRN seeds")
         if "crn" in r:
             bits.append(f"ensemble mean of the measure {r['crn']['value']:.4f} (member spread {r['crn']['seed_spread']:.4f})")
+        on = r.get("onset", {})
+        if "crn" in on and math.isfinite(on["crn"]["stderr"]):
+            e = on["crn"]
+            bits.append(f"band onset at revolution {e['value']:.1f} on average (member spread {e['seed_spread']:.1f})")
+            if e["relative_error"] > ZERO_REL_ERROR:
+                bits.append(f"onset derivative zero within two standard errors, |d onset/d theta| < "
+                            f"{abs(e['derivative']) + 2 * e['stderr']:.2g} revolutions per unit; a 20 % bar at the "
+                            f"estimate's size would need about {_count(seeds_for_20pct(e))} CRN seeds")
+        if "crn" in on and "brute" in on and math.isfinite(on["crn"]["stderr"]) and math.isfinite(on["brute"]["stderr"]):
+            bits.append(f"onset: CRN − brute force = "
+                        f"{(on['crn']['derivative'] - on['brute']['slope']) / math.hypot(on['crn']['stderr'], on['brute']['stderr']):+.1f} "
+                        "combined standard errors")
         if bits:
             lines.append(f"- ({st}): " + "; ".join(bits) + ".")
     return "\n".join(lines)
+
+
+def _count(n):
+    return "an unbounded number of" if not math.isfinite(n) else f"{int(math.ceil(n)):,}"
+
+
+def plot_bands(summary, path):
+    """The band studies side by side: relative sensitivities theta * d y / d theta (the change of
+    y for a 100 % change of the coefficient, to first order) of <S_a> over the window (left) and
+    of the band onset (right), CRN and brute force with their standard errors."""
+    from matplotlib.figure import Figure
+    sts = [st for st in summary if STUDIES[st].get("onset")]
+    fig = Figure(figsize=(9, 3.4), constrained_layout=True)
+    axes = fig.subplots(1, 2)
+    for ax, which, ylab in ((axes[0], None, r"$\theta\,d\langle S_a\rangle/d\theta$, revolutions 30-40"),
+                            (axes[1], "onset", r"$\theta\,d(\mathrm{onset})/d\theta$ (revolutions)")):
+        for i, st in enumerate(sts):
+            r = summary[st]
+            theta = r.get("theta", STUDIES[st].get("theta"))
+            src = r.get(which, {}) if which else r
+            for off, k, c, lab in ((-0.12, "crn", "C0", "CRN"), (0.12, "brute", "C2", "brute force")):
+                e = src.get(k)
+                if not e or theta is None:
+                    continue
+                d = e.get("derivative", e.get("slope"))
+                if not math.isfinite(d):
+                    continue
+                ax.errorbar(i + off, theta * d, theta * e["stderr"], fmt="s", color=c, capsize=4,
+                            label=lab if i == 0 else None)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xticks(range(len(sts)), [STUDIES[st]["key"].split(".", 1)[1].replace("params.", "") for st in sts])
+        ax.set_ylabel(ylab)
+        ax.legend(fontsize=8)
+    fig.suptitle("E twin (2,350 particles, mixed start): which friction makes the bands "
+                 "(response to a 100 % change, ± s.e.)", fontsize=10)
+    fig.savefig(path, dpi=120)
 
 
 def plot(data, summary, st, path):
@@ -367,6 +543,8 @@ def main(argv=None):
         for st in STUDIES:
             if st in summ and "figure" in STUDIES[st]:
                 plot(data, summ, st, out.parent / f"sensitivity_{st}.png")
+        if any(STUDIES[st].get("onset") for st in summ):
+            plot_bands(summ, out.parent / "sensitivity_bands.png")
         print(markdown(summ))
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -375,10 +553,10 @@ def main(argv=None):
     for name in todo:
         if name in data["jobs"]:
             continue
+        if name in (json.loads(out.read_text()) if out.exists() else {"jobs": {}})["jobs"]:
+            continue      # another process finished it meanwhile
         log(f"sensitivity study: job {name} ({time.strftime('%H:%M:%S')})")
-        data["jobs"][name] = run_job(name, log)
-        data["jax"] = __import__("jax").__version__
-        save(out, data)
+        data = add_job(out, name, run_job(name, log), __import__("jax").__version__)
         log(f"  done in {data['jobs'][name]['wall_s']:.0f} s; " + json.dumps(
             {k: {kk: vv for kk, vv in v.items() if kk in ('derivative', 'slope', 'stderr')}
              for k, v in summarise(data)[name.split(':')[0]].items() if isinstance(v, dict)}))

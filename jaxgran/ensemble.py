@@ -218,13 +218,18 @@ class Ensemble:
         bar.close()
         return self
 
+    def series_arrays(self) -> dict:
+        """The recorded series as arrays: ``revolutions`` (T,) and every measure (B, T)."""
+        series = {"revolutions": np.asarray(self.series["revolutions"])}
+        for k in SERIES:
+            series[k] = np.stack(self.series[k], 1)
+        return series
+
     def save(self, path):
         """One HDF5 file with a leading member axis (series (B, T), space-time (B, T, n))."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        series = {"revolutions": np.asarray(self.series["revolutions"])}
-        for k in SERIES:
-            series[k] = np.stack(self.series[k], 1)
+        series = self.series_arrays()
         spacetime = {k: np.stack(v, 1) for k, v in self.spacetime.items()}
         keys = sorted({k for lab in self.labels for k in lab})
         members_tbl = {k.replace(".", "__"): np.asarray([lab.get(k) for lab in self.labels]) for k in keys}

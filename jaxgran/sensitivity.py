@@ -206,7 +206,8 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
 
     key: a config key such as "params.mu.bb" or "params.gamma_s.bb".  The time average of
     ``measure`` over ``window`` (revolutions) is taken per member.  Returns
-    dict(value (ensemble mean at theta, to O(h^2)), derivative, stderr, per_seed, lo, hi, seeds, theta, h).
+    dict(value (ensemble mean at theta, to O(h^2)), derivative, stderr, per_seed, lo, hi, seeds, theta, h,
+    series (every recorded measure, (members, samples): lo members first, as in :meth:`Ensemble.series_arrays`)).
 
     Choosing the window and h: the window should cover the phase of the process the question
     is about (segregation's early peak is revolutions 5-20, not the 0.5-1 revolution default,
@@ -227,7 +228,7 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     per = (hi - lo) / (2 * h)
     return dict(value=float(np.r_[lo, hi].mean()), derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
                 else math.nan, per_seed=per, lo=lo, hi=hi, theta=base, h=h, wall_s=ens.wall_s,
-                seeds=[lab["initial.seed"] for _, lab in mem[:seeds]])
+                seeds=[lab["initial.seed"] for _, lab in mem[:seeds]], series=ens.series_arrays())
 
 
 @x64
@@ -237,7 +238,7 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
     at every value (value k uses seeds seed0 + k*seeds ... seed0 + (k+1)*seeds - 1: no common
     random numbers, so the points are independent and the ordinary least-squares error of
     the slope, from the residual scatter of all members, is the right one).
-    Returns dict(slope, stderr, means, sems, values, y (value x seed), seeds_per_value).
+    Returns dict(slope, stderr, means, sems, values, y (value x seed), seeds_per_value, series (members value-major)).
     ``progress`` and ``callback`` as for :func:`crn_derivative`."""
     mem = []
     for k, v in enumerate(values):
@@ -252,7 +253,7 @@ def brute_force_slope(cfg, key: str, values, seeds: int = 8, measure: str = "S_r
     s2 = resid @ resid / max(len(x) - 2, 1)
     cov = s2 * np.linalg.inv(A.T @ A)
     return dict(slope=float(coef[0]), stderr=float(math.sqrt(cov[0, 0])), means=y.mean(1), values=list(values), y=y,
-                sems=y.std(1, ddof=1) / math.sqrt(seeds), wall_s=ens.wall_s,
+                sems=y.std(1, ddof=1) / math.sqrt(seeds), wall_s=ens.wall_s, series=ens.series_arrays(),
                 seeds_per_value=[sorted({lab["initial.seed"] for c, lab in mem[k * seeds:(k + 1) * seeds]})
                                  for k in range(len(values))])
 

@@ -121,3 +121,70 @@ def test_report_says_zero_instead_of_a_relative_error(study):
     steep = study.markdown(study.summarise(synthetic(rng, slope=-0.5)))
     assert "≈ 0" in flat and "|derivative| <" in flat
     assert "≈ 0" not in steep and "|derivative| <" not in steep
+
+
+def _banded_series(onsets, T=40.0, every=0.1):
+    """Synthetic ensemble series: member i's S_a jumps from its mixed level to +0.3 at onsets[i]
+    (None: never), as Ensemble.series_arrays gives them."""
+    rev = np.arange(0.0, T + 1e-9, every)
+    sa = np.array([0.1 + (0.3 * (rev >= o) if o is not None else 0.0 * rev) for o in onsets])
+    return dict(revolutions=rev, S_a=sa, S_a_mixed=np.full_like(sa, 0.1), bands=np.where(sa > 0.2, 3, 0))
+
+
+def test_member_onsets_follow_the_outcome_rule(study):
+    """The onset of a step in S_a is found where the smoothed excess crosses the threshold (the
+    2-revolution running mean of a 0.3 step passes 0.1 a third of the window after the step),
+    and a member that never bands has none."""
+    on, sa = study.member_onsets(_banded_series([12.0, 25.0, None]))
+    assert on[0] == pytest.approx(12.0 - 1.0 + 2.0 / 3, abs=0.15)
+    assert on[1] - on[0] == pytest.approx(13.0, abs=0.11)
+    assert on[2] is None
+    assert len(sa[0]) == 81 and sa[0][0] == pytest.approx(0.1) and sa[0][-1] == pytest.approx(0.4)
+
+
+def test_onset_derivative_crn_and_brute_force(study):
+    """Onsets linear in theta with seed noise: both estimators find the slope within their error
+    bars, and members without bands are counted, not used."""
+    rng = np.random.default_rng(11)
+    slope, theta, h = -30.0, 0.5, 0.2
+    data = {"jobs": {}}
+    for r in range(3):
+        base = 20 + 3 * rng.standard_normal(4)
+        lo = (base + slope * -h + rng.standard_normal(4)).tolist()
+        hi = (base + slope * h + rng.standard_normal(4)).tolist()
+        hi[0] = None if r == 0 else hi[0]
+        data["jobs"][f"e_mu_bb:crn:{r}"] = dict(h=h, theta=theta, seeds=list(range(4)), lo=(0.3 + 0.01 * rng.standard_normal(4)).tolist(),
+                                                hi=(0.3 + 0.01 * rng.standard_normal(4)).tolist(), onset_lo=lo, onset_hi=hi, cpu_s=10.0, wall_s=10.0, members=8,
+                                                revolutions=40.0)
+        vals = [theta - h, theta, theta + h]
+        ons = [(20 + slope * (v - theta) + 3 * rng.standard_normal(4)).tolist() for v in vals]
+        data["jobs"][f"e_mu_bb:brute:{r}"] = dict(values=vals, seeds=4, y=(0.3 + 0.01 * rng.standard_normal((3, 4))).tolist(), onset=ons, cpu_s=6.0,
+                                                  wall_s=6.0, members=12, revolutions=40.0)
+    on = study.summarise(data)["e_mu_bb"]["onset"]
+    assert on["crn"]["censored"] == 1 and on["crn"]["seeds"] == 11 and on["crn"]["members"] == 24
+    assert on["crn"]["derivative"] == pytest.approx(slope, abs=4 * on["crn"]["stderr"])
+    assert on["brute"]["slope"] == pytest.approx(slope, abs=4 * on["brute"]["stderr"])
+    assert on["crn"]["stderr"] < on["brute"]["stderr"]        # the seeds' common part cancels in CRN
+    text = study.markdown(study.summarise(data))
+    assert "d(band onset)/d mu.bb" in text and "1 without bands" in text
+
+
+def test_two_processes_share_one_results_file(study, tmp_path):
+    """Jobs added by two writers (each re-reads the file under the lock) are all kept."""
+    out = tmp_path / "study.json"
+    study.save(out, {"jobs": {"a:crn:0": {"x": 1}}})
+    study.add_job(out, "e_mu_bb:crn:0", {"x": 2}, "0")
+    stale = {"jobs": {"a:crn:0": {"x": 1}}}         # what the second process read at its start
+    stale = study.add_job(out, "e_k_s:crn:0", {"x": 3}, "0")
+    assert set(stale["jobs"]) == {"a:crn:0", "e_mu_bb:crn:0", "e_k_s:crn:0"}
+
+
+def test_band_figure_is_drawn(study, tmp_path):
+    rng = np.random.default_rng(2)
+    data = synthetic(rng)
+    data["jobs"] = {k.replace("b40", "e_mu_bb"): v for k, v in data["jobs"].items()}
+    for k, j in data["jobs"].items():
+        if "lo" in j:
+            j.update(theta=0.5, onset_lo=[20.0, 22.0, 18.0, None], onset_hi=[15.0, 19.0, 14.0, 16.0])
+    study.plot_bands(study.summarise(data), tmp_path / "bands.png")
+    assert (tmp_path / "bands.png").stat().st_size > 10_000
