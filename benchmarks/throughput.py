@@ -3,6 +3,7 @@ the cores split between them, and a vmapped batch of seeds, alternated in one in
 
     python benchmarks/throughput.py [--rounds 2] [--steps 6000] [--D 15 --L 60]   # E twin (default)
     python benchmarks/throughput.py --D 30 --L 60                                # the paper-size drum
+    python benchmarks/throughput.py --trees /tmp/before,. --layouts 1x2,2x1       # before/after a change
 
 Layouts (each a set of processes started together, each pinned to its cores with its native
 kernels given that many threads, the way ``jaxgran reproduce --jobs K`` runs them):
@@ -31,15 +32,34 @@ import numpy as np
 CHILD = r"""
 import json, sys, time
 a = json.loads(sys.argv[1])
-import jax
+import numpy as np, jax
+from jaxgran import scenes
+from jaxgran.driver import Simulation
 from jaxgran.harness import bench
-row = bench.run_case(name="throughput", D=a["D"], L=a["L"], steps=a["steps"], warmup=a["warmup"],
-                     chunk=a["chunk"], batch=a["batch"], repeat=1)
-row["t_end"] = time.time()
-row["t_start"] = row["t_end"] - row["seconds"]
-print(json.dumps(row), flush=True)
+from jaxgran.state import make_particles
+pos, diam, spec = bench.settled_bed(a["D"], a["L"], 0.3, 0, "caps")
+sc = scenes.drum(D=a["D"], L=a["L"], ends="caps", dtype="float32", omega=0.2, skin=0.3)
+sim = Simulation(sc, chunk=a["chunk"])
+st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, spec)))
+if a["batch"] > 1:
+    st = sim.stack([st] * a["batch"])
+st = sim.run(st, a["warmup"])
+jax.block_until_ready(st.position)
+r0 = int(np.max(np.asarray(st.n_rebuilds)))
+print("ready", flush=True)
+sys.stdin.readline()                      # every process of the layout starts its timed steps together
+t0 = time.time()
+st = sim.run(st, a["steps"])
+jax.block_until_ready(st.position)
+t1 = time.time()
+n = pos.shape[0]
+print(json.dumps(dict(particles=n, batch=a["batch"], steps=a["steps"], t_start=t0, t_end=t1,
+                      particle_steps_per_s=round(n * a["batch"] * a["steps"] / (t1 - t0)),
+                      rebuilds_per_1000_steps=round(1000 * (int(np.max(np.asarray(st.n_rebuilds))) - r0) / a["steps"], 1),
+                      kernel=sim.engine.kernel, peak_rss_mb=round(bench.peak_rss_mb(), 1), device=bench.device_name(),
+                      state_bytes_per_particle=round(sum(np.asarray(x).nbytes for x in jax.tree_util.tree_leaves(st))
+                                                     / (n * a["batch"]), 1))), flush=True)
 """
-
 
 def layout_procs(name):
     """(processes, threads per process, batch) of a layout name."""
@@ -48,15 +68,28 @@ def layout_procs(name):
     return n, t, int(batch or 1)
 
 
-def run_layout(name, args, cores):
+def run_layout(name, args, cores, tree=None):
     n, t, batch = layout_procs(name)
     procs = []
     for i in range(n):
         mine = cores[i * t:(i + 1) * t]
         env = dict(os.environ, JAXGRAN_NATIVE_THREADS=str(t))
+        if tree:
+            env["PYTHONPATH"] = tree
         spec = json.dumps(dict(D=args.D, L=args.L, steps=args.steps, warmup=args.warmup, chunk=args.chunk, batch=batch))
-        procs.append(subprocess.Popen([sys.executable, "-c", CHILD, spec], env=env, stdout=subprocess.PIPE, text=True,
+        procs.append(subprocess.Popen([sys.executable, "-c", CHILD, spec], env=env, stdout=subprocess.PIPE,
+                                      stdin=subprocess.PIPE, text=True, cwd=tree or None,
                                       preexec_fn=lambda m=tuple(mine): os.sched_setaffinity(0, m)))
+    for p in procs:                          # all settled and compiled: start the timed steps together
+        while True:
+            line = p.stdout.readline()
+            if not line:
+                raise SystemExit(f"layout {name}: a process failed before its timed steps (rc {p.wait()})")
+            if line.strip() == "ready":
+                break
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
     rows = []
     for p in procs:
         out, _ = p.communicate()
@@ -67,7 +100,7 @@ def run_layout(name, args, cores):
     t1 = max(r["t_end"] for r in rows)
     work = sum(r["particles"] * r["batch"] * r["steps"] for r in rows)
     overlap = (min(r["t_end"] for r in rows) - max(r["t_start"] for r in rows)) / (t1 - t0)
-    return dict(layout=name, processes=n, threads=t, batch=batch, particles=rows[0]["particles"],
+    return dict(layout=name, tree=tree or "(installed)", processes=n, threads=t, batch=batch, particles=rows[0]["particles"],
                 aggregate_particle_steps_per_s=round(work / (t1 - t0)),
                 per_process=[r["particle_steps_per_s"] for r in rows], overlap=round(overlap, 3),
                 kernel=rows[0]["kernel"], peak_rss_mb=[r["peak_rss_mb"] for r in rows],
@@ -85,6 +118,9 @@ def main(argv=None):
     ap.add_argument("--chunk", type=int, default=250)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--layouts", default="1x2,2x1,1x2 batch2,2x1 batch2")
+    ap.add_argument("--trees", default="",
+                    help="comma-separated source trees to compare (each run with PYTHONPATH=TREE, e.g. a git "
+                         "worktree of the code before a change); default: the installed jaxgran")
     a = ap.parse_args(argv)
     cores = sorted(os.sched_getaffinity(0))
     names = [s.strip() for s in a.layouts.split(",") if s.strip()]
@@ -92,19 +128,26 @@ def main(argv=None):
         n, t, _ = layout_procs(name)
         if n * t > len(cores):
             raise SystemExit(f"--layouts: {name!r} needs {n * t} cores, this process may use {len(cores)}")
-    res = {nm: [] for nm in names}
+    trees = [os.path.abspath(t) for t in a.trees.split(",") if t.strip()] or [None]
+    for t in trees:
+        if t and not os.path.isfile(os.path.join(t, "jaxgran", "__init__.py")):
+            raise SystemExit(f"--trees: {t!r} holds no jaxgran/__init__.py")
+    keys = [(t, nm) for t in trees for nm in names]
+    res = {k: [] for k in keys}
     for r in range(a.rounds):
-        for nm in names:
-            row = run_layout(nm, a, cores)
+        for t, nm in keys:
+            row = run_layout(nm, a, cores, t)
             row["round"] = r
-            res[nm].append(row)
+            res[(t, nm)].append(row)
             print(json.dumps(row), flush=True)
-    base = np.array([x["aggregate_particle_steps_per_s"] for x in res[names[0]]], float)
-    print(f"\n| layout | aggregate p-steps/s (median of {a.rounds}) | ratio to {names[0]} (per round) |", file=sys.stderr)
+    base = np.array([x["aggregate_particle_steps_per_s"] for x in res[keys[0]]], float)
+    lab = lambda k: (f"{os.path.basename(k[0])}: " if k[0] else "") + k[1]   # noqa: E731
+    print(f"\n| layout | aggregate p-steps/s (median of {a.rounds}) | ratio to {lab(keys[0])} (per round) |",
+          file=sys.stderr)
     print("|---|---|---|", file=sys.stderr)
-    for nm in names:
-        v = np.array([x["aggregate_particle_steps_per_s"] for x in res[nm]], float)
-        print(f"| {nm} | {np.median(v):,.0f} | " + ", ".join(f"{q:.2f}" for q in v / base) + " |", file=sys.stderr)
+    for k in keys:
+        v = np.array([x["aggregate_particle_steps_per_s"] for x in res[k]], float)
+        print(f"| {lab(k)} | {np.median(v):,.0f} | " + ", ".join(f"{q:.2f}" for q in v / base) + " |", file=sys.stderr)
     return 0
 
 

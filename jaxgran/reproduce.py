@@ -11,8 +11,11 @@ caps every job (a later call with a larger cap extends them).  Ctrl-C stops at a
 time; run the same command again to go on.
 
 ``--jobs K`` runs the jobs in K processes side by side, each pinned to its share of the cores
-with as many native threads (the queues balanced by cost); whether that beats one process on
-all cores depends on the machine (issue #23 measures it).
+with as many native threads (the queues balanced by cost); the default, ``auto``, is one process
+per core (at most one per job), measured at 1.4-2.0x the aggregate particle-steps/s of one
+process on both cores of this project's 2-core machine (docs/performance.md, "Study
+throughput"); ``--jobs 1`` runs them one after another on all cores.  A job process dies with
+its parent, so a killed ``reproduce`` leaves nothing running.
 
 The repeats of Table I (F and G of E, N of M) are seeds of their parent twin: ``E``
 with ``--seeds 3`` runs E's seeds 0, 1, 2, which are E, F and G.
@@ -153,6 +156,31 @@ def split(todo, costs, k):
     return queues, load
 
 
+def _child_setup(cores):
+    """In a side-by-side job process, before it runs: pin it to its cores and (Linux) have it
+    killed when the parent dies, so that a killed ``reproduce`` leaves no orphan writing to
+    its job's files (the next invocation would find them locked)."""
+    import os
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, cores)
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def auto_jobs(n_jobs: int) -> int:
+    """The runner's choice of processes side by side: one per core, at most one per job.
+    On this project's 2-core machine two one-thread jobs give 1.4-2.0x the aggregate
+    particle-steps/s of one job on both threads (``benchmarks/throughput.py``, docs/performance.md):
+    the step's small XLA ops and the wall kernel do not scale with threads, the jobs do."""
+    import os
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, int(n_jobs)))
+
+
 def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, log=print, experiments=None, sets=()):
     """Run the jobs in ``n_proc`` processes side by side, the cores split between them (each
     process pinned to its share, its native kernels given that many threads); each process
@@ -177,8 +205,7 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
         env = dict(os.environ, JAXGRAN_NATIVE_THREADS=str(len(mine)))
         log(f"jaxgran reproduce: process {i + 1}/{k} on cores {mine}: "
             + ", ".join(f"{r} seed {s}" for r, s in q) + f" ({load[i] / 1e9:.1f} G particle-steps)")
-        pre = (lambda m=tuple(mine): os.sched_setaffinity(0, m)) if hasattr(os, "sched_setaffinity") else None
-        procs.append(subprocess.Popen(args, env=env, preexec_fn=pre))
+        procs.append(subprocess.Popen(args, env=env, preexec_fn=lambda m=tuple(mine): _child_setup(m)))
     rcs = [p.wait() for p in procs]
     bad = [i + 1 for i, rc in enumerate(rcs) if rc != 0]
     if bad:
@@ -196,8 +223,15 @@ def cli(a):
     cap = a.max_revolutions
     if cap is not None and not (math.isfinite(cap) and cap > 0):
         raise ConfigError(f"--max-revolutions {cap!r} is not allowed: expected a finite number > 0")
-    if a.jobs is not None and a.jobs < 1:
-        raise ConfigError(f"--jobs {a.jobs} is not allowed: expected an integer >= 1")
+    if a.jobs == "auto":
+        a.jobs = None if a.job else auto_jobs(len(jobs(a.runs or None, a.seeds, a.experiments)))
+    else:
+        try:
+            a.jobs = int(a.jobs)
+        except (TypeError, ValueError):
+            raise ConfigError(f"--jobs {a.jobs!r} is not allowed: expected an integer >= 1 or 'auto'") from None
+        if a.jobs < 1:
+            raise ConfigError(f"--jobs {a.jobs} is not allowed: expected an integer >= 1 or 'auto'")
     if a.job:
         for spec in a.job:
             rid, _, seed = spec.partition(":")
@@ -220,8 +254,9 @@ def add_parser(sub):
     r.add_argument("--experiments", default=None,
                    help="folder with table1.csv and the <RUN>_small.toml twins (default: ./experiments)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
-    r.add_argument("--jobs", type=int, default=None,
-                   help="run the jobs in this many processes side by side, the cores split between them")
+    r.add_argument("--jobs", default="auto",
+                   help="run the jobs in this many processes side by side, the cores split between them "
+                        "(default auto: one per core, at most one per job; 1: one process on all cores)")
     r.add_argument("--job", action="append", default=[], metavar="RUN:SEED", help=argparse.SUPPRESS)   # one queue of --jobs
     r.add_argument("--report", action="store_true", help="collect compact results and write the results page")
     r.add_argument("--data", default="docs/reproduction", help="compact results folder (with --report)")

@@ -40,3 +40,48 @@ def test_two_jobs_side_by_side_finish_and_are_skipped_next_time(tmp_path):
     bad = subprocess.run(cmd[:-7] + ["E", "--jobs", "0", "--experiments", str(d)], env=env, capture_output=True,
                          text=True, timeout=300)
     assert bad.returncode == 2 and "--jobs 0 is not allowed" in bad.stderr
+
+
+def test_the_runner_picks_one_process_per_core_at_most_one_per_job(monkeypatch):
+    import os as _os
+    monkeypatch.setattr(_os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    assert R.auto_jobs(1) == 1 and R.auto_jobs(3) == 3 and R.auto_jobs(22) == 4
+
+
+def test_killing_reproduce_leaves_no_job_process_behind(tmp_path):
+    """The job processes die with their parent (a kill -9 of ``reproduce`` cannot clean up), so
+    that the next invocation does not find their files locked by orphans."""
+    import signal
+    import time
+    d = tmp_path / "experiments"
+    d.mkdir()
+    shutil.copy(R.EXPERIMENTS / "table1.csv", d / "table1.csv")
+    for rid in ("E", "M"):
+        (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid, ks=500.0))
+    out = tmp_path / "jobs_killed"
+    cmd = [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", "reproduce", "E", "M",
+           "--jobs", "2", "--experiments", str(d), "--out", str(out), "--quiet"]
+    p = subprocess.Popen(cmd, env=dict(os.environ, JAX_PLATFORMS="cpu"), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+
+    def children():
+        found = []
+        for pid in os.listdir("/proc"):
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    if str(out).encode() in f.read() and int(pid) != p.pid:
+                        found.append(int(pid))
+            except (OSError, ValueError):
+                pass
+        return found
+
+    t0 = time.time()
+    while len(children()) < 2 and time.time() - t0 < 120:
+        time.sleep(0.1)
+    assert len(children()) == 2
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    t0 = time.time()
+    while children() and time.time() - t0 < 10:
+        time.sleep(0.1)
+    assert children() == []

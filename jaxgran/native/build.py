@@ -55,7 +55,11 @@ def _compiler_id(cxx) -> str:
 
 def _flags():
     march = ["-march=native"] if platform.machine() in ("x86_64", "AMD64", "aarch64", "arm64") else []
-    return ["-O3", *march, "-shared", "-fPIC", "-std=c++17", "-w"]
+    # -fno-math-errno -fno-trapping-math: square roots inline (no errno call) and a division or
+    # root under a condition may be evaluated on every lane and selected, so the pair law's lanes
+    # vectorise (pairs.cc, lanes_law).  Neither changes a value: IEEE roots and quotients, NaNs
+    # propagated; only errno and the floating-point exception flags, which nothing here reads.
+    return ["-O3", *march, "-fno-math-errno", "-fno-trapping-math", "-shared", "-fPIC", "-std=c++17", "-w"]
 
 
 def library_path() -> Path:

@@ -57,15 +57,23 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     const T di = a.diam[i], dj = a.diam[j];
     const T dij = T(0.5) * (di + dj);
     const T r2 = rx * rx + ry * ry + rz * rz;
+    // Nearly half the slots (the skin's shell) are not in contact: those well beyond reach skip
+    // the square root and the divisions.  The margin (1e-4 of d_ij^2) is far above rounding, so
+    // the exact test below decides every slot it lets through as before (bit for bit; a NaN
+    // fails this comparison and goes on to the exact path as before).
+    if (r2 > dij * dij * T(1.0001)) {
+      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
+      continue;
+    }
     const T r = r2 > 0 ? std::sqrt(r2) : T(0);
-    T nx = 1, ny = 0, nz = 0;  // coincident centres: push along x
-    if (r > 0) { nx = rx / r; ny = ry / r; nz = rz / r; }
     const T overlap = dij - r;
     const bool contact = overlap > 0;
     if (!contact) {
       if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
       continue;
     }
+    T nx = 1, ny = 0, nz = 0;  // coincident centres: push along x
+    if (r > 0) { nx = rx / r; ny = ry / r; nz = rz / r; }
     const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
     const T k_n = c[C_K_N], gamma_n = c[C_GAMMA_N], gamma_s = c[C_GAMMA_S], mu = c[C_MU], k_s = c[C_K_S];
     const T* vi = a.vel + 3 * i;
@@ -116,6 +124,145 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   }
 }
 
+// The same law, SIMD-friendly: the slot loop finds the contacts and gathers each one's inputs into
+// a block of BLOCK lanes (structure of arrays); a branch-free loop over the lanes evaluates the law
+// (the compiler vectorises it: no calls, selects for every branch, -fno-math-errno for the square
+// roots); the forces and torques are then scattered in slot order, so every particle sums its
+// contributions in the order of the scalar loop.  Rolling resistance and the LJ normal law keep the
+// scalar loop (pair_range).
+constexpr int BLOCK = 16;
+
+template <typename T>
+struct Lanes {
+  alignas(64) T rx[BLOCK], ry[BLOCK], rz[BLOCK], r[BLOCK], dij[BLOCK], di[BLOCK], dj[BLOCK];
+  alignas(64) T vx[BLOCK], vy[BLOCK], vz[BLOCK];
+  alignas(64) T oix[BLOCK], oiy[BLOCK], oiz[BLOCK], ojx[BLOCK], ojy[BLOCK], ojz[BLOCK];
+  alignas(64) T kn[BLOCK], gn[BLOCK], gs[BLOCK], mu[BLOCK], ks[BLOCK];
+  alignas(64) T u0[BLOCK], u1[BLOCK], u2[BLOCK];
+  alignas(64) T fx[BLOCK], fy[BLOCK], fz[BLOCK], ax[BLOCK], ay[BLOCK], az[BLOCK], wi[BLOCK], wj[BLOCK];
+  int32_t slot[BLOCK], i[BLOCK], j[BLOCK];
+};
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
+void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
+  constexpr bool TANG = FRIC || HIST != NONE;
+#pragma GCC ivdep
+  for (int q = 0; q < BLOCK; ++q) {
+    const T r = L.r[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
+    const T nx = r > 0 ? rx / r : T(1), ny = r > 0 ? ry / r : T(0), nz = r > 0 ? rz / r : T(0);
+    const T overlap = L.dij[q] - r;
+    const T v[3] = {L.vx[q], L.vy[q], L.vz[q]};
+    const T n[3] = {nx, ny, nz};
+    const T v_n = v[0] * nx + v[1] * ny + v[2] * nz;
+    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, r, L.dij[q], v_n, eps);
+    T fx = fn * nx, fy = fn * ny, fz = fn * nz;
+    if (TANG) {
+      T sv[3] = {v[0] - v_n * nx, v[1] - v_n * ny, v[2] - v_n * nz};
+      const T di = L.di[q], dj = L.dj[q];
+      const T wi = di / (di + dj), wj = T(1) - wi;
+      if (SPIN) {                                         // Eq. 4
+        const T ox = wi * L.oix[q] + wj * L.ojx[q], oy = wi * L.oiy[q] + wj * L.ojy[q],
+                oz = wi * L.oiz[q] + wj * L.ojz[q];
+        sv[0] -= oy * rz - oz * ry;
+        sv[1] -= oz * rx - ox * rz;
+        sv[2] -= ox * ry - oy * rx;
+      }
+      T t[3];
+      T u[3] = {L.u0[q], L.u1[q], L.u2[q]};
+      tangential_force<T, FRIC, HIST>(L.gs[q], L.mu[q], L.ks[q], std::fabs(fn), sv, n, u, dt, u_reset, t);
+      L.u0[q] = u[0]; L.u1[q] = u[1]; L.u2[q] = u[2];
+      const T tx = t[0], ty = t[1], tz = t[2];
+      fx += tx; fy += ty; fz += tz;
+      L.ax[q] = ry * tz - rz * ty; L.ay[q] = rz * tx - rx * tz; L.az[q] = rx * ty - ry * tx;
+      L.wi[q] = wi; L.wj[q] = wj;
+    }
+    L.fx[q] = fx; L.fy[q] = fy; L.fz[q] = fz;
+  }
+}
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
+void lanes_scatter(const Lanes<T>& L, int nl, const Args<T>& a, T* acc) {
+  constexpr bool TANG = FRIC || HIST != NONE;
+  constexpr int W = SPIN ? 6 : 3;
+  const int64_t H = a.H;
+  for (int q = 0; q < nl; ++q) {
+    const int64_t p = L.slot[q];
+    if (HIST != NONE) { a.unew[H * p] = L.u0[q]; a.unew[H * p + 1] = L.u1[q]; a.unew[H * p + 2] = L.u2[q]; }
+    T* ai = acc + W * int64_t(L.i[q]);
+    T* aj = acc + W * int64_t(L.j[q]);
+    if (TANG && SPIN) {
+      const T wi = L.wi[q], wj = L.wj[q], ax = L.ax[q], ay = L.ay[q], az = L.az[q];
+      ai[3] -= wi * ax; ai[4] -= wi * ay; ai[5] -= wi * az;
+      aj[3] -= wj * ax; aj[4] -= wj * ay; aj[5] -= wj * az;
+    }
+    ai[0] += L.fx[q]; ai[1] += L.fy[q]; ai[2] += L.fz[q];
+    aj[0] -= L.fx[q]; aj[1] -= L.fy[q]; aj[2] -= L.fz[q];
+  }
+}
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
+void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
+  constexpr bool HAS_U = HIST != NONE;
+  const int64_t N = a.N, S = a.S, H = a.H;
+  Lanes<T> L;
+  // idle lanes hold a harmless contact (unit distance, zero coefficients): the law runs on
+  // every lane, only the first nl are scattered
+  for (int q = 0; q < BLOCK; ++q) {
+    L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r[q] = L.dij[q] = L.di[q] = L.dj[q] = T(1);
+    L.vx[q] = L.vy[q] = L.vz[q] = L.oix[q] = L.oiy[q] = L.oiz[q] = L.ojx[q] = L.ojy[q] = L.ojz[q] = T(0);
+    L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
+  }
+  int nl = 0;
+  for (int64_t p = p0; p < p1; ++p) {
+    const int32_t i = a.pi[p], j = a.pj[p];
+    if (i >= N || j >= N) {  // padding slot: no contact, history forgotten
+      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
+      continue;
+    }
+    const T* xi = a.pos + 3 * i;
+    const T* xj = a.pos + 3 * j;
+    T rx = xi[0] - xj[0], ry = xi[1] - xj[1], rz = xi[2] - xj[2];
+    if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
+    const T di = a.diam[i], dj = a.diam[j];
+    const T dij = T(0.5) * (di + dj);
+    const T r2 = rx * rx + ry * ry + rz * rz;
+    // slots well beyond reach (the skin's shell, nearly half) skip the square root; the margin
+    // is far above rounding, so the exact test decides every slot it lets through
+    if (r2 > dij * dij * T(1.0001)) {
+      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
+      continue;
+    }
+    const T r = r2 > 0 ? std::sqrt(r2) : T(0);
+    if (!(dij - r > 0)) {
+      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
+      continue;
+    }
+    L.rx[nl] = rx; L.ry[nl] = ry; L.rz[nl] = rz; L.r[nl] = r; L.dij[nl] = dij; L.di[nl] = di; L.dj[nl] = dj;
+    const T* vi = a.vel + 3 * i;
+    const T* vj = a.vel + 3 * j;
+    L.vx[nl] = vi[0] - vj[0]; L.vy[nl] = vi[1] - vj[1]; L.vz[nl] = vi[2] - vj[2];
+    if (SPIN) {
+      const T* oi = a.om + 3 * i;
+      const T* oj = a.om + 3 * j;
+      L.oix[nl] = oi[0]; L.oiy[nl] = oi[1]; L.oiz[nl] = oi[2];
+      L.ojx[nl] = oj[0]; L.ojy[nl] = oj[1]; L.ojz[nl] = oj[2];
+    }
+    const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
+    L.kn[nl] = c[C_K_N]; L.gn[nl] = c[C_GAMMA_N]; L.gs[nl] = c[C_GAMMA_S]; L.mu[nl] = c[C_MU]; L.ks[nl] = c[C_K_S];
+    if (HAS_U) { L.u0[nl] = a.u[H * p]; L.u1[nl] = a.u[H * p + 1]; L.u2[nl] = a.u[H * p + 2]; }
+    L.slot[nl] = int32_t(p); L.i[nl] = i; L.j[nl] = j;
+    if (++nl == BLOCK) {
+      lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
+      lanes_scatter<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, nl, a, acc);
+      nl = 0;
+    }
+  }
+  if (nl) {
+    lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
+    lanes_scatter<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, nl, a, acc);
+  }
+}
+
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC, int ROLL>
 void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   constexpr int W = SPIN ? 6 : 3;
@@ -131,7 +278,11 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   const int64_t chunk = (a.P + nc - 1) / nc;
   parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
     const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
-    pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC, ROLL>(a, p0, p1, k == 0 ? out : bufs[k - 1].data());
+    T* dst = k == 0 ? out : bufs[k - 1].data();
+    if constexpr (ROLL == ROLLING_NONE && NORMAL != LJ)
+      pair_range_blocked<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, dst);
+    else
+      pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC, ROLL>(a, p0, p1, dst);
   });
   for (auto& b : bufs)
     for (int64_t k = 0; k < NW; ++k) out[k] += b[k];

@@ -46,14 +46,15 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
     T Tq[3] = {0, 0, 0};
     // curved wall (walls.cylinder_geometry): inward normal, (-1, 0, 0) on the axis
     const T rho = snorm(x[0], x[1], T(0));
-    T n[3] = {T(-1), T(0), T(0)};
-    if (rho > 0) { n[0] = -x[0] / rho; n[1] = -x[1] / rho; }
     const T h = a.R - rho;
     const T overlap = reach - h;
     bool touching = overlap > 0;
     if (HAS_U && !touching)
       for (int64_t k = 0; k < H; ++k) a.unew[H * i + k] = T(0);
     if (touching) {
+      // the normal only where it is used: most particles are away from the wall
+      T n[3] = {T(-1), T(0), T(0)};
+      if (rho > 0) { n[0] = -x[0] / rho; n[1] = -x[1] / rho; }
       // wall surface velocity at the contact point c = -R n: omega z x c
       const T cx = -a.R * n[0], cy = -a.R * n[1];
       const T vr[3] = {v[0] - a.omega * (-cy), v[1] - a.omega * cx, v[2]};
