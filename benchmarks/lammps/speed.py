@@ -35,6 +35,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 D, L, OMEGA, DT = 30.0, 60.0, 0.2, 0.005
+CHUNK = 100           # jaxgran's chunk: --steps and --warmup are multiples of it
 
 
 def settle_bed(N, path):
@@ -78,7 +79,7 @@ def child_jaxgran(bed, steps, warmup):
     from jaxgran import scenes
     b = np.load(bed)
     sc = scenes.drum(D=D, L=L, omega=OMEGA, ends="periodic", dtype="float32", dt=DT, wall_type="smooth", wall="big")
-    sim = jg.Simulation(sc, chunk=500)
+    sim = jg.Simulation(sc, chunk=CHUNK)        # warmup and timed steps run the same compiled chunk
     pos = b["position"].astype(np.float32)
     st = sim.init_state(pos, np.zeros_like(pos), diameter=b["diameter"].astype(np.float32), species=b["species"])
     st = sim.run(st, warmup)
@@ -151,6 +152,10 @@ def main(argv=None):
     for flag in ("N", "steps", "rounds"):
         if getattr(a, flag) < 1:
             raise SystemExit(f"--{flag} {getattr(a, flag)} is not allowed: expected an integer >= 1")
+    for flag in ("steps", "warmup"):
+        if getattr(a, flag) % CHUNK or getattr(a, flag) < CHUNK:
+            raise SystemExit(f"--{flag} {getattr(a, flag)} is not allowed: expected a multiple of {CHUNK} "
+                             f"(jaxgran's chunk, compiled once in the warmup)")
     trees = [os.path.abspath(t) for t in a.trees.split(",") if t.strip()] or [None]
     with tempfile.TemporaryDirectory() as tmp:
         bed = str(Path(tmp) / "bed.npz")

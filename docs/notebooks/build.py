@@ -74,7 +74,7 @@ NOTEBOOKS = {
                  "study = importlib.util.module_from_spec(spec); spec.loader.exec_module(study)\n"
                  "data = json.loads((root / 'docs' / 'sensitivity' / 'study.json').read_text())\n"
                  "summary = study.summarise(data)\nprint(study.markdown({'a': summary['a']}))"),
-        ("code", "from matplotlib.figure import Figure\nfrom IPython.display import display\n"
+        ("code", "from matplotlib.figure import Figure\nfrom IPython.display import Image, display\n"
                  "fig = Figure(figsize=(8, 3.2), constrained_layout=True)\nax1, ax2 = fig.subplots(1, 2)\n"
                  "for k, (kind, c) in enumerate((('crn', 'C0'), ('crn_h2', 'C1'))):\n"
                  "    jobs = [v for n, v in data['jobs'].items() if n.startswith(f'a:{kind}:')]\n"
@@ -94,6 +94,21 @@ NOTEBOOKS = {
                  "    ax2.plot(xs, y.mean() + b['slope'] * (xs - x.mean()), 'k-', label=f\"slope {b['slope']:.2g} +- {b['stderr']:.1g}\")\n"
                  "    ax2.set_xlabel('gamma_s^bb'); ax2.set_ylabel('<S_r>, revolutions 5-20'); ax2.legend(fontsize=8)\n"
                  "display(fig)"),
+        ("md", "## Which friction makes the bands\n\n"
+               "Under the smooth-wall default the E twin forms axial bands from a mixed start. docs/sensitivity.md "
+               "measures, for mu_bb, gamma_s^bb, mu_ss and the pairs' k_s, the derivative of <S_a> over revolutions "
+               "30-40 and of the band onset revolution, by CRN and by brute force over independent seeds (study entries "
+               "`e_*`). This cell reads the committed results with the study script's summary and shows its figure: "
+               "each coefficient's effect for a 100 % change, to first order."),
+        ("code", "bands = {k: v for k, v in summary.items() if k.startswith('e_')}\n"
+                 "print(study.markdown(bands) if bands else 'no band-study jobs in docs/sensitivity/study.json yet')\n"
+                 "for st, r in bands.items():\n"
+                 "    on = r.get('onset', {}).get('crn')\n"
+                 "    if on:\n"
+                 "        print(f\"{st}: d onset/d theta = {on['derivative']:.3g} +- {on['stderr']:.2g} revolutions per unit \"\n"
+                 "              f\"({on['censored']} of {on['members']} members without bands by revolution 40)\")\n"
+                 "png = root / 'docs' / 'sensitivity' / 'sensitivity_bands.png'\n"
+                 "Image(filename=str(png), width=760) if png.exists() else None"),
         ("md", "## Calibration by gradient\n\n"
                "`jaxgran calibrate` fits contact coefficients to a drum's measured angle of repose and flow speed "
                "(CRN Gauss-Newton through optax, docs/sensitivity.md). The committed study fits mu_bb and "

@@ -109,7 +109,9 @@ def default_cases(quick=False):
     s = dict(steps=200, warmup=250, chunk=100, repeat=1) if quick else {}
     cases = [dict(name="drum", effects=e, dtype="float32", **s) for e in EFFECT_SETS]
     cases += [dict(name="drum", effects="full", dtype="float64", **s),
-              dict(name="drum_periodic", effects="full", dtype="float32", ends="periodic", **s)]
+              dict(name="drum_periodic", effects="full", dtype="float32", ends="periodic", **s),
+              # the E twin of the Table I study (experiments/E_small.toml's drum, about 2,350 particles)
+              dict(name="twin", effects="full", dtype="float32", D=15.0, **s)]
     return cases
 
 
