@@ -64,13 +64,13 @@ STUDIES = {
     # smooth-wall default the E twin forms bands from a mixed start (onsets 13, 20, 27 in three seeds,
     # docs/reproduction.md), so S_a after onset, averaged over revolutions 30-40, is a band measure of
     # the mixed start; about 30 CPU-min per 4-seed CRN job on one core
-    "e_mu_bb": dict(config="E_small.toml", onset=True, key="params.mu.bb", h=0.2, measure="S_a", window=(30.0, 40.0),
+    "e_mu_bb": dict(config="E_small.toml", onset=True, label="mu_bb", tex=r"$\mu_{bb}$", key="params.mu.bb", h=0.2, measure="S_a", window=(30.0, 40.0),
                     what="d<S_a>(rev 30-40)/d mu_bb, E twin (mixed start, bands)"),
-    "e_gs_bb": dict(config="E_small.toml", onset=True, key="params.gamma_s.bb", h=5.0, measure="S_a", window=(30.0, 40.0),
+    "e_gs_bb": dict(config="E_small.toml", onset=True, label="gamma_s^bb", tex=r"$\gamma_s^{bb}$", key="params.gamma_s.bb", h=5.0, measure="S_a", window=(30.0, 40.0),
                     what="d<S_a>(rev 30-40)/d gamma_s^bb, E twin (mixed start, bands)"),
-    "e_mu_ss": dict(config="E_small.toml", onset=True, key="params.mu.ss", h=0.1, measure="S_a", window=(30.0, 40.0),
+    "e_mu_ss": dict(config="E_small.toml", onset=True, label="mu_ss", tex=r"$\mu_{ss}$", key="params.mu.ss", h=0.1, measure="S_a", window=(30.0, 40.0),
                     what="d<S_a>(rev 30-40)/d mu_ss, E twin (mixed start, bands)"),
-    "e_k_s": dict(config="E_small.toml", onset=True, key="params.k_s", h=250.0, measure="S_a", window=(30.0, 40.0),
+    "e_k_s": dict(config="E_small.toml", onset=True, label="k_s", tex=r"$k_s$", key="params.k_s", h=250.0, measure="S_a", window=(30.0, 40.0),
                   what="d<S_a>(rev 30-40)/d k_s (pairs; the wall follows), E twin (mixed start, bands)"),
 }
 SEEDS_PER_JOB = {"crn": 4, "crn_h2": 4, "brute": 2}   # brute: 2 seeds at each of 3 values
@@ -399,7 +399,8 @@ def markdown(summary):
             d = e.get("derivative", e.get("slope"))
             zero = not math.isfinite(d) or e["relative_error"] > ZERO_REL_ERROR
             m = f"{e['members']} ({e['censored']} without bands)"
-            rows.append(f"| ({st}) d(band onset)/d {r['key'].split('.', 1)[1]} (revolutions per unit) | {lab} | "
+            name = STUDIES[st].get("label", r["key"].split(".", 1)[1])
+            rows.append(f"| ({st}) d(band onset)/d {name} (revolutions per unit), E twin | {lab} | "
                         f"{e.get('h', '')} | {m} | {d:.3g} ± {e['stderr']:.2g} | "
                         + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
                         + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
@@ -469,7 +470,7 @@ def plot_bands(summary, path):
                 ax.errorbar(i + off, theta * d, theta * e["stderr"], fmt="s", color=c, capsize=4,
                             label=lab if i == 0 else None)
         ax.axhline(0, color="k", lw=0.5)
-        ax.set_xticks(range(len(sts)), [STUDIES[st]["key"].split(".", 1)[1].replace("params.", "") for st in sts])
+        ax.set_xticks(range(len(sts)), [STUDIES[st].get("tex", STUDIES[st]["key"]) for st in sts])
         ax.set_ylabel(ylab)
         ax.legend(fontsize=8)
     fig.suptitle("E twin (2,350 particles, mixed start): which friction makes the bands "
@@ -536,9 +537,18 @@ def main(argv=None):
         m0, m1 = "<!-- sensitivity-table -->", "<!-- /sensitivity-table -->"
         if m0 not in text:
             raise SystemExit(f"{page}: no {m0} marker")
+        b0, b1 = "<!-- band-table -->", "<!-- /band-table -->"
+        bands = {k: v for k, v in summ.items() if STUDIES[k].get("onset")}
+        # the band studies get their own table where the page has its markers
+        rest_ = {k: v for k, v in summ.items() if k not in bands} if b0 in text else summ
         head, rest = text.split(m0, 1)
         tail = rest.split(m1, 1)[1]
-        page.write_text(head + m0 + "\n" + markdown(summ) + "\n" + m1 + tail)
+        text = head + m0 + "\n" + markdown(rest_) + "\n" + m1 + tail
+        if b0 in text:
+            head, rest = text.split(b0, 1)
+            tail = rest.split(b1, 1)[1]
+            text = head + b0 + "\n" + markdown(bands) + "\n" + b1 + tail
+        page.write_text(text)
         (out.parent / "summary.json").write_text(json.dumps(summ, indent=1))
         for st in STUDIES:
             if st in summ and "figure" in STUDIES[st]:

@@ -19,15 +19,21 @@ def test_split_balances_the_queues_by_cost():
     assert sorted(load) == [7.0, 8.0] and sorted(map(len, queues)) == [2, 2]
 
 
-def test_two_jobs_side_by_side_finish_and_are_skipped_next_time(tmp_path):
+def _two_twins(tmp_path, out_name):
+    """(experiments folder with the E and M tiny twins, jobs folder, the ``reproduce E M --jobs 2`` command)."""
     d = tmp_path / "experiments"
-    d.mkdir()
+    d.mkdir(exist_ok=True)
     shutil.copy(R.EXPERIMENTS / "table1.csv", d / "table1.csv")
     for rid in ("E", "M"):
         (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid, ks=500.0))
-    out = tmp_path / "jobs"
+    out = tmp_path / out_name
     cmd = [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", "reproduce", "E", "M",
            "--jobs", "2", "--experiments", str(d), "--out", str(out), "--quiet"]
+    return d, out, cmd
+
+
+def test_two_jobs_side_by_side_finish_and_are_skipped_next_time(tmp_path):
+    d, out, cmd = _two_twins(tmp_path, "jobs")
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     q = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     assert q.returncode == 0, q.stderr
@@ -53,14 +59,7 @@ def test_killing_reproduce_leaves_no_job_process_behind(tmp_path):
     that the next invocation does not find their files locked by orphans."""
     import signal
     import time
-    d = tmp_path / "experiments"
-    d.mkdir()
-    shutil.copy(R.EXPERIMENTS / "table1.csv", d / "table1.csv")
-    for rid in ("E", "M"):
-        (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid, ks=500.0))
-    out = tmp_path / "jobs_killed"
-    cmd = [sys.executable, "-c", "import sys; from jaxgran.cli import main; sys.exit(main())", "reproduce", "E", "M",
-           "--jobs", "2", "--experiments", str(d), "--out", str(out), "--quiet"]
+    _, out, cmd = _two_twins(tmp_path, "jobs_killed")
     p = subprocess.Popen(cmd, env=dict(os.environ, JAX_PLATFORMS="cpu"), stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
 

@@ -36,6 +36,36 @@ struct Args {
   T *unew;
 };
 
+// The geometry of slot p and whether it is a contact.  Padding slots and non-contacts forget their
+// history (unew = 0) and return false.  Nearly half the used slots (the skin's shell) are not in
+// contact: those well beyond reach skip the square root; the margin (1e-4 of d_ij^2) is far above
+// rounding, so the exact test decides every slot it lets through as it always did (a NaN fails the
+// first comparison and is decided by the exact one, as before).
+template <typename T, bool HAS_U, bool PERIODIC>
+struct Slot {
+  int32_t i, j;
+  T rx, ry, rz, r, dij, di, dj;
+  inline bool contact(const Args<T>& a, int64_t p) {
+    i = a.pi[p];
+    j = a.pj[p];
+    if (i < a.N && j < a.N) {
+      const T* xi = a.pos + 3 * i;
+      const T* xj = a.pos + 3 * j;
+      rx = xi[0] - xj[0]; ry = xi[1] - xj[1]; rz = xi[2] - xj[2];
+      if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
+      di = a.diam[i]; dj = a.diam[j];
+      dij = T(0.5) * (di + dj);
+      const T r2 = rx * rx + ry * ry + rz * rz;
+      if (!(r2 > dij * dij * T(1.0001))) {
+        r = r2 > 0 ? std::sqrt(r2) : T(0);
+        if (dij - r > 0) return true;
+      }
+    }
+    if (HAS_U) for (int64_t k = 0; k < a.H; ++k) a.unew[a.H * p + k] = T(0);
+    return false;
+  }
+};
+
 // Pairs [p0, p1) into acc (N x W, W = 6 with spin, 3 without), zeroed by the caller.
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC, int ROLL>
 void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
@@ -43,35 +73,13 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool HAS_U = HIST != NONE || ROLL != ROLLING_NONE;
   constexpr int UR = HIST != NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
   constexpr int W = SPIN ? 6 : 3;
-  const int64_t N = a.N, S = a.S, H = a.H;
+  const int64_t S = a.S, H = a.H;
+  Slot<T, HAS_U, PERIODIC> sl;
   for (int64_t p = p0; p < p1; ++p) {
-    const int32_t i = a.pi[p], j = a.pj[p];
-    if (i >= N || j >= N) {  // padding slot: no contact, history forgotten
-      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
-      continue;
-    }
-    const T* xi = a.pos + 3 * i;
-    const T* xj = a.pos + 3 * j;
-    T rx = xi[0] - xj[0], ry = xi[1] - xj[1], rz = xi[2] - xj[2];
-    if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
-    const T di = a.diam[i], dj = a.diam[j];
-    const T dij = T(0.5) * (di + dj);
-    const T r2 = rx * rx + ry * ry + rz * rz;
-    // Nearly half the slots (the skin's shell) are not in contact: those well beyond reach skip
-    // the square root and the divisions.  The margin (1e-4 of d_ij^2) is far above rounding, so
-    // the exact test below decides every slot it lets through as before (bit for bit; a NaN
-    // fails this comparison and goes on to the exact path as before).
-    if (r2 > dij * dij * T(1.0001)) {
-      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
-      continue;
-    }
-    const T r = r2 > 0 ? std::sqrt(r2) : T(0);
+    if (!sl.contact(a, p)) continue;
+    const int32_t i = sl.i, j = sl.j;
+    const T rx = sl.rx, ry = sl.ry, rz = sl.rz, r = sl.r, di = sl.di, dj = sl.dj, dij = sl.dij;
     const T overlap = dij - r;
-    const bool contact = overlap > 0;
-    if (!contact) {
-      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
-      continue;
-    }
     T nx = 1, ny = 0, nz = 0;  // coincident centres: push along x
     if (r > 0) { nx = rx / r; ny = ry / r; nz = rz / r; }
     const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
@@ -203,7 +211,7 @@ void lanes_scatter(const Lanes<T>& L, int nl, const Args<T>& a, T* acc) {
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
 void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool HAS_U = HIST != NONE;
-  const int64_t N = a.N, S = a.S, H = a.H;
+  const int64_t S = a.S, H = a.H;
   Lanes<T> L;
   // idle lanes hold a harmless contact (unit distance, zero coefficients): the law runs on
   // every lane, only the first nl are scattered
@@ -213,31 +221,12 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
   }
   int nl = 0;
+  Slot<T, HAS_U, PERIODIC> sl;
   for (int64_t p = p0; p < p1; ++p) {
-    const int32_t i = a.pi[p], j = a.pj[p];
-    if (i >= N || j >= N) {  // padding slot: no contact, history forgotten
-      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
-      continue;
-    }
-    const T* xi = a.pos + 3 * i;
-    const T* xj = a.pos + 3 * j;
-    T rx = xi[0] - xj[0], ry = xi[1] - xj[1], rz = xi[2] - xj[2];
-    if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
-    const T di = a.diam[i], dj = a.diam[j];
-    const T dij = T(0.5) * (di + dj);
-    const T r2 = rx * rx + ry * ry + rz * rz;
-    // slots well beyond reach (the skin's shell, nearly half) skip the square root; the margin
-    // is far above rounding, so the exact test decides every slot it lets through
-    if (r2 > dij * dij * T(1.0001)) {
-      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
-      continue;
-    }
-    const T r = r2 > 0 ? std::sqrt(r2) : T(0);
-    if (!(dij - r > 0)) {
-      if (HAS_U) for (int64_t k = 0; k < H; ++k) a.unew[H * p + k] = T(0);
-      continue;
-    }
-    L.rx[nl] = rx; L.ry[nl] = ry; L.rz[nl] = rz; L.r[nl] = r; L.dij[nl] = dij; L.di[nl] = di; L.dj[nl] = dj;
+    if (!sl.contact(a, p)) continue;
+    const int32_t i = sl.i, j = sl.j;
+    L.rx[nl] = sl.rx; L.ry[nl] = sl.ry; L.rz[nl] = sl.rz; L.r[nl] = sl.r; L.dij[nl] = sl.dij;
+    L.di[nl] = sl.di; L.dj[nl] = sl.dj;
     const T* vi = a.vel + 3 * i;
     const T* vj = a.vel + 3 * j;
     L.vx[nl] = vi[0] - vj[0]; L.vy[nl] = vi[1] - vj[1]; L.vz[nl] = vi[2] - vj[2];
