@@ -214,7 +214,13 @@ def onset_summary(data, st):
         per = np.array([(b - a) / (2 * h) for a, b in zip(lo, hi) if a is not None and b is not None])
         n = len(per)
         both = [x for x in lo + hi if x is not None]
+        # the censored members' onsets set to the window's end: they are later than that, so this
+        # moves the estimate in the direction the censoring hides (a bound on the bias, not an estimate)
+        end = float(STUDIES[st]["window"][1])
+        per_end = np.array([((b if b is not None else end) - (a if a is not None else end)) / (2 * h)
+                            for a, b in zip(lo, hi)])
         out["crn"] = dict(h=h, seeds=n, censored=sum(x is None for x in lo + hi), members=len(lo + hi),
+                          derivative_censored_at_end=float(per_end.mean()),
                           derivative=float(per.mean()) if n else math.nan,
                           stderr=float(per.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
                           value=float(np.mean(both)) if both else math.nan,
@@ -398,7 +404,8 @@ def markdown(summary):
                 continue
             d = e.get("derivative", e.get("slope"))
             zero = not math.isfinite(d) or e["relative_error"] > ZERO_REL_ERROR
-            m = f"{e['members']} ({e['censored']} without bands)"
+            m = (f"{e['seeds']} of {e['members'] // 2} pairs ({e['censored']} members without bands)" if k == "crn"
+                 else f"{e['members'] - e['censored']} of {e['members']} ({e['censored']} without bands)")
             name = STUDIES[st].get("label", r["key"].split(".", 1)[1])
             rows.append(f"| ({st}) d(band onset)/d {name} (revolutions per unit), E twin | {lab} | "
                         f"{e.get('h', '')} | {m} | {d:.3g} ± {e['stderr']:.2g} | "
@@ -423,6 +430,9 @@ def markdown(summary):
         if "crn" in r and r["crn"]["relative_error"] > ZERO_REL_ERROR:
             bits.append(f"a 20 % bar at the estimate's size would need about {_count(seeds_for_20pct(r['crn']))} "
                         "CRN seeds")
+        elif "crn" in r and r["crn"]["relative_error"] > 0.2:
+            bits.append(f"a 20 % bar would need about {_count(seeds_for_20pct(r['crn']))} CRN seeds "
+                        f"(it has {r['crn']['seeds']})")
         if "crn" in r:
             bits.append(f"ensemble mean of the measure {r['crn']['value']:.4f} (member spread {r['crn']['seed_spread']:.4f})")
         on = r.get("onset", {})
@@ -433,6 +443,15 @@ def markdown(summary):
                 bits.append(f"onset derivative zero within two standard errors, |d onset/d theta| < "
                             f"{abs(e['derivative']) + 2 * e['stderr']:.2g} revolutions per unit; a 20 % bar at the "
                             f"estimate's size would need about {_count(seeds_for_20pct(e))} CRN seeds")
+            elif e["relative_error"] > 0.2:
+                bits.append(f"a 20 % bar on the onset derivative would need about {_count(seeds_for_20pct(e))} "
+                            f"CRN seeds (it has {e['seeds']})")
+            if e["censored"]:
+                bits.append(f"{e['censored']} of {e['members']} members formed no bands by revolution "
+                            f"{STUDIES[st]['window'][1]:g} and are left out of the onset derivative (so are their "
+                            f"partners); with their onsets set to revolution {STUDIES[st]['window'][1]:g} it would be "
+                            f"{e['derivative_censored_at_end']:.3g} (their true onsets are later still), and an error bar "
+                            f"from {e['seeds']} pairs is itself uncertain")
         if "crn" in on and "brute" in on and math.isfinite(on["crn"]["stderr"]) and math.isfinite(on["brute"]["stderr"]):
             bits.append(f"onset: CRN − brute force = "
                         f"{(on['crn']['derivative'] - on['brute']['slope']) / math.hypot(on['crn']['stderr'], on['brute']['stderr']):+.1f} "

@@ -166,7 +166,7 @@ def test_onset_derivative_crn_and_brute_force(study):
     assert on["brute"]["slope"] == pytest.approx(slope, abs=4 * on["brute"]["stderr"])
     assert on["crn"]["stderr"] < on["brute"]["stderr"]        # the seeds' common part cancels in CRN
     text = study.markdown(study.summarise(data))
-    assert "d(band onset)/d mu_bb" in text and "1 without bands" in text
+    assert "d(band onset)/d mu_bb" in text and "1 members without bands" in text
 
 
 def test_two_processes_share_one_results_file(study, tmp_path):
