@@ -88,11 +88,11 @@ def job_list(max_rounds: int):
              # session 3: (a) stood at 13 %; the time went to (b) where the bands mix
              "b40:crn:0", "b40:brute:0", "b40:crn:1", "c:crn:0", "b40:brute:1", "d:crn:0", "b40:crn:2",
              "c:crn:1", "d:crn:1", "a:brute:2", "a:crn:3",
-             # issue 22 item 1 (not run yet): one CRN job of each band derivative first, then their
-             # brute-force checks, then more seeds
+             # issue 22 item 1 (session 5): one CRN job of each band derivative first, then their
+             # brute-force checks, then more seeds where the error bars were widest (mu_ss, k_s)
              "e_mu_bb:crn:0", "e_gs_bb:crn:0", "e_mu_ss:crn:0", "e_k_s:crn:0",
              "e_mu_bb:brute:0", "e_gs_bb:brute:0", "e_mu_ss:brute:0", "e_k_s:brute:0",
-             "e_mu_bb:crn:1", "e_gs_bb:crn:1", "e_mu_ss:crn:1", "e_k_s:crn:1"]
+             "e_mu_ss:crn:1", "e_k_s:crn:1", "e_mu_bb:crn:1", "e_gs_bb:crn:1"]
     for r in range(4, max_rounds):
         order += [f"a:crn:{r}", f"a:brute:{r}"]
     return order
