@@ -68,6 +68,31 @@ def layout_procs(name):
     return n, t, int(batch or 1)
 
 
+def start_together(procs, what):
+    """Release processes that each print "ready" once settled and compiled, then wait for a line
+    on stdin, so that their timed steps start together; returns each one's last JSON line."""
+    for p in procs:
+        while (line := p.stdout.readline()).strip() != "ready":
+            if not line:
+                raise SystemExit(f"{what}: a process failed before its timed steps (rc {p.wait()})")
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    rows = []
+    for p in procs:
+        out, _ = p.communicate()
+        if p.returncode != 0:
+            raise SystemExit(f"{what}: a process failed (rc {p.returncode})")
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+    return rows
+
+
+def aggregate(rows):
+    """(first start, last end, all particle-steps) of processes' timed windows."""
+    return (min(r["t_start"] for r in rows), max(r["t_end"] for r in rows),
+            sum(r["particles"] * r.get("batch", 1) * r["steps"] for r in rows))
+
+
 def run_layout(name, args, cores, tree=None):
     n, t, batch = layout_procs(name)
     procs = []
@@ -80,25 +105,8 @@ def run_layout(name, args, cores, tree=None):
         procs.append(subprocess.Popen([sys.executable, "-c", CHILD, spec], env=env, stdout=subprocess.PIPE,
                                       stdin=subprocess.PIPE, text=True, cwd=tree or None,
                                       preexec_fn=lambda m=tuple(mine): os.sched_setaffinity(0, m)))
-    for p in procs:                          # all settled and compiled: start the timed steps together
-        while True:
-            line = p.stdout.readline()
-            if not line:
-                raise SystemExit(f"layout {name}: a process failed before its timed steps (rc {p.wait()})")
-            if line.strip() == "ready":
-                break
-    for p in procs:
-        p.stdin.write("go\n")
-        p.stdin.flush()
-    rows = []
-    for p in procs:
-        out, _ = p.communicate()
-        if p.returncode != 0:
-            raise SystemExit(f"layout {name}: a process failed (rc {p.returncode})")
-        rows.append(json.loads(out.strip().splitlines()[-1]))
-    t0 = min(r["t_start"] for r in rows)
-    t1 = max(r["t_end"] for r in rows)
-    work = sum(r["particles"] * r["batch"] * r["steps"] for r in rows)
+    rows = start_together(procs, f"layout {name}")
+    t0, t1, work = aggregate(rows)
     overlap = (min(r["t_end"] for r in rows) - max(r["t_start"] for r in rows)) / (t1 - t0)
     return dict(layout=name, tree=tree or "(installed)", processes=n, threads=t, batch=batch, particles=rows[0]["particles"],
                 aggregate_particle_steps_per_s=round(work / (t1 - t0)),

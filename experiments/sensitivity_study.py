@@ -232,20 +232,29 @@ def onset_summary(data, st):
         y = np.array([o for j in jobs for k in range(len(j["values"])) for o in j["onset"][k] if o is not None])
         total = sum(len(o) for j in jobs for o in j["onset"])
         e = dict(members=total, censored=total - len(y), cpu_s=float(sum(j["cpu_s"] for j in jobs)))
-        if len(y) > 2 and np.ptp(x) > 0:
-            A = np.c_[x, np.ones_like(x)]
-            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-            resid = y - A @ coef
-            cov = (resid @ resid / max(len(x) - 2, 1)) * np.linalg.inv(A.T @ A)
-            e.update(slope=float(coef[0]), stderr=float(math.sqrt(cov[0, 0])))
-        else:
-            e.update(slope=math.nan, stderr=math.nan)
+        slope, se = ols_slope(x, y) if len(y) > 2 and np.ptp(x) > 0 else (math.nan, math.nan)
+        e.update(slope=slope, stderr=se)
         out["brute"] = e
-    for k, e in out.items():
-        d = e.get("derivative", e.get("slope"))
-        e["relative_error"] = abs(e["stderr"] / d) if d and math.isfinite(d) else math.inf
-        e["cpu_s_for_20pct"] = e["cpu_s"] * (e["relative_error"] / 0.2) ** 2 if math.isfinite(e["relative_error"]) else math.inf
+    for e in out.values():
+        add_cost(e)
     return out
+
+
+def ols_slope(x, y):
+    """Least-squares slope of y on x and its ordinary standard error (independent points)."""
+    A = np.c_[x, np.ones_like(x)]
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    resid = y - A @ coef
+    cov = (resid @ resid / max(len(x) - 2, 1)) * np.linalg.inv(A.T @ A)
+    return float(coef[0]), float(math.sqrt(cov[0, 0]))
+
+
+def add_cost(e):
+    """An estimate's relative error and the CPU time a 20 % error bar would take (stderr ~ cost^-1/2)."""
+    d = e.get("derivative", e.get("slope"))
+    e["relative_error"] = abs(e["stderr"] / d) if d and math.isfinite(d) else math.inf
+    e["cpu_s_for_20pct"] = (e["cpu_s"] * (e["relative_error"] / 0.2) ** 2 if math.isfinite(e["relative_error"])
+                            else math.inf)
 
 
 def _theta_of(data, st):
@@ -321,19 +330,15 @@ def summarise(data):
         jobs = _jobs(data, st, "brute")
         if jobs:
             x, y = _brute_xy(jobs)
-            A = np.c_[x, np.ones_like(x)]
-            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-            resid = y - A @ coef
-            dof = max(len(x) - 2, 1)
-            cov = (resid @ resid / dof) * np.linalg.inv(A.T @ A)
+            slope, se = ols_slope(x, y)
             # curvature: how far the middle value's members sit from the ends' secant (a central
             # difference over +-h is biased by the curvature, O(h^2))
             ys = [np.concatenate([np.ravel(j["y"][k]) for j in jobs]) for k in range(3)]
             bend = float((ys[0].mean() + ys[2].mean()) / 2 - ys[1].mean())
             bend_se = float(math.sqrt((ys[0].var(ddof=1) / ys[0].size + ys[2].var(ddof=1) / ys[2].size) / 4
                                       + ys[1].var(ddof=1) / ys[1].size)) if ys[1].size > 1 else math.nan
-            res["brute"] = dict(values=jobs[0]["values"], members=len(y), slope=float(coef[0]),
-                                stderr=float(math.sqrt(cov[0, 0])), bend=bend, bend_stderr=bend_se,
+            res["brute"] = dict(values=jobs[0]["values"], members=len(y), slope=slope,
+                                stderr=se, bend=bend, bend_stderr=bend_se,
                                 cpu_s=float(sum(j["cpu_s"] for j in jobs)), wall_s=float(sum(j["wall_s"] for j in jobs)),
                                 member_revolutions=float(sum(j["members"] * j["revolutions"] for j in jobs)))
         jobs = _jobs(data, st, "pathwise")
@@ -356,10 +361,7 @@ def summarise(data):
         for k in ("crn", "crn_h2", "brute", "pathwise"):
             e = res.get(k)
             if e:
-                d = e.get("derivative", e.get("slope"))
-                e["relative_error"] = abs(e["stderr"] / d) if d else math.inf
-                # cost to reach a 20 % error bar, from stderr ~ cost^-1/2
-                e["cpu_s_for_20pct"] = e["cpu_s"] * (e["relative_error"] / 0.2) ** 2
+                add_cost(e)
         if spec.get("onset"):
             on = onset_summary(data, st)
             if on:
@@ -381,6 +383,15 @@ def seeds_for_20pct(e):
     return n * (e["stderr"] / (0.2 * d)) ** 2
 
 
+def _row(quantity, estimator, h, members, value, e):
+    """One table row; an estimate within two standard errors of zero (or none) gets no relative
+    error and no cost extrapolation."""
+    zero = not math.isfinite(e["relative_error"]) or e["relative_error"] > ZERO_REL_ERROR
+    return (f"| {quantity} | {estimator} | {h} | {members} | {value} ± {e['stderr']:.2g} | "
+            + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
+            + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
+
+
 def markdown(summary):
     rows = ["| quantity | estimator | h | members | derivative ± s.e. | rel. error | CPU s | CPU s for 20 % |",
             "|---|---|---|---|---|---|---|---|"]
@@ -393,24 +404,18 @@ def markdown(summary):
             d = e.get("derivative", e.get("slope"))
             h = e.get("h", "")
             m = 2 * e["seeds"] if "seeds" in e else e.get("members", f"{e.get('windows')} windows")
-            zero = e["relative_error"] > ZERO_REL_ERROR
-            rows.append(f"| ({st}) {r['what']} | {lab} | {h} | {m} | {d:.4g} ± {e['stderr']:.2g} | "
-                        + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
-                        + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
+            rows.append(_row(f"({st}) {r['what']}", lab, h, m, f"{d:.4g}", e))
     for st, r in summary.items():
         for k, lab in (("crn", "CRN"), ("brute", "brute force (independent seeds)")):
             e = r.get("onset", {}).get(k)
             if not e:
                 continue
             d = e.get("derivative", e.get("slope"))
-            zero = not math.isfinite(d) or e["relative_error"] > ZERO_REL_ERROR
             m = (f"{e['seeds']} of {e['members'] // 2} pairs ({e['censored']} members without bands)" if k == "crn"
                  else f"{e['members'] - e['censored']} of {e['members']} ({e['censored']} without bands)")
             name = STUDIES[st].get("label", r["key"].split(".", 1)[1])
-            rows.append(f"| ({st}) d(band onset)/d {name} (revolutions per unit), E twin | {lab} | "
-                        f"{e.get('h', '')} | {m} | {d:.3g} ± {e['stderr']:.2g} | "
-                        + ("≈ 0 | " if zero else f"{100 * e['relative_error']:.0f} % | ")
-                        + f"{e['cpu_s']:.0f} | " + ("– |" if zero else f"{e['cpu_s_for_20pct']:.0f} |"))
+            rows.append(_row(f"({st}) d(band onset)/d {name} (revolutions per unit), E twin", lab, e.get("h", ""), m,
+                             f"{d:.3g}", e))
     lines = ["\n".join(rows), ""]
     for st, r in summary.items():
         bits = []
@@ -427,7 +432,6 @@ def markdown(summary):
         if "crn" in r and r["crn"]["relative_error"] > ZERO_REL_ERROR:
             bits.append(f"CRN: zero within two standard errors, |derivative| < "
                         f"{abs(r['crn']['derivative']) + 2 * r['crn']['stderr']:.2g}")
-        if "crn" in r and r["crn"]["relative_error"] > ZERO_REL_ERROR:
             bits.append(f"a 20 % bar at the estimate's size would need about {_count(seeds_for_20pct(r['crn']))} "
                         "CRN seeds")
         elif "crn" in r and r["crn"]["relative_error"] > 0.2:
@@ -580,10 +584,8 @@ def main(argv=None):
     todo = a.only.split(",") if a.only else job_list(a.rounds)
     log = lambda *x: print(*x, file=sys.stderr, flush=True)
     for name in todo:
-        if name in data["jobs"]:
-            continue
         if name in (json.loads(out.read_text()) if out.exists() else {"jobs": {}})["jobs"]:
-            continue      # another process finished it meanwhile
+            continue      # done, by this process or by another sharing the file
         log(f"sensitivity study: job {name} ({time.strftime('%H:%M:%S')})")
         data = add_job(out, name, run_job(name, log), __import__("jax").__version__)
         log(f"  done in {data['jobs'][name]['wall_s']:.0f} s; " + json.dumps(

@@ -121,16 +121,10 @@ def run_jaxgran(procs, a, bed, tree):
         ps.append(subprocess.Popen([sys.executable, __file__, "--child", "jaxgran", "--bed", bed, "--steps", str(a.steps),
                                     "--warmup", str(a.warmup)], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                    text=True, cwd=tree or None, preexec_fn=lambda m=mine: os.sched_setaffinity(0, m)))
-    for p in ps:
-        while (line := p.stdout.readline()).strip() != "ready":
-            if not line:
-                raise SystemExit(f"jaxgran ({tree or 'installed'}) failed before its timed steps")
-    for p in ps:
-        p.stdin.write("go\n")
-        p.stdin.flush()
-    rows = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in ps]
-    t0, t1 = min(r["t_start"] for r in rows), max(r["t_end"] for r in rows)
-    n = sum(r["particles"] * r["steps"] for r in rows)
+    sys.path.insert(0, str(HERE.parent))
+    from throughput import aggregate, start_together      # the same start barrier as the throughput benchmark
+    rows = start_together(ps, f"jaxgran ({tree or 'installed'})")
+    t0, t1, n = aggregate(rows)
     return dict(code="jaxgran", processes=procs, threads=threads, tree=tree or "(installed)", particles=rows[0]["particles"],
                 steps=a.steps, particle_steps_per_s=n / (t1 - t0), per_process=[r["particle_steps_per_s"] for r in rows])
 
