@@ -1,22 +1,31 @@
 """Calibration by gradient against brute force, on the small drum (docs/sensitivity.md, "Calibration").
 
-    python experiments/calibration_study.py run [--out docs/sensitivity/calibration.json]   # ~25 CPU-min
-    python experiments/calibration_study.py report [--out ...]   # figure + the page's table, from the JSON
+    python experiments/calibration_study.py design [--only 'base|scene.omega=0.25'] [--out ...]   # ~3 CPU-min
+    python experiments/calibration_study.py run [--only targets,calibration|grid] [--out ...]      # ~45 CPU-min
+    python experiments/calibration_study.py report [--out ...]   # figure + the page's tables, from the JSON
 
-1. Targets: the dynamic angle of repose and the surface-flow speed of experiments/calibration_drum.toml
-   at hidden mu_bb = 0.5, gamma_s^bb = 10 (the paper's values), turned at its own Omega = 0.5 and at
-   Omega = 0.25, from 12 independent seeds (revolutions 1-5): what a laboratory would have measured.
-   One speed is not enough: repose and flow speed at one Omega respond to mu_bb and gamma_s^bb in
-   nearly the same proportion (a first run, at Omega = 0.5 alone, wandered along that valley, its
-   gamma_s column noise), while the viscous friction's share changes with the shear rate.
+(default --out docs/sensitivity/calibration.json; two processes, one per core, may share it.)
+
+0. Design: which drums can a laboratory measure so that repose and flow speed tell gamma_s^bb from
+   mu_bb?  The CRN Jacobian of both at the hidden values on five candidate drums (the configured
+   one, Omega = 0.25 and 0.125, fill 0.2 and 0.5; 8 seeds), every member kept, so that the report
+   can predict, for every set of one to three drums, the error bars a calibration would state and
+   the t-ratio of its weak direction.  An earlier study on two speeds (Omega 0.5 and 0.25, 12 target
+   seeds, 8 per difference; docs/sensitivity/calibration_v1.json) recovered mu_bb but not gamma_s^bb:
+   on those drums the two columns of the Jacobian are nearly parallel.
+1. Targets: repose angle and surface-flow speed of experiments/calibration_drum.toml at the hidden
+   mu_bb = 0.5, gamma_s^bb = 10 (the paper's values) on the chosen drums (CONDITIONS), from
+   TARGET_SEEDS independent seeds (revolutions 1-5): what a laboratory would have measured.
 2. Calibration: ``jaxgran.calibration.calibrate`` from the wrong start mu_bb = 0.3, gamma_s^bb = 4,
-   8 seeds per difference (CRN), the diagnostics of every iteration kept.
+   CAL_SEEDS seeds per difference (CRN), gamma_s^bb's difference step 50 % of its value (the CRN
+   difference's noise does not shrink with the step, its signal grows), the diagnostics of every
+   iteration kept.
 3. Brute force: a 5 x 5 grid over mu_bb in [0.3, 0.7] and gamma_s^bb in [4, 16] (the start and
-   beyond the answer), 4 independent seeds per point; the root of the targets is read off the
-   interpolated grid, and the cost of a grid fine enough to reach the calibration's error bars is
-   the number of points that spacing needs.
+   beyond the answer), GRID_SEEDS independent seeds per point on the same drums; the root of the
+   targets is read off the interpolated grid, and the cost of a grid fine enough to reach the
+   calibration's error bars is the number of points that spacing needs.
 
-Each step's result is written into the JSON as it finishes; ``run`` skips what is there (resumable).
+Each step's result is written into the JSON as it finishes; a step that is there is skipped (resumable).
 """
 import argparse
 import json
@@ -31,9 +40,15 @@ KEYS = ["params.mu.bb", "params.gamma_s.bb"]
 HIDDEN = {KEYS[0]: 0.5, KEYS[1]: 10.0}
 START = {KEYS[0]: 0.3, KEYS[1]: 4.0}
 NAMES = ["repose_deg", "surface_speed"]
-CONDITIONS = ["", "scene.omega=0.25"]
+CONDITIONS = ["scene.omega=0.125", "scene.omega=0.25", "initial.fill=0.2"]   # chosen by the design step
+TARGET_SEEDS, CAL_SEEDS, GRID_SEEDS = 24, 16, 4
+CAL_H = {KEYS[1]: "50%"}   # mu_bb keeps the default 20 %
 WINDOW = (1.0, 5.0)
 GRID = {KEYS[0]: [0.3, 0.4, 0.5, 0.6, 0.7], KEYS[1]: [4.0, 7.0, 10.0, 13.0, 16.0]}
+# the drums a laboratory could measure, for the design step: which of them tell gamma_s^bb from mu_bb?
+CANDIDATES = ["", "scene.omega=0.25", "scene.omega=0.125", "initial.fill=0.2", "initial.fill=0.5"]
+DESIGN_SEEDS = 8
+DESIGN_H = {KEYS[0]: 0.1, KEYS[1]: 4.0}
 
 
 def _save(path, res):
@@ -42,33 +57,71 @@ def _save(path, res):
     tmp.replace(path)
 
 
-def run(out: Path):
+def _update(path, change):
+    """Apply ``change(res)`` to the results file under a lock, re-reading it first, so that two
+    study processes (one per core) can share it; returns the new contents."""
+    import fcntl
+    with open(path.with_suffix(".lock"), "w") as lk:
+        fcntl.flock(lk, fcntl.LOCK_EX)
+        res = json.loads(path.read_text()) if path.exists() else {}
+        change(res)
+        _save(path, res)
+    return res
+
+
+def design(out: Path, only=None):
+    """The CRN Jacobian of repose and flow speed at the hidden coefficients on every candidate
+    drum, with every member's value kept (the single-member scatter sets what a target from n
+    seeds can resolve).  Resumable; ``only``: the candidates this process runs."""
     from jaxgran import calibration as K, config as C
     cfg = C.load(ROOT / "experiments" / "calibration_drum.toml")
-    res = json.loads(out.read_text()) if out.exists() else {}
-    res.update(config="experiments/calibration_drum.toml", hidden=HIDDEN, start=START, window=WINDOW,
-               n_particles=C.n_particles(cfg), steps_per_revolution=C.steps_per_revolution(cfg))
+    done = json.loads(out.read_text()).get("design", {}) if out.exists() else {}
     log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
+    for cond in CANDIDATES:
+        if cond in done or (only is not None and cond not in only):
+            continue
+        c = K.conditioned(cfg, cond)
+        points = [dict(HIDDEN, **{k: HIDDEN[k] + sgn * DESIGN_H[k]}) for k in KEYS for sgn in (-1, 1)]
+        y, cost, wall = K.simulate_means(c, points, NAMES, DESIGN_SEEDS, WINDOW, seed0=30_000, log=log)
+        rec = dict(y={n: v.tolist() for n, v in y.items()}, h=DESIGN_H, seeds=DESIGN_SEEDS, particle_steps=int(cost),
+                   wall_s=wall, n_particles=C.n_particles(c), steps_per_revolution=C.steps_per_revolution(c))
+        _update(out, lambda r: r.setdefault("design", {}).update({cond: rec}))
+        log(f"design {cond or 'base'}: {cost:.3g} particle-steps in {wall:.0f} s")
+
+
+def run(out: Path, parts=("targets", "calibration", "grid")):
+    """The study's steps (``parts``), each written into ``out`` as it finishes and skipped when
+    there: the targets and calibration in one process, the grid in another (one per core)."""
+    from jaxgran import calibration as K, config as C
+    cfg = C.load(ROOT / "experiments" / "calibration_drum.toml")
+    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
+    _update(out, lambda r: r.update(config="experiments/calibration_drum.toml", hidden=HIDDEN, start=START,
+                                    window=WINDOW, conditions=CONDITIONS, n_particles=C.n_particles(cfg),
+                                    steps_per_revolution=C.steps_per_revolution(cfg)))
+    res = json.loads(out.read_text())
     labels = [K.label(c, n) for c in CONDITIONS for n in NAMES]
-    if "targets" not in res:
-        tg = K.measure_targets(cfg, HIDDEN, labels, seeds=12, window=WINDOW, log=log)
-        res["targets"] = {k: list(v) for k, v in tg.items()}
-        _save(out, res)
+    if "targets" in parts and "targets" not in res:
+        tg = K.measure_targets(cfg, HIDDEN, labels, seeds=TARGET_SEEDS, window=WINDOW, log=log)
+        res = _update(out, lambda r: r.update(targets={k: list(v) for k, v in tg.items()}))
         log(f"targets: {res['targets']}")
-    if "calibration" not in res:
+    if "calibration" in parts and "calibration" not in res:
         tg = {k: tuple(v) for k, v in res["targets"].items()}
-        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=8, window=WINDOW, steps=8, log=log)
-        res["calibration"] = cal
-        _save(out, res)
-    if "grid" not in res:
+        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=CAL_SEEDS, window=WINDOW, h=CAL_H, steps=8, log=log)
+        res = _update(out, lambda r: r.update(calibration=cal))
+    if "grid" in parts:
         points = [{KEYS[0]: a, KEYS[1]: b} for a in GRID[KEYS[0]] for b in GRID[KEYS[1]]]
-        ys, cost, wall = {}, 0, 0.0
         for c in CONDITIONS:
-            y, c_cost, c_wall = K.simulate_means(K.conditioned(cfg, c), points, NAMES, 4, WINDOW, seed0=20_000, log=log)
-            ys.update({K.label(c, n): v.tolist() for n, v in y.items()})
-            cost, wall = cost + c_cost, wall + c_wall
-        res["grid"] = dict(points=points, y=ys, particle_steps=int(cost), wall_s=wall, seeds=4)
-        _save(out, res)
+            if c in res.get("grid", {}).get("runs", {}):
+                continue
+            y, cost, wall = K.simulate_means(K.conditioned(cfg, c), points, NAMES, GRID_SEEDS, WINDOW, seed0=20_000,
+                                             log=log)
+
+            def add(r, c=c, y=y, cost=cost, wall=wall):
+                g = r.setdefault("grid", dict(points=points, seeds=GRID_SEEDS, y={}, runs={}))
+                g["y"].update({K.label(c, n): v.tolist() for n, v in y.items()})
+                g["runs"][c] = dict(particle_steps=int(cost), wall_s=wall)
+            res = _update(out, add)
+            log(f"grid {c}: {cost:.3g} particle-steps in {wall:.0f} s")
     return res
 
 
@@ -202,14 +255,21 @@ def report(out: Path, fig_path: Path):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["run", "report"])
+    ap.add_argument("what", choices=["design", "run", "report"])
+    ap.add_argument("--only", help="design: the candidate drums this process runs, |-separated ('base' for the "
+                    "configured one); run: the steps, of targets,calibration,grid")
     ap.add_argument("--out", default=str(ROOT / "docs" / "sensitivity" / "calibration.json"))
     ap.add_argument("--page", default=str(ROOT / "docs" / "sensitivity.md"))
     a = ap.parse_args()
     out = Path(a.out)
+    if a.what == "design":
+        out.parent.mkdir(parents=True, exist_ok=True)
+        only = None if a.only is None else ["" if x == "base" else x for x in a.only.split("|")]
+        design(out, only)
+        return
     if a.what == "run":
         out.parent.mkdir(parents=True, exist_ok=True)
-        run(out)
+        run(out, *([a.only.split(",")] if a.only else []))
         return
     text = report(out, out.with_name("calibration.png"))
     page = Path(a.page)

@@ -92,18 +92,37 @@ def _parse_measures(text: str) -> dict:
     return out
 
 
-def parse_assignments(text: str, what: str) -> dict:
-    """``"params.mu.bb=0.3,params.gamma_s.bb=4"`` -> {key: float}."""
+def parse_assignments(text: str, what: str, percent: bool = False) -> dict:
+    """``"params.mu.bb=0.3,params.gamma_s.bb=4"`` -> {key: float}; with ``percent``, a value may
+    also be ``50%`` (kept as the text, a step relative to the coefficient's current value)."""
     out = {}
     for part in [p.strip() for p in (text or "").split(",") if p.strip()]:
         k, eq, v = part.partition("=")
+        k, v = k.strip(), v.strip()
+        if percent and eq and v.endswith("%"):
+            relative_step(v, f"{what} {k}")
+            out[k] = v
+            continue
         try:
-            out[k.strip()] = float(v)
+            out[k] = float(v)
         except ValueError:
-            raise ConfigError(f"{what} {part!r}: expected KEY=NUMBER, e.g. params.mu.bb=0.5") from None
-        if not eq or not math.isfinite(out[k.strip()]):
+            raise ConfigError(f"{what} {part!r}: expected KEY=NUMBER{' or KEY=PERCENT%' if percent else ''}, "
+                              f"e.g. params.mu.bb=0.5") from None
+        if not eq or not math.isfinite(out[k]):
             raise ConfigError(f"{what} {part!r}: expected KEY=NUMBER, e.g. params.mu.bb=0.5")
     return out
+
+
+def relative_step(text: str, what: str) -> float:
+    """``"50%"`` -> 0.5, refused outside 0 < step < 100 % (the difference runs at theta (1 -/+ step))."""
+    try:
+        r = float(text[:-1]) / 100
+    except ValueError:
+        r = math.nan
+    if not (0 < r < 1):
+        raise ConfigError(f"{what} = {text!r}: a relative difference step must lie in 0% < h < 100% "
+                          f"(the difference runs at the value times 1 - h, which must stay > 0)")
+    return r
 
 
 def _apply(cfg, theta: dict, seed: int = None):
@@ -295,7 +314,11 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
               progress=False) -> dict:
     """Fit the coefficients ``keys`` so that the ensemble means of the measures in ``targets``
     ({measure: (value, error or None)}) match them.  Starts at ``start`` (default: the config's
-    values).  ``h``: {key: step} of the central differences (default ``REL_H`` = 20 % of each current value).
+    values).  ``h``: {key: step} of the central differences, absolute (a number) or relative to the
+    current value (a text, ``"50%"``); default ``REL_H`` = 20 % of each current value.  Beyond the
+    chaos horizon the noise of a CRN difference barely depends on the step, so a weak coefficient's
+    column gains t-ratio in proportion to a larger step, as long as the response stays near linear
+    over it (docs/sensitivity.md, "Calibration").
     Returns dict(theta (the linearised root from the last evaluation), stderr, covariance,
     theta_evaluated, y, y_se, history (one entry per iteration, with its diagnostics),
     particle_steps, wall_s, converged)."""
@@ -310,11 +333,13 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     theta = {k: float(start.get(k, fit_value(cfg, k))) for k in keys}
     # the difference steps: as given (absolute), else REL_H of the current value at every iteration
     # (a step that stays small while the coefficient grows drowns its column in seed noise)
-    fixed_h = {k: float(v) for k, v in (h or {}).items()}
-    bad = [k for k in fixed_h if k not in keys]
+    h = dict(h or {})
+    bad = [k for k in h if k not in keys]
     if bad:
         raise ConfigError(f"--h names {bad}, which are not fitted (--fit {','.join(keys)})")
-    steps_of = lambda th: {k: fixed_h.get(k, REL_H * abs(th[k])) for k in keys}   # noqa: E731
+    rel_h = {k: relative_step(v, f"--h {k}") for k, v in h.items() if isinstance(v, str)}
+    fixed_h = {k: float(v) for k, v in h.items() if not isinstance(v, str)}
+    steps_of = lambda th: {k: fixed_h.get(k, rel_h.get(k, REL_H) * abs(th[k])) for k in keys}   # noqa: E731
     h = steps_of(theta)
     check_fit(_apply(cfg, theta), keys, h)
     if int(seeds) < 2:
@@ -447,7 +472,7 @@ def cli(a):
     cfg = C.load(a.config, a.set)
     keys = [k.strip() for k in a.fit.split(",") if k.strip()]
     start = parse_assignments(a.start, "--start")
-    h = parse_assignments(a.h, "--h")
+    h = parse_assignments(a.h, "--h", percent=True)
     window = [float(x) for x in a.window.split(",")] if a.window else [1.0, 4.0]
     if len(window) != 2:
         raise ConfigError(f"--window {a.window!r}: expected START,END in revolutions, e.g. 1,4")

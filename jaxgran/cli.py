@@ -233,7 +233,8 @@ def build_parser():
                         "configured drum; default: the configured drum only)")
     r.add_argument("--fit", required=True, help="coefficients to fit, e.g. params.mu.bb,params.gamma_s.bb")
     r.add_argument("--start", default="", help="starting values KEY=VALUE,... (default: the config's)")
-    r.add_argument("--h", default="", help="difference steps KEY=VALUE,... (default: 20 %% of each current value)")
+    r.add_argument("--h", default="", help="difference steps KEY=VALUE or KEY=PERCENT%%,... (absolute, or relative to "
+                   "the current value; default: 20%% of each current value)")
     r.add_argument("--seeds", type=int, default=6, help="seeds per difference (default 6)")
     r.add_argument("--window", help="averaging window in revolutions, START,END (default 1,4)")
     r.add_argument("--steps", type=int, default=8, help="at most this many evaluations (default 8)")

@@ -128,6 +128,8 @@ def test_each_iteration_reports_its_diagnostics_and_a_bad_step_is_undone(fake, m
     (dict(window=(3.0, 1.0)), "expected 0 <= start < end"),
     (dict(h={"params.mu.bb": 0.9}), "must stay >= 0"),
     (dict(start={"params.k_n": 3.0}), "not fitted"),
+    (dict(h={"params.gamma_s.bb": "100%"}), "0% < h < 100%"),
+    (dict(h={"params.gamma_s.bb": "-5%"}), "0% < h < 100%"),
 ])
 def test_bad_requests_are_refused_before_any_work(fake, monkeypatch, kw, words):
     monkeypatch.setattr(K, "simulate_means", lambda *a, **k: pytest.fail("ran before refusing"))
@@ -148,6 +150,23 @@ def test_targets_and_assignments_parse_or_say_what_is_wrong():
                                                                                       "params.gamma_s.bb": 4.0}
     with pytest.raises(ConfigError, match="KEY=NUMBER"):
         K.parse_assignments("params.mu.bb", "--start")
+    assert K.parse_assignments("params.mu.bb=0.1,params.gamma_s.bb=50%", "--h", percent=True) == {
+        "params.mu.bb": 0.1, "params.gamma_s.bb": "50%"}
+    for bad in ("params.gamma_s.bb=abc%", "params.gamma_s.bb=0%"):
+        with pytest.raises(ConfigError, match="relative difference step"):
+            K.parse_assignments(bad, "--h", percent=True)
+    with pytest.raises(ConfigError, match="KEY=NUMBER"):   # a percentage only where a step is asked for
+        K.parse_assignments("params.mu.bb=50%", "--start")
+
+
+def test_a_relative_step_follows_the_coefficient_and_an_absolute_one_stays(fake):
+    tg = K.measure_targets(fake, HIDDEN, NAMES, seeds=8)
+    res = K.calibrate(fake, tg, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, steps=6, log=lambda s: None,
+                      h={KEYS[0]: 0.05, KEYS[1]: "50%"})
+    assert len(res["history"]) > 1
+    for e in res["history"]:
+        assert e["h"][KEYS[0]] == 0.05
+        assert e["h"][KEYS[1]] == pytest.approx(0.5 * e["theta"][KEYS[1]])
 
 
 def test_the_command_writes_its_result_and_reports_progress_on_stderr(fake, tmp_path, capsys):
@@ -156,32 +175,42 @@ def test_the_command_writes_its_result_and_reports_progress_on_stderr(fake, tmp_
     cfg.write_text('[scene]\nD = 12.0\nL = 7.0\nends = "periodic"\nomega = 0.5\n')
     rc = main(["calibrate", str(cfg), "--synthetic", "params.mu.bb=0.5,params.gamma_s.bb=10", "--fit",
                ",".join(KEYS), "--start", "params.mu.bb=0.3,params.gamma_s.bb=4", "--seeds", "6", "--steps", "10",
+               "--h", "params.gamma_s.bb=30%",
                "--out", str(tmp_path / "cal"), "--quiet"])
     out, err = capsys.readouterr()
     assert rc == 0, err
     assert "iteration 0" in err and "params.mu.bb = " in out and "(hidden: 0.5)" in out
     res = json.loads((tmp_path / "cal" / "calibration.json").read_text())
     assert res["hidden"] == HIDDEN and set(res["theta"]) == set(KEYS) and res["converged"], err
+    assert res["h"][KEYS[1]] == pytest.approx(0.3 * res["theta_evaluated"][KEYS[1]])
     assert main(["calibrate", str(cfg), "--fit", ",".join(KEYS)]) == 2
     assert "--target is required" in capsys.readouterr().err
 
 
+def _study():
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "calibration_study", Path(__file__).resolve().parent.parent / "experiments" / "calibration_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.mark.slow
-def test_the_small_drum_recovers_hidden_friction_within_its_error_bar(tmp_path):
-    """The real thing (several minutes): targets from jaxgran at hidden mu_bb, gamma_s^bb."""
+def test_the_small_drum_recovers_hidden_friction_within_its_error_bar():
+    """The real thing (about 40 CPU-minutes): targets from jaxgran at the hidden mu_bb, gamma_s^bb
+    on the study's three drums, the calibration from its wrong start (experiments/calibration_study.py,
+    whose design step chose the drums: docs/sensitivity.md)."""
+    st = _study()
     cfg = C.load("experiments/calibration_drum.toml")
-    labels = NAMES + [K.label("scene.omega=0.25", n) for n in NAMES]   # one speed fixes one combination only
-    tg = K.measure_targets(cfg, HIDDEN_DRUM, labels, seeds=12, window=(1.0, 5.0))
-    res = K.calibrate(cfg, tg, KEYS, start=START_DRUM, seeds=8, window=(1.0, 5.0), steps=8)
-    # never confidently wrong: each coefficient is within its error bar, or said to be not determined
-    # (docs/sensitivity.md: with 8 seeds gamma_s^bb is the weak direction, t = 2.5 < 3)
-    for k in KEYS:
-        assert abs(res["theta"][k] - HIDDEN_DRUM[k]) < 2 * res["stderr"][k] or not res["determined"][k], res
-    assert res["determined"]["params.mu.bb"] and abs(res["theta"]["params.mu.bb"] - 0.5) < 0.1
-
-
-HIDDEN_DRUM = {"params.mu.bb": 0.5, "params.gamma_s.bb": 10.0}
-START_DRUM = {"params.mu.bb": 0.3, "params.gamma_s.bb": 4.0}
+    labels = [K.label(c, n) for c in st.CONDITIONS for n in st.NAMES]
+    tg = K.measure_targets(cfg, st.HIDDEN, labels, seeds=st.TARGET_SEEDS, window=st.WINDOW)
+    res = K.calibrate(cfg, tg, st.KEYS, start=st.START, seeds=st.CAL_SEEDS, window=st.WINDOW, h=st.CAL_H, steps=8)
+    assert res["converged"] and all(res["determined"].values()), res["identifiability"]
+    for k in st.KEYS:
+        assert abs(res["theta"][k] - st.HIDDEN[k]) < 2 * res["stderr"][k], (k, res["theta"], res["stderr"])
+    assert res["stderr"]["params.gamma_s.bb"] < 0.3 * st.HIDDEN["params.gamma_s.bb"]   # recovered, not just bounded
 
 
 def test_any_optax_optimiser_can_take_the_plain_gradient(fake):
