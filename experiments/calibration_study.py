@@ -106,7 +106,8 @@ def run(out: Path, parts=("targets", "calibration", "grid")):
         log(f"targets: {res['targets']}")
     if "calibration" in parts and "calibration" not in res:
         tg = {k: tuple(v) for k, v in res["targets"].items()}
-        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=CAL_SEEDS, window=WINDOW, h=CAL_H, steps=8, log=log)
+        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=CAL_SEEDS, window=WINDOW, h=CAL_H, steps=8, log=log,
+                          checkpoint=out.with_suffix(".evaluations.json"))   # a killed study resumes mid-calibration
         res = _update(out, lambda r: r.update(calibration=cal))
     if "grid" in parts:
         points = [{KEYS[0]: a, KEYS[1]: b} for a in GRID[KEYS[0]] for b in GRID[KEYS[1]]]
@@ -123,6 +124,10 @@ def run(out: Path, parts=("targets", "calibration", "grid")):
             res = _update(out, add)
             log(f"grid {c}: {cost:.3g} particle-steps in {wall:.0f} s")
     return res
+
+
+def grid_cost_total(res):
+    return sum(r["particle_steps"] for r in res["grid"]["runs"].values())
 
 
 def grid_root(res):
@@ -164,6 +169,86 @@ def grid_root(res):
                 chi=chi, fa=fa, fb=fb, mean=mean)
 
 
+def _drum(c):
+    return (c or "Ω 0.5, fill 0.35").replace("scene.omega=", "Ω ").replace("initial.fill=", "fill ")
+
+
+def _label(n):
+    cond, _, m = n.rpartition(":")
+    return f"{_drum(cond)}: {m}"
+
+
+def design_rows(design, target_seeds=TARGET_SEEDS, cal_seeds=CAL_SEEDS, cal_h=None):
+    """For every set of one to three candidate drums: the error bars a calibration on it would
+    state (targets from ``target_seeds`` seeds, ``cal_seeds`` per difference), the t-ratio of its
+    weak direction (its singular value over that value's noise, the rule of
+    ``calibration.DETERMINED_T``) and the simulated particle-steps per seed and member.  The
+    Jacobian and the single-member scatter are the design step's, the Jacobian's noise scaled
+    to ``cal_seeds`` and, for gamma_s^bb, to the calibration's step at the hidden value."""
+    import itertools
+    info = {}
+    for c, d in design.items():
+        h = np.array([d["h"][k] for k in KEYS])
+        for m in NAMES:
+            a = np.array(d["y"][m]).reshape(len(KEYS), 2, d["seeds"])
+            per = (a[:, 1] - a[:, 0]) / (2 * h[:, None])
+            info[c, m] = dict(J=per.mean(1), J_se=per.std(1, ddof=1) / math.sqrt(d["seeds"]),
+                              sd=math.sqrt(a.var(axis=2, ddof=1).mean()), seeds=d["seeds"], h=h)
+        info[c] = d["particle_steps"] / (2 * len(KEYS) * d["seeds"])
+    step = np.array([h for h in info[next(iter(design)), NAMES[0]]["h"]])
+    if cal_h:   # the calibration's steps at the hidden values: the CRN difference's noise goes as 1/h
+        step = np.array([float(cal_h[k][:-1]) / 100 * HIDDEN[k] if k in cal_h else step[j] for j, k in enumerate(KEYS)])
+    rows = []
+    for n in (1, 2, 3):
+        for S in itertools.combinations(design, n):
+            labs = [(c, m) for c in S for m in NAMES]
+            J = np.array([info[x]["J"] for x in labs])
+            J_se = np.array([info[x]["J_se"] * math.sqrt(info[x]["seeds"] / cal_seeds) * info[x]["h"] / step
+                             for x in labs])
+            sd = np.array([info[x]["sd"] for x in labs])
+            s = sd * math.sqrt(1 / target_seeds + 1 / (2 * len(KEYS) * cal_seeds))
+            from jaxgran import calibration as K
+            ev = dict(J=J, J_se=J_se, y_se=np.zeros_like(s))
+            idf = K.identifiability(ev, s)
+            se = np.sqrt(np.diag(np.linalg.inv((J / s[:, None]).T @ (J / s[:, None]))))
+            rows.append(dict(drums=list(S), stderr=dict(zip(KEYS, se.tolist())), t=idf["t"],
+                             particle_steps=sum(info[c] for c in S)))
+    return sorted(rows, key=lambda r: r["stderr"][KEYS[1]])
+
+
+def design_table(res, top=8):
+    d = res["design"]
+    rows = design_rows(d, cal_h=CAL_H)
+    lines = [f"Per drum at the hidden values (CRN, {d[next(iter(d))]['seeds']} seeds, h = "
+             + ", ".join(f"{d[next(iter(d))]['h'][k]:g} in {k.split('.', 1)[1]}" for k in KEYS)
+             + "; per unit of each coefficient):", "",
+             "| drum | d repose/d mu_bb | d repose/d gamma_s^bb | d speed/d mu_bb | d speed/d gamma_s^bb "
+             "| speed's ratio mu:gamma | particle-steps per member |", "|---|---|---|---|---|---|---|"]
+    for c, r in d.items():
+        cells = []
+        ratio = None
+        for m in NAMES:
+            a = np.array(r["y"][m]).reshape(len(KEYS), 2, r["seeds"])
+            per = (a[:, 1] - a[:, 0]) / (2 * np.array([r["h"][k] for k in KEYS]))[:, None]
+            J, se = per.mean(1), per.std(1, ddof=1) / math.sqrt(r["seeds"])
+            cells += [f"{J[0]:.3g} ± {se[0]:.2g}", f"{J[1]:.3g} ± {se[1]:.2g}"]
+            ratio = J[0] / J[1]
+        lines.append(f"| {_drum(c)} | " + " | ".join(cells) + f" | {ratio:.0f} | {r['particle_steps'] / (2 * len(KEYS) * r['seeds']):.3g} |")
+    lines += ["", f"Predicted for a calibration on a set of drums (targets from {TARGET_SEEDS} seeds, {CAL_SEEDS} seeds "
+              f"per difference, gamma_s^bb's step {CAL_H[KEYS[1]]} of its value); the {top} best of "
+              f"{len(rows)} sets by the error bar on gamma_s^bb:", "",
+              "| drums | s.e. mu_bb | s.e. gamma_s^bb | weak direction's t (≥ 3: determined) | particle-steps per seed and member |",
+              "|---|---|---|---|---|"]
+    for r in rows[:top]:
+        lines.append(f"| {' + '.join(_drum(c) for c in r['drums'])} | {r['stderr'][KEYS[0]]:.3f} | "
+                     f"{r['stderr'][KEYS[1]]:.2f} | {r['t']:.1f} | {r['particle_steps']:.3g} |")
+    old = [r for r in rows if sorted(r["drums"]) == sorted(["", "scene.omega=0.25"])]
+    if old:
+        lines += ["", f"The earlier study's pair (Ω 0.5 + Ω 0.25) would state ± {old[0]['stderr'][KEYS[1]]:.2f} on "
+                  f"gamma_s^bb with t = {old[0]['t']:.1f} under the same seeds."]
+    return "\n".join(lines)
+
+
 def report(out: Path, fig_path: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -174,7 +259,7 @@ def report(out: Path, fig_path: Path):
     lines = []
     hist = cal["history"]
     names = list(res["targets"])
-    lines += ["| evaluation | mu_bb | gamma_s^bb | " + " | ".join(n.replace("scene.omega=", "Ω ") for n in names)
+    lines += ["| evaluation | mu_bb | gamma_s^bb | " + " | ".join(_label(n) for n in names)
               + " | loss ± noise | gain | |J|/se (per target: mu, gamma) | accepted |",
               "|---" * (len(names) + 7) + "|"]
     for e in hist:
@@ -188,10 +273,9 @@ def report(out: Path, fig_path: Path):
     gc = K.grid_cost(cal, {k: min(GRID[k]) for k in KEYS}, {k: max(GRID[k]) for k in KEYS})
     tgt = res["targets"]
     names = list(tgt)
-    summ = [f"Targets (12 independent seeds at the hidden mu_bb = {HIDDEN[KEYS[0]]}, gamma_s^bb = {HIDDEN[KEYS[1]]}, "
+    summ = [f"Targets ({TARGET_SEEDS} independent seeds at the hidden mu_bb = {HIDDEN[KEYS[0]]}, gamma_s^bb = {HIDDEN[KEYS[1]]}, "
             f"revolutions {WINDOW[0]:g}-{WINDOW[1]:g}): "
-            + "; ".join(f"{n.replace('scene.omega=', 'Ω = ').replace(':', ', ') if ':' in n else 'Ω = 0.5, ' + n} "
-                        f"{tgt[n][0]:.3f} ± {tgt[n][1]:.3f}" for n in names) + ".", "",
+            + "; ".join(f"{_label(n)} {tgt[n][0]:.3f} ± {tgt[n][1]:.3f}" for n in names) + ".", "",
             "| method | mu_bb | gamma_s^bb | correlation | simulated particle-steps |", "|---|---|---|---|---|"]
     # the identifiability verdict under the current rule, from the stored last accepted evaluation
     last = [e for e in hist if e["accepted"]][-1]
@@ -206,9 +290,9 @@ def report(out: Path, fig_path: Path):
                 + " | ".join(f"{cal['theta'][k]:.3f} ± {cal['stderr'][k]:.3f}" + ("" if det[k] else " (not determined)")
                              for k in KEYS)
                 + f" | {cal['correlation'][0][1]:+.2f} | {pps_cal:.3g} |")
-    summ.append(f"| brute-force 5 x 5 grid, 4 seeds per point (bootstrap error) | "
+    summ.append(f"| brute-force 5 x 5 grid, {GRID_SEEDS} seeds per point (bootstrap error) | "
                 + " | ".join(f"{g['theta'][k]:.3f} ± {g['stderr'][k]:.3f}" for k in KEYS)
-                + f" | | {res['grid']['particle_steps']:.3g} |")
+                + f" | | {grid_cost_total(res):.3g} |")
     summ.append(f"| a grid reaching the calibration's error bars ({gc['points']} points, as many members per point "
                 f"as one evaluation) | | | | {gc['particle_steps']:.3g} ({gc['ratio']:.1f} x the calibration) |")
     summ.append(f"| hidden | {HIDDEN[KEYS[0]]} | {HIDDEN[KEYS[1]]} | | |")
@@ -220,7 +304,7 @@ def report(out: Path, fig_path: Path):
              f"{idf['t']:.1f} of its own standard errors from zero, "
              + ("determined" if idf["determined"] else f"**not determined** under the rule (≥ {K.DETERMINED_T:g}): "
                 "`jaxgran calibrate` now reports this run as not converged")
-             + " (the stored run, made under the earlier rule of 2, called itself converged)."]
+             + "."]
     # figure: the grid's chi^2 landscape with the calibration's path, and the loss per iteration
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw=dict(width_ratios=[1.5, 1]))
     A, B = np.meshgrid(g["fa"], g["fb"], indexing="ij")
@@ -246,7 +330,7 @@ def report(out: Path, fig_path: Path):
     a1.legend(fontsize=7, loc="upper right")
     a2.errorbar(range(len(hist)), [e["loss"] for e in hist], yerr=[e["loss_se"] for e in hist], marker="o")
     a2.set_yscale("log")
-    a2.set_xlabel(f"evaluation (each {len(CONDITIONS)} drums x 2 x 2 x 8 members)")
+    a2.set_xlabel(f"evaluation (each {len(CONDITIONS)} drums x 2 x 2 x {cal['seeds']} members)")
     a2.set_ylabel("loss (chi^2 against the targets)")
     fig.tight_layout()
     fig.savefig(fig_path, dpi=110)
@@ -271,9 +355,19 @@ def main():
         out.parent.mkdir(parents=True, exist_ok=True)
         run(out, *([a.only.split(",")] if a.only else []))
         return
-    text = report(out, out.with_name("calibration.png"))
+    res = json.loads(out.read_text())
     page = Path(a.page)
     s = page.read_text()
+    if "design" in res:
+        dt = design_table(res)
+        start, end = "<!-- calibration-design -->", "<!-- /calibration-design -->"
+        if start in s:
+            s = s[:s.index(start) + len(start)] + "\n" + dt + "\n" + s[s.index(end):]
+        print(dt)
+    if "calibration" not in res:
+        page.write_text(s)
+        return
+    text = report(out, out.with_name("calibration.png"))
     start, end = "<!-- calibration-table -->", "<!-- /calibration-table -->"
     if start in s:
         s = s[:s.index(start) + len(start)] + "\n" + text + "\n" + s[s.index(end):]

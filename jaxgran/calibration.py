@@ -308,10 +308,46 @@ def root_spread(ev, t, t_err, theta, keys, draws: int = 400, seed: int = 0):
     return half, corr
 
 
+class Evaluations:
+    """The evaluations a calibration has made, kept in a JSON file rewritten atomically after each
+    one.  The loop is deterministic given its evaluations, so the same calibration run again
+    (same drum, targets, coefficients, start, seeds, window and steps) replays them instead of
+    simulating: a killed run resumes where it stopped, and a run given more ``steps`` goes on."""
+
+    def __init__(self, path, header: dict, log=print):
+        import json
+        self.path = None if path is None else __import__("pathlib").Path(path)
+        self.header = json.loads(json.dumps(header, sort_keys=True, default=str))
+        self.done = []
+        if self.path is not None and self.path.exists():
+            d = json.loads(self.path.read_text())
+            if d.get("header") != self.header:
+                diff = sorted(k for k in set(self.header) | set(d.get("header", {}))
+                              if self.header.get(k) != d.get("header", {}).get(k))
+                raise ConfigError(f"{self.path} holds the evaluations of another calibration (it differs in "
+                                  f"{', '.join(diff)}): give another --out, or remove the file to start afresh")
+            self.done = d["evaluations"]
+            log(f"jaxgran calibrate: resuming, {len(self.done)} evaluations on file in {self.path}")
+
+    def get(self, theta: dict, h: dict, simulate):
+        import json
+        for e in self.done:
+            if e["theta"] == theta and e["h"] == h:
+                return {k: (np.array(v) if k in ("y", "y_se", "J", "J_se") else v) for k, v in e.items()}
+        ev = simulate()
+        self.done.append(dict({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in ev.items()}, h=dict(h)))
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(dict(header=self.header, evaluations=self.done)))
+            tmp.replace(self.path)
+        return ev
+
+
 @x64
 def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, window=(1.0, 4.0), h: dict = None,
               steps: int = 8, optimizer=None, preconditioned: bool = True, seed0: int = None, log=print,
-              progress=False) -> dict:
+              progress=False, checkpoint=None) -> dict:
     """Fit the coefficients ``keys`` so that the ensemble means of the measures in ``targets``
     ({measure: (value, error or None)}) match them.  Starts at ``start`` (default: the config's
     values).  ``h``: {key: step} of the central differences, absolute (a number) or relative to the
@@ -321,7 +357,8 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     over it (docs/sensitivity.md, "Calibration").
     Returns dict(theta (the linearised root from the last evaluation), stderr, covariance,
     theta_evaluated, y, y_se, history (one entry per iteration, with its diagnostics),
-    particle_steps, wall_s, converged)."""
+    particle_steps, wall_s, converged).  ``checkpoint``: a file keeping every evaluation
+    (:class:`Evaluations`): rerun with the same arguments to resume or to go on with more ``steps``."""
     import optax
     keys = list(keys)
     start = dict(start or {})
@@ -333,7 +370,7 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     theta = {k: float(start.get(k, fit_value(cfg, k))) for k in keys}
     # the difference steps: as given (absolute), else REL_H of the current value at every iteration
     # (a step that stays small while the coefficient grows drowns its column in seed noise)
-    h = dict(h or {})
+    h = h_spec = dict(h or {})
     bad = [k for k in h if k not in keys]
     if bad:
         raise ConfigError(f"--h names {bad}, which are not fitted (--fit {','.join(keys)})")
@@ -353,6 +390,10 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     t = np.array([targets[n][0] for n in names])
     t_err = np.array([targets[n][1] or 0.0 for n in names])
     seed0 = cfg["initial"]["seed"] if seed0 is None else int(seed0)
+    memo = Evaluations(checkpoint, dict(config=cfg, targets={n: list(targets[n]) for n in names}, keys=keys,
+                                        start=theta, seeds=int(seeds), window=[w0, w1], seed0=seed0, h=h_spec,
+                                        optimizer=None if optimizer is None else repr(optimizer),
+                                        preconditioned=preconditioned), log)
     opt = optimizer or optax.sgd(1.0)
     opt_state = opt.init({k: np.float64(v) for k, v in theta.items()})
     lo = {k: fixed_h.get(k, 0.0) for k in keys}   # theta_k - h_k must stay >= 0
@@ -363,7 +404,7 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     for it in range(int(steps)):
         t0 = time.perf_counter()
         h = steps_of(theta)
-        ev = evaluate(cfg, theta, keys, h, names, seeds, (w0, w1), seed0, log, progress)
+        ev = memo.get(theta, h, lambda: evaluate(cfg, theta, keys, h, names, seeds, (w0, w1), seed0, log, progress))
         cost += ev["particle_steps"]
         wall += ev["wall_s"]
         if scale is None:   # fixed weights, so that losses are comparable between iterations
@@ -491,7 +532,8 @@ def cli(a):
             raise ConfigError("--target is required (or --synthetic KEY=VALUE,... to make the targets)")
         targets = parse_targets(a.target)
         hidden = None
-    res = calibrate(cfg, targets, keys, start, a.seeds, window, h, a.steps, log=log, progress=not a.quiet)
+    res = calibrate(cfg, targets, keys, start, a.seeds, window, h, a.steps, log=log, progress=not a.quiet,
+                    checkpoint=out / "evaluations.json")
     res["hidden"] = hidden
     res["config"] = a.config
     out.mkdir(parents=True, exist_ok=True)

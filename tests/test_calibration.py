@@ -173,16 +173,20 @@ def test_the_command_writes_its_result_and_reports_progress_on_stderr(fake, tmp_
     from jaxgran.cli import main
     cfg = tmp_path / "drum.toml"
     cfg.write_text('[scene]\nD = 12.0\nL = 7.0\nends = "periodic"\nomega = 0.5\n')
-    rc = main(["calibrate", str(cfg), "--synthetic", "params.mu.bb=0.5,params.gamma_s.bb=10", "--fit",
-               ",".join(KEYS), "--start", "params.mu.bb=0.3,params.gamma_s.bb=4", "--seeds", "6", "--steps", "10",
-               "--h", "params.gamma_s.bb=30%",
-               "--out", str(tmp_path / "cal"), "--quiet"])
+    argv = ["calibrate", str(cfg), "--synthetic", "params.mu.bb=0.5,params.gamma_s.bb=10", "--fit",
+            ",".join(KEYS), "--start", "params.mu.bb=0.3,params.gamma_s.bb=4", "--seeds", "6", "--steps", "10",
+            "--h", "params.gamma_s.bb=30%", "--out", str(tmp_path / "cal"), "--quiet"]
+    rc = main(argv)
     out, err = capsys.readouterr()
     assert rc == 0, err
     assert "iteration 0" in err and "params.mu.bb = " in out and "(hidden: 0.5)" in out
     res = json.loads((tmp_path / "cal" / "calibration.json").read_text())
     assert res["hidden"] == HIDDEN and set(res["theta"]) == set(KEYS) and res["converged"], err
     assert res["h"][KEYS[1]] == pytest.approx(0.3 * res["theta_evaluated"][KEYS[1]])
+    n = len(res["history"])
+    assert main(argv) == 0                                  # the same command again: replayed from its file
+    out2, err2 = capsys.readouterr()
+    assert f"resuming, {n} evaluations on file" in err2 and out2 == out
     assert main(["calibrate", str(cfg), "--fit", ",".join(KEYS)]) == 2
     assert "--target is required" in capsys.readouterr().err
 
@@ -222,3 +226,25 @@ def test_any_optax_optimiser_can_take_the_plain_gradient(fake):
                       optimizer=optax.adam(0.5), preconditioned=False)
     losses = [e["loss"] for e in res["history"] if e["accepted"]]
     assert losses[-1] < 0.2 * losses[0]
+
+
+def test_a_killed_or_extended_calibration_resumes_from_its_evaluations(fake, tmp_path, monkeypatch):
+    """The evaluations are kept on file: the same calibration run again replays them (no new
+    simulation) and goes on to the same result as one uninterrupted run; another calibration
+    refuses the file instead of mixing its evaluations in."""
+    tg = K.measure_targets(fake, HIDDEN, NAMES, seeds=8)
+    args = dict(start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, log=lambda s: None, h={KEYS[1]: "40%"})
+    whole = K.calibrate(fake, tg, KEYS, steps=6, **args)
+    calls = []
+    real = K.simulate_means
+    monkeypatch.setattr(K, "simulate_means", lambda *a, **k: calls.append(1) or real(*a, **k))
+    ck = tmp_path / "evaluations.json"
+    part = K.calibrate(fake, tg, KEYS, steps=2, checkpoint=ck, **args)     # "killed" after two evaluations
+    assert len(part["history"]) == 2 and len(calls) == 2
+    calls.clear()
+    again = K.calibrate(fake, tg, KEYS, steps=6, checkpoint=ck, **args)
+    assert len(calls) == len(whole["history"]) - 2                          # the first two replayed
+    assert again["theta"] == whole["theta"] and again["stderr"] == whole["stderr"]
+    assert again["particle_steps"] == whole["particle_steps"]               # the cost of the whole calibration
+    with pytest.raises(ConfigError, match="another calibration.*seeds"):
+        K.calibrate(fake, tg, KEYS, steps=6, checkpoint=ck, **dict(args, seeds=5))
