@@ -18,8 +18,9 @@
    TARGET_SEEDS independent seeds (revolutions 1-5): what a laboratory would have measured.
 2. Calibration: ``jaxgran.calibration.calibrate`` from the wrong start mu_bb = 0.3, gamma_s^bb = 4,
    CAL_SEEDS seeds per difference (CRN), gamma_s^bb's difference step 50 % of its value (the CRN
-   difference's noise does not shrink with the step, its signal grows), the diagnostics of every
-   iteration kept.
+   difference's noise does not shrink with the step, its signal grows), and, where the loop
+   converges with gamma_s^bb not determined, the re-evaluation at that point with more seeds
+   (up to CAL_MAX_SEEDS); the diagnostics of every iteration kept.
 3. Brute force: a 5 x 5 grid over mu_bb in [0.3, 0.7] and gamma_s^bb in [4, 16] (the start and
    beyond the answer), GRID_SEEDS independent seeds per point on the same drums; the root of the
    targets is read off the interpolated grid, and the cost of a grid fine enough to reach the
@@ -42,6 +43,7 @@ START = {KEYS[0]: 0.3, KEYS[1]: 4.0}
 NAMES = ["repose_deg", "surface_speed"]
 CONDITIONS = ["scene.omega=0.125", "scene.omega=0.25", "initial.fill=0.2"]   # chosen by the design step
 TARGET_SEEDS, CAL_SEEDS, GRID_SEEDS = 24, 16, 4
+CAL_MAX_SEEDS = 64   # converged but gamma_s^bb not determined: re-evaluate with up to this many
 CAL_H = {KEYS[1]: "50%"}   # mu_bb keeps the default 20 %
 WINDOW = (1.0, 5.0)
 GRID = {KEYS[0]: [0.3, 0.4, 0.5, 0.6, 0.7], KEYS[1]: [4.0, 7.0, 10.0, 13.0, 16.0]}
@@ -107,7 +109,7 @@ def run(out: Path, parts=("targets", "calibration", "grid")):
     if "calibration" in parts and "calibration" not in res:
         tg = {k: tuple(v) for k, v in res["targets"].items()}
         cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=CAL_SEEDS, window=WINDOW, h=CAL_H, steps=8, log=log,
-                          checkpoint=out.with_suffix(".evaluations.json"))   # a killed study resumes mid-calibration
+                          checkpoint=out.with_suffix(".evaluations.json"), max_seeds=CAL_MAX_SEEDS)   # a killed study resumes mid-calibration
         res = _update(out, lambda r: r.update(calibration=cal))
     if "grid" in parts:
         points = [{KEYS[0]: a, KEYS[1]: b} for a in GRID[KEYS[0]] for b in GRID[KEYS[1]]]
@@ -259,11 +261,11 @@ def report(out: Path, fig_path: Path):
     lines = []
     hist = cal["history"]
     names = list(res["targets"])
-    lines += ["| evaluation | mu_bb | gamma_s^bb | " + " | ".join(_label(n) for n in names)
+    lines += ["| evaluation | seeds | mu_bb | gamma_s^bb | " + " | ".join(_label(n) for n in names)
               + " | loss ± noise | gain | |J|/se (per target: mu, gamma) | accepted |",
-              "|---" * (len(names) + 7) + "|"]
+              "|---" * (len(names) + 8) + "|"]
     for e in hist:
-        lines.append(f"| {e['iteration']} | {e['theta'][KEYS[0]]:.3f} | {e['theta'][KEYS[1]]:.2f} | "
+        lines.append(f"| {e['iteration']} | {e.get('seeds', cal['seeds'])} | {e['theta'][KEYS[0]]:.3f} | {e['theta'][KEYS[1]]:.2f} | "
                      + " | ".join(f"{y:.3g} ± {s_:.2g}" for y, s_ in zip(e["y"], e["y_se"]))
                      + f" | {e['loss']:.3g} ± {e['loss_se']:.2g} | {e.get('gain', float('nan')):.2f} | "
                      + "; ".join(", ".join(f"{x:.1f}" for x in row) for row in e["t_ratio"])
@@ -285,7 +287,8 @@ def report(out: Path, fig_path: Path):
     weak = ", ".join(f"{c:+.2f} {k.split('.', 1)[1]}" for c, k in zip(idf["weak_direction"], KEYS))
     det = {k: cal.get("determined", {}).get(k, True) and (idf["determined"] or abs(c) < 0.3)
            for k, c in zip(KEYS, idf["weak_direction"])}
-    summ.append(f"| calibration (CRN Gauss-Newton via optax, {len(hist)} evaluations, "
+    seeds_used = "then ".join(f"{n} " for n in dict.fromkeys(e.get("seeds", cal["seeds"]) for e in hist))
+    summ.append(f"| calibration (CRN Gauss-Newton via optax, {len(hist)} evaluations, {seeds_used}seeds per difference, "
                 f"{'converged' if cal['converged'] and idf['determined'] else 'not converged under the current rule'}) | "
                 + " | ".join(f"{cal['theta'][k]:.3f} ± {cal['stderr'][k]:.3f}" + ("" if det[k] else " (not determined)")
                              for k in KEYS)
@@ -330,7 +333,7 @@ def report(out: Path, fig_path: Path):
     a1.legend(fontsize=7, loc="upper right")
     a2.errorbar(range(len(hist)), [e["loss"] for e in hist], yerr=[e["loss_se"] for e in hist], marker="o")
     a2.set_yscale("log")
-    a2.set_xlabel(f"evaluation (each {len(CONDITIONS)} drums x 2 x 2 x {cal['seeds']} members)")
+    a2.set_xlabel(f"evaluation (each {len(CONDITIONS)} drums x 2 x 2 x {seeds_used}members)")
     a2.set_ylabel("loss (chi^2 against the targets)")
     fig.tight_layout()
     fig.savefig(fig_path, dpi=110)

@@ -44,6 +44,7 @@ from .sensitivity import config_value, time_mean
 ALIASES = {"repose": "repose_deg", "speed": "surface_speed"}
 REL_H = 0.2   # default difference step, relative to the coefficient's current value
 DETERMINED_T = 3.0   # a direction is determined when its singular value is this many of its s.e. from zero
+REFINE_T = 1.5 * DETERMINED_T   # the t a re-evaluation with more seeds aims at (t grows like sqrt(seeds))
 
 
 def measure_name(name: str) -> str:
@@ -347,7 +348,7 @@ class Evaluations:
 @x64
 def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, window=(1.0, 4.0), h: dict = None,
               steps: int = 8, optimizer=None, preconditioned: bool = True, seed0: int = None, log=print,
-              progress=False, checkpoint=None) -> dict:
+              progress=False, checkpoint=None, max_seeds: int = None) -> dict:
     """Fit the coefficients ``keys`` so that the ensemble means of the measures in ``targets``
     ({measure: (value, error or None)}) match them.  Starts at ``start`` (default: the config's
     values).  ``h``: {key: step} of the central differences, absolute (a number) or relative to the
@@ -358,7 +359,10 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     Returns dict(theta (the linearised root from the last evaluation), stderr, covariance,
     theta_evaluated, y, y_se, history (one entry per iteration, with its diagnostics),
     particle_steps, wall_s, converged).  ``checkpoint``: a file keeping every evaluation
-    (:class:`Evaluations`): rerun with the same arguments to resume or to go on with more ``steps``."""
+    (:class:`Evaluations`): rerun with the same arguments to resume or to go on with more ``steps``.
+    ``max_seeds``: when the loop converges but the weak direction is not determined (its t below
+    ``DETERMINED_T``), re-evaluate at the converged point with the seeds that t asks for
+    (``REFINE_T``, t growing like sqrt(seeds)), at most this many, instead of stopping there."""
     import optax
     keys = list(keys)
     start = dict(start or {})
@@ -381,6 +385,9 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     check_fit(_apply(cfg, theta), keys, h)
     if int(seeds) < 2:
         raise ConfigError(f"--seeds {seeds}: expected >= 2 (the error bars are the scatter over seeds)")
+    if max_seeds is not None and int(max_seeds) < int(seeds):
+        raise ConfigError(f"--max-seeds {max_seeds}: expected >= --seeds {seeds} (the most seeds a re-evaluation "
+                          f"at the converged point may use)")
     w0, w1 = map(float, window)
     if not (0 <= w0 < w1):
         raise ConfigError(f"--window {w0:g},{w1:g}: expected 0 <= start < end (revolutions)")
@@ -468,6 +475,8 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     half, corr = root_spread(ev_b, t, t_err, best["theta"], keys)
     sd = np.maximum(sd_lin, half)
     ident = identifiability(ev_b, t_err)
+    if converged and not ident["determined"] and max_seeds is not None and int(seeds) < int(max_seeds):
+        return _refine(locals())
     det = np.array(best["entry"].get("determined", [True] * len(keys)), bool)
     if not ident["determined"]:   # the coefficients along the weak direction are not determined
         det &= np.abs(np.array(ident["weak_direction"])) < 0.3
@@ -479,6 +488,34 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
                 y_se=dict(zip(names, ev_b["y_se"].tolist())), targets={n: list(targets[n]) for n in names},
                 keys=keys, h=best["entry"]["h"], seeds=int(seeds), window=[w0, w1], history=history, particle_steps=int(cost),
                 wall_s=wall, converged=converged)
+
+
+def _refine(v):
+    """The loop converged but its weak direction is not determined: the same calibration from the
+    converged point with more seeds (as many as ``REFINE_T`` asks for, at least twice as many, at
+    most ``max_seeds``) and the steps left (at least two), its history appended to this one's and
+    the cost of both counted; it may refine again, up to ``max_seeds``."""
+    seeds, t = int(v["seeds"]), v["ident"]["t"]
+    more = int(min(int(v["max_seeds"]), max(2 * seeds, math.ceil(seeds * (REFINE_T / max(t, 1e-3)) ** 2))))
+    v["log"](f"jaxgran calibrate: converged, but the weak direction is {t:.1f} of its standard errors from zero "
+             f"(< {DETERMINED_T:g}): re-evaluating at the converged point with {more} seeds per difference")
+    ck = v["checkpoint"]
+    if ck is not None:
+        from pathlib import Path
+        ck = Path(ck).with_name(f"{Path(ck).stem}_seeds{more}{Path(ck).suffix}")
+    sub = calibrate(v["cfg"], v["targets"], v["keys"], start=v["best"]["theta"], seeds=more, window=(v["w0"], v["w1"]),
+                    h=v["h_spec"], steps=max(2, int(v["steps"]) - len(v["history"])), optimizer=v["optimizer"],
+                    preconditioned=v["preconditioned"], seed0=v["seed0"], log=v["log"], progress=v["progress"],
+                    checkpoint=ck, max_seeds=v["max_seeds"])
+    first = v["history"]
+    for e in first:
+        e.setdefault("seeds", seeds)
+    for e in sub["history"]:
+        e.setdefault("seeds", more)
+        e["iteration"] += len(first)
+    sub.update(history=first + sub["history"], particle_steps=sub["particle_steps"] + int(v["cost"]),
+               wall_s=sub["wall_s"] + v["wall"], refined=[dict(from_seeds=seeds, t=t, seeds=more)] + sub.get("refined", []))
+    return sub
 
 
 def _line(e, keys, names, t, accepted):
@@ -533,7 +570,7 @@ def cli(a):
         targets = parse_targets(a.target)
         hidden = None
     res = calibrate(cfg, targets, keys, start, a.seeds, window, h, a.steps, log=log, progress=not a.quiet,
-                    checkpoint=out / "evaluations.json")
+                    checkpoint=out / "evaluations.json", max_seeds=a.max_seeds)
     res["hidden"] = hidden
     res["config"] = a.config
     out.mkdir(parents=True, exist_ok=True)

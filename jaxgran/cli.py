@@ -236,6 +236,8 @@ def build_parser():
     r.add_argument("--h", default="", help="difference steps KEY=VALUE or KEY=PERCENT%%,... (absolute, or relative to "
                    "the current value; default: 20%% of each current value)")
     r.add_argument("--seeds", type=int, default=6, help="seeds per difference (default 6)")
+    r.add_argument("--max-seeds", type=int, help="when converged but a direction is not determined, re-evaluate "
+                   "at the converged point with more seeds, at most this many (default: stop and say so)")
     r.add_argument("--window", help="averaging window in revolutions, START,END (default 1,4)")
     r.add_argument("--steps", type=int, default=8, help="at most this many evaluations (default 8)")
     r.add_argument("--out", default="runs/calibrate", help="folder of calibration.json (default runs/calibrate)")

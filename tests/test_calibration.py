@@ -81,6 +81,40 @@ def test_one_drum_speed_fixes_one_combination_two_speeds_fix_both(fake, monkeypa
         K.calibrate(fake, {"scene.omega=1.0:repose_deg": (30.0, 0.3)}, KEYS, seeds=4)
 
 
+def test_an_undetermined_direction_is_re_evaluated_with_more_seeds_up_to_max_seeds(fake, monkeypatch):
+    """gamma_s barely moves the two measures: with 4 seeds per difference the loop converges but
+    its weak direction is noise (t < 3), so the run is not converged; with max_seeds it goes on
+    from there with the seeds that t asks for, and ends determined, the hidden values inside
+    its error bars, the cost of both parts counted."""
+    def weak(mu, g, om):
+        return np.array([22.0 + 20.0 * mu - 8.0 * mu ** 2 + 0.01 * g * (0.5 / om),
+                         0.4 + 0.6 * mu + 0.004 * g * (0.5 / om) ** 0.5])
+
+    def sim(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+        om = cfg["scene"]["omega"]
+        globals()["response"] = lambda mu, g: weak(mu, g, om)
+        return fake_simulate(cfg, points, names, seeds, window, seed0)
+    monkeypatch.setattr(__import__(__name__), "response", None)
+    monkeypatch.setattr(K, "simulate_means", sim)
+    labels = NAMES + [K.label("scene.omega=0.25", n) for n in NAMES]
+    tg = K.measure_targets(fake, HIDDEN, labels, seeds=400, seed0=10_100)
+    args = dict(start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=4, steps=8, seed0=100, h={KEYS[1]: "50%"})
+    lines = []
+    alone = K.calibrate(fake, tg, KEYS, log=lambda s: None, **args)
+    assert not alone["converged"] and not alone["identifiability"]["determined"] and "refined" not in alone
+    res = K.calibrate(fake, tg, KEYS, log=lines.append, max_seeds=64, **args)
+    assert "re-evaluating at the converged point with 15 seeds" in "\n".join(lines)
+    assert res["refined"][0] == dict(from_seeds=4, t=alone["identifiability"]["t"], seeds=15)
+    assert res["converged"] and all(res["determined"].values()) and res["seeds"] == 15
+    for k in KEYS:
+        assert abs(res["theta"][k] - HIDDEN[k]) < 2 * res["stderr"][k], (res["theta"], res["stderr"])
+    assert [e["seeds"] for e in res["history"]][:len(alone["history"])] == [4] * len(alone["history"])
+    assert [e["iteration"] for e in res["history"]] == list(range(len(res["history"])))
+    assert res["particle_steps"] == sum(e["particle_steps"] for e in res["history"])
+    with pytest.raises(ConfigError, match="--max-seeds 3: expected >= --seeds 4"):
+        K.calibrate(fake, tg, KEYS, log=lambda s: None, max_seeds=3, **args)
+
+
 def test_a_wrong_start_is_recovered_within_the_stated_error_as_often_as_it_says(fake):
     hits, sig = [], []
     for rep in range(12):
@@ -203,14 +237,16 @@ def _study():
 
 @pytest.mark.slow
 def test_the_small_drum_recovers_hidden_friction_within_its_error_bar():
-    """The real thing (about 40 CPU-minutes): targets from jaxgran at the hidden mu_bb, gamma_s^bb
-    on the study's three drums, the calibration from its wrong start (experiments/calibration_study.py,
-    whose design step chose the drums: docs/sensitivity.md)."""
+    """The real thing (about an hour on one core): targets from jaxgran at the hidden mu_bb,
+    gamma_s^bb on the study's three drums, the calibration from its wrong start with its
+    re-evaluation at more seeds (experiments/calibration_study.py, whose design step chose the
+    drums: docs/sensitivity.md)."""
     st = _study()
     cfg = C.load("experiments/calibration_drum.toml")
     labels = [K.label(c, n) for c in st.CONDITIONS for n in st.NAMES]
     tg = K.measure_targets(cfg, st.HIDDEN, labels, seeds=st.TARGET_SEEDS, window=st.WINDOW)
-    res = K.calibrate(cfg, tg, st.KEYS, start=st.START, seeds=st.CAL_SEEDS, window=st.WINDOW, h=st.CAL_H, steps=8)
+    res = K.calibrate(cfg, tg, st.KEYS, start=st.START, seeds=st.CAL_SEEDS, window=st.WINDOW, h=st.CAL_H, steps=8,
+                      max_seeds=st.CAL_MAX_SEEDS)
     assert res["converged"] and all(res["determined"].values()), res["identifiability"]
     for k in st.KEYS:
         assert abs(res["theta"][k] - st.HIDDEN[k]) < 2 * res["stderr"][k], (k, res["theta"], res["stderr"])
