@@ -333,7 +333,7 @@ def report(out: Path, fig_path: Path):
     a1.legend(fontsize=7, loc="upper right")
     a2.errorbar(range(len(hist)), [e["loss"] for e in hist], yerr=[e["loss_se"] for e in hist], marker="o")
     a2.set_yscale("log")
-    a2.set_xlabel(f"evaluation (each {len(CONDITIONS)} drums x 2 x 2 x {seeds_used}members)")
+    a2.set_xlabel(f"evaluation ({len(CONDITIONS)} drums x 4 members x {seeds_used.strip()} seeds)", fontsize=8)
     a2.set_ylabel("loss (chi^2 against the targets)")
     fig.tight_layout()
     fig.savefig(fig_path, dpi=110)

@@ -250,7 +250,8 @@ def test_the_small_drum_recovers_hidden_friction_within_its_error_bar():
     assert res["converged"] and all(res["determined"].values()), res["identifiability"]
     for k in st.KEYS:
         assert abs(res["theta"][k] - st.HIDDEN[k]) < 2 * res["stderr"][k], (k, res["theta"], res["stderr"])
-    assert res["stderr"]["params.gamma_s.bb"] < 0.3 * st.HIDDEN["params.gamma_s.bb"]   # recovered, not just bounded
+        # recovered, not just bounded: the value at least DETERMINED_T of its error bars from zero
+        assert res["theta"][k] > K.DETERMINED_T * res["stderr"][k], (k, res["theta"], res["stderr"])
 
 
 def test_any_optax_optimiser_can_take_the_plain_gradient(fake):

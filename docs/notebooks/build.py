@@ -112,12 +112,16 @@ NOTEBOOKS = {
         ("md", "## Calibration by gradient\n\n"
                "`jaxgran calibrate` fits contact coefficients to a drum's measured angle of repose and flow speed "
                "(CRN Gauss-Newton through optax, docs/sensitivity.md). The committed study fits mu_bb and "
-               "gamma_s^bb to targets made at hidden values on the small calibration drum at two speeds "
-               "(`experiments/calibration_study.py`); its result:"),
+               "gamma_s^bb to targets made at hidden values on three variants of the small calibration drum "
+               "(two slower speeds, a lower fill: the study's design step chose them, because on one drum the "
+               "two coefficients move repose and speed in nearly the same proportion; "
+               "`experiments/calibration_study.py`); its result:"),
         ("code", "cal = json.loads((root / 'docs' / 'sensitivity' / 'calibration.json').read_text())\n"
                  "c = cal['calibration']\n"
                  "for k in c['keys']:\n"
-                 "    print(f\"{k}: {c['theta'][k]:.3f} +- {c['stderr'][k]:.3f} (hidden {cal['hidden'][k]})\")\n"
+                 "    print(f\"{k}: {c['theta'][k]:.3f} +- {c['stderr'][k]:.3f} (hidden {cal['hidden'][k]})\"\n"
+                 "          + ('' if c['determined'][k] else '  NOT determined'))\n"
+                 "print('identifiability: weak direction', f\"{c['identifiability']['t']:.1f}\", 'of its standard errors from zero')\n"
                  "print(len(c['history']), 'evaluations,', f\"{c['particle_steps']:.3g}\", 'particle-steps')\n"
                  "from IPython.display import Image\nImage(filename=str(root / 'docs' / 'sensitivity' / 'calibration.png'), width=700)"),
         ("md", "A small calibration end to end (about a minute): mu_bb alone, from 0.3, to the repose angle and flow "
