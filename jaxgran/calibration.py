@@ -29,8 +29,10 @@ own noise is not propagated (its t-ratios say when it matters).
 """
 from __future__ import annotations
 
+import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -316,8 +318,7 @@ class Evaluations:
     simulating: a killed run resumes where it stopped, and a run given more ``steps`` goes on."""
 
     def __init__(self, path, header: dict, log=print):
-        import json
-        self.path = None if path is None else __import__("pathlib").Path(path)
+        self.path = None if path is None else Path(path)
         self.header = json.loads(json.dumps(header, sort_keys=True, default=str))
         self.done = []
         if self.path is not None and self.path.exists():
@@ -331,7 +332,6 @@ class Evaluations:
             log(f"jaxgran calibrate: resuming, {len(self.done)} evaluations on file in {self.path}")
 
     def get(self, theta: dict, h: dict, simulate):
-        import json
         for e in self.done:
             if e["theta"] == theta and e["h"] == h:
                 return {k: (np.array(v) if k in ("y", "y_se", "J", "J_se") else v) for k, v in e.items()}
@@ -476,7 +476,10 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     sd = np.maximum(sd_lin, half)
     ident = identifiability(ev_b, t_err)
     if converged and not ident["determined"] and max_seeds is not None and int(seeds) < int(max_seeds):
-        return _refine(locals())
+        return _refine(cfg, targets, keys, best["theta"], int(seeds), int(max_seeds), ident["t"], history, cost, wall,
+                       checkpoint, dict(window=(w0, w1), h=h_spec, steps=max(2, int(steps) - len(history)),
+                                        optimizer=optimizer, preconditioned=preconditioned, seed0=seed0, log=log,
+                                        progress=progress))
     det = np.array(best["entry"].get("determined", [True] * len(keys)), bool)
     if not ident["determined"]:   # the coefficients along the weak direction are not determined
         det &= np.abs(np.array(ident["weak_direction"])) < 0.3
@@ -490,31 +493,24 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
                 wall_s=wall, converged=converged)
 
 
-def _refine(v):
-    """The loop converged but its weak direction is not determined: the same calibration from the
-    converged point with more seeds (as many as ``REFINE_T`` asks for, at least twice as many, at
-    most ``max_seeds``) and the steps left (at least two), its history appended to this one's and
-    the cost of both counted; it may refine again, up to ``max_seeds``."""
-    seeds, t = int(v["seeds"]), v["ident"]["t"]
-    more = int(min(int(v["max_seeds"]), max(2 * seeds, math.ceil(seeds * (REFINE_T / max(t, 1e-3)) ** 2))))
-    v["log"](f"jaxgran calibrate: converged, but the weak direction is {t:.1f} of its standard errors from zero "
-             f"(< {DETERMINED_T:g}): re-evaluating at the converged point with {more} seeds per difference")
-    ck = v["checkpoint"]
-    if ck is not None:
-        from pathlib import Path
-        ck = Path(ck).with_name(f"{Path(ck).stem}_seeds{more}{Path(ck).suffix}")
-    sub = calibrate(v["cfg"], v["targets"], v["keys"], start=v["best"]["theta"], seeds=more, window=(v["w0"], v["w1"]),
-                    h=v["h_spec"], steps=max(2, int(v["steps"]) - len(v["history"])), optimizer=v["optimizer"],
-                    preconditioned=v["preconditioned"], seed0=v["seed0"], log=v["log"], progress=v["progress"],
-                    checkpoint=ck, max_seeds=v["max_seeds"])
-    first = v["history"]
-    for e in first:
+def _refine(cfg, targets, keys, theta, seeds, max_seeds, t, history, cost, wall, checkpoint, kw):
+    """The loop converged at ``theta`` but its weak direction is not determined (``t``): the same
+    calibration from there with more seeds (as many as ``REFINE_T`` asks for, at least twice as
+    many, at most ``max_seeds``) and the steps left (at least two), its history appended to this
+    one's and the cost of both counted; it may refine again, up to ``max_seeds``."""
+    more = min(max_seeds, max(2 * seeds, math.ceil(seeds * (REFINE_T / max(t, 1e-3)) ** 2)))
+    kw["log"](f"jaxgran calibrate: converged, but the weak direction is {t:.1f} of its standard errors from zero "
+              f"(< {DETERMINED_T:g}): re-evaluating at the converged point with {more} seeds per difference")
+    if checkpoint is not None:
+        checkpoint = Path(checkpoint).with_name(f"{Path(checkpoint).stem}_seeds{more}{Path(checkpoint).suffix}")
+    sub = calibrate(cfg, targets, keys, start=theta, seeds=more, checkpoint=checkpoint, max_seeds=max_seeds, **kw)
+    for e in history:
         e.setdefault("seeds", seeds)
     for e in sub["history"]:
         e.setdefault("seeds", more)
-        e["iteration"] += len(first)
-    sub.update(history=first + sub["history"], particle_steps=sub["particle_steps"] + int(v["cost"]),
-               wall_s=sub["wall_s"] + v["wall"], refined=[dict(from_seeds=seeds, t=t, seeds=more)] + sub.get("refined", []))
+        e["iteration"] += len(history)
+    sub.update(history=history + sub["history"], particle_steps=sub["particle_steps"] + int(cost),
+               wall_s=sub["wall_s"] + wall, refined=[dict(from_seeds=seeds, t=t, seeds=more)] + sub.get("refined", []))
     return sub
 
 
@@ -543,9 +539,7 @@ def grid_cost(result, lo: dict, hi: dict) -> dict:
 
 
 def cli(a):
-    import json
     import sys
-    from pathlib import Path
     log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731  progress on stderr
     cfg = C.load(a.config, a.set)
     keys = [k.strip() for k in a.fit.split(",") if k.strip()]
