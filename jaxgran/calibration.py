@@ -579,7 +579,8 @@ def cli(a):
     if not idf["determined"]:
         w = ", ".join(f"{c:+.2f} {k}" for c, k in zip(idf["weak_direction"], keys))
         print(f"the targets do not determine the direction ({w}): its singular value is {idf['t']:.1f} of its own "
-              f"standard errors from zero; more seeds or a longer --window sharpen it"
+              f"standard errors from zero; more seeds or a longer --window sharpen it (--max-seeds N re-evaluates "
+              f"the converged point with the seeds that t asks for)"
               + ("; a target that moves along it separates it (e.g. the same drum at another speed, --at)"
                  if len(keys) > 1 else ""))
     print(f"{'converged' if res['converged'] else 'NOT converged'} after {len(res['history'])} evaluations, "
