@@ -1,7 +1,8 @@
 """Calibration by gradient against brute force, on the small drum (docs/sensitivity.md, "Calibration").
 
     python experiments/calibration_study.py design [--only 'base|scene.omega=0.25'] [--out ...]   # ~3 CPU-min
-    python experiments/calibration_study.py run [--only targets,calibration|grid] [--out ...]      # ~45 CPU-min
+    python experiments/calibration_study.py window [--out ...]   # the window gradient against CRN, ~5 CPU-min
+    python experiments/calibration_study.py run [--only targets,calibration|grid] [--out ...]      # ~50 CPU-min
     python experiments/calibration_study.py report [--out ...]   # figure + the page's tables, from the JSON
 
 (default --out docs/sensitivity/calibration.json; two processes, one per core, may share it.)
@@ -13,6 +14,9 @@
    the t-ratio of its weak direction.  An earlier study on two speeds (Omega 0.5 and 0.25, 12 target
    seeds, 8 per difference; docs/sensitivity/calibration_v1.json) recovered mu_bb but not gamma_s^bb:
    on those drums the two columns of the Jacobian are nearly parallel.
+   Window: the window (pathwise) gradient of both measures through 50 and 200 steps on the
+   Omega = 0.25 drum, against the design's CRN derivative of the window means (it is far smaller:
+   the calibration takes CRN differences).
 1. Targets: repose angle and surface-flow speed of experiments/calibration_drum.toml at the hidden
    mu_bb = 0.5, gamma_s^bb = 10 (the paper's values) on the chosen drums (CONDITIONS), from
    TARGET_SEEDS independent seeds (revolutions 1-5): what a laboratory would have measured.
@@ -32,6 +36,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -89,6 +94,53 @@ def design(out: Path, only=None):
                    wall_s=wall, n_particles=C.n_particles(c), steps_per_revolution=C.steps_per_revolution(c))
         _update(out, lambda r: r.setdefault("design", {}).update({cond: rec}))
         log(f"design {cond or 'base'}: {cost:.3g} particle-steps in {wall:.0f} s")
+
+
+WINDOW_DRUM, WINDOW_SEEDS, WINDOW_TIMES, WINDOW_STEPS = "scene.omega=0.25", (0, 1), (2.0, 3.0, 4.0, 5.0), (50, 200)
+
+
+def window_gradient(out: Path):
+    """Is the window (pathwise) gradient usable here?  d repose(t + n)/d theta and d speed(t + n)/d theta
+    by autodiff through n steps from states at WINDOW_TIMES revolutions of float64 runs on one of
+    the study's drums, at the hidden values, to compare with the CRN derivative of the window means
+    (the design step's).  Resumable per seed."""
+    from jaxgran import Simulation, calibration as K, config as C, initial, measures, sensitivity as S
+    base = K.conditioned(C.load(ROOT / "experiments" / "calibration_drum.toml"), WINDOW_DRUM)
+    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
+    theta = {k.split(".", 1)[1]: HIDDEN[k] for k in KEYS}
+    for seed in WINDOW_SEEDS:
+        if out.exists() and str(seed) in json.loads(out.read_text()).get("pathwise", {}).get("runs", {}):
+            continue
+        cfg = C.apply_sets(base, [f"{k}={v!r}" for k, v in HIDDEN.items()] + [f"initial.seed={seed}",
+                                                                              "scene.dtype='float64'"])
+        cfg = C.validate(cfg)
+        sc = C.scene_from(cfg)
+        sim = Simulation(sc, chunk=1000)
+        state = initial.settle(sim, initial.drum_initial(sc, C.n_particles(cfg), seed=seed),
+                               stages=cfg["run"]["settle_stages"])
+        R, L = sc.cylinder.R, sc.cylinder.L
+        sp = state.particles.species
+        obs = {"repose_deg": lambda s: measures.radial_profile(s.position, s.particles.diameter, sp, R,
+                                                               sc.n_species, L=L)[1],
+               "surface_speed": lambda s: measures.flowing_layer_speed(s.position, s.velocity, s.particles.diameter,
+                                                                       R, L=L)}
+        rows, done, t0 = [], 0, time.perf_counter()
+        spr = C.steps_per_revolution(cfg)
+        for t in WINDOW_TIMES:
+            n = int(round(t * spr)) - done
+            state = sim.run(state, n)
+            done += n
+            for m, f in obs.items():
+                for w in WINDOW_STEPS:
+                    val, g = S.pathwise(sim, state, f, w, theta)
+                    if m == "repose_deg":   # the measure is the slope's angle: d angle = d slope / (1 + slope^2)
+                        g = {k: float(np.degrees(np.sign(val) * v / (1 + val ** 2))) for k, v in g.items()}
+                        val = float(np.degrees(np.arctan(abs(val))))
+                    rows.append(dict(revolution=t, measure=m, steps=w, value=val,
+                                     derivative={f"params.{k}": v for k, v in g.items()}))
+                    log(f"pathwise seed {seed} rev {t} {m} n={w}: " + ", ".join(f"{k} {v:.3g}" for k, v in g.items()))
+        rec = dict(rows=rows, wall_s=time.perf_counter() - t0)
+        _update(out, lambda r: r.setdefault("pathwise", dict(drum=WINDOW_DRUM, runs={}))["runs"].update({str(seed): rec}))
 
 
 def run(out: Path, parts=("targets", "calibration", "grid")):
@@ -251,6 +303,28 @@ def design_table(res, top=8):
     return "\n".join(lines)
 
 
+def pathwise_table(res):
+    """The window gradients against the CRN derivatives of the window means on the same drum."""
+    pw = res["pathwise"]
+    rows = [r for run in pw["runs"].values() for r in run["rows"]]
+    d = res["design"][pw["drum"]]
+    lines = [f"| measure | estimator | d/d mu_bb | d/d gamma_s^bb |", "|---|---|---|---|"]
+    for m in NAMES:
+        a = np.array(d["y"][m]).reshape(len(KEYS), 2, d["seeds"])
+        per = (a[:, 1] - a[:, 0]) / (2 * np.array([d["h"][k] for k in KEYS]))[:, None]
+        lines.append(f"| {m} | CRN, mean over revolutions {WINDOW[0]:g}-{WINDOW[1]:g} ({d['seeds']} seeds) | "
+                     + " | ".join(f"{per[j].mean():.3g} ± {per[j].std(ddof=1) / math.sqrt(d['seeds']):.2g}"
+                                  for j in range(len(KEYS))) + " |")
+        for w in WINDOW_STEPS:
+            sel = [r for r in rows if r["measure"] == m and r["steps"] == w]
+            cells = []
+            for k in KEYS:
+                x = np.array([r["derivative"][k] for r in sel])
+                cells.append(f"{x.mean():.3g} ± {x.std(ddof=1) / math.sqrt(len(x)):.2g} (range {x.min():.2g} to {x.max():.2g})")
+            lines.append(f"| {m} | window gradient, {w} steps ({len(sel)} windows) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def report(out: Path, fig_path: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -342,7 +416,7 @@ def report(out: Path, fig_path: Path):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["design", "run", "report"])
+    ap.add_argument("what", choices=["design", "window", "run", "report"])
     ap.add_argument("--only", help="design: the candidate drums this process runs, |-separated ('base' for the "
                     "configured one); run: the steps, of targets,calibration,grid")
     ap.add_argument("--out", default=str(ROOT / "docs" / "sensitivity" / "calibration.json"))
@@ -353,6 +427,9 @@ def main():
         out.parent.mkdir(parents=True, exist_ok=True)
         only = None if a.only is None else ["" if x == "base" else x for x in a.only.split("|")]
         design(out, only)
+        return
+    if a.what == "window":
+        window_gradient(out)
         return
     if a.what == "run":
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -367,6 +444,12 @@ def main():
         if start in s:
             s = s[:s.index(start) + len(start)] + "\n" + dt + "\n" + s[s.index(end):]
         print(dt)
+    if "pathwise" in res:
+        pt = pathwise_table(res)
+        start, end = "<!-- calibration-pathwise -->", "<!-- /calibration-pathwise -->"
+        if start in s:
+            s = s[:s.index(start) + len(start)] + "\n" + pt + "\n" + s[s.index(end):]
+        print(pt)
     if "calibration" not in res:
         page.write_text(s)
         return
