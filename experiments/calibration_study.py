@@ -414,14 +414,14 @@ def report(out: Path, fig_path: Path):
     return "\n".join(summ + ["", "Iterations (the diagnostics `jaxgran calibrate` prints):", ""] + lines)
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("what", choices=["design", "window", "run", "report"])
     ap.add_argument("--only", help="design: the candidate drums this process runs, |-separated ('base' for the "
                     "configured one); run: the steps, of targets,calibration,grid")
     ap.add_argument("--out", default=str(ROOT / "docs" / "sensitivity" / "calibration.json"))
     ap.add_argument("--page", default=str(ROOT / "docs" / "sensitivity.md"))
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     out = Path(a.out)
     if a.what == "design":
         out.parent.mkdir(parents=True, exist_ok=True)

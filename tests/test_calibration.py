@@ -285,3 +285,21 @@ def test_a_killed_or_extended_calibration_resumes_from_its_evaluations(fake, tmp
     assert again["particle_steps"] == whole["particle_steps"]               # the cost of the whole calibration
     with pytest.raises(ConfigError, match="another calibration.*seeds"):
         K.calibrate(fake, tg, KEYS, steps=6, checkpoint=ck, **dict(args, seeds=5))
+
+
+def test_the_calibration_page_is_what_its_committed_results_give(tmp_path):
+    """docs/sensitivity.md's calibration tables (design, window gradient, calibration against the
+    grid) are regenerated from docs/sensitivity/calibration.json by the study's report: no hand-edited
+    number, no stale table."""
+    import shutil
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    shutil.copy(root / "docs" / "sensitivity" / "calibration.json", tmp_path / "calibration.json")
+    shutil.copy(root / "docs" / "sensitivity.md", tmp_path / "page.md")
+    _study().main(["report", "--out", str(tmp_path / "calibration.json"), "--page", str(tmp_path / "page.md")])
+    assert (tmp_path / "page.md").read_text() == (root / "docs" / "sensitivity.md").read_text()
+    assert (tmp_path / "calibration.png").stat().st_size > 10_000
+    text = (tmp_path / "page.md").read_text()
+    for marker in ("calibration-design", "calibration-pathwise", "calibration-table"):
+        body = text.split(f"<!-- {marker} -->")[1].split(f"<!-- /{marker} -->")[0]
+        assert body.count("|") > 20, marker
