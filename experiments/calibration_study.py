@@ -438,27 +438,17 @@ def main(argv=None):
     res = json.loads(out.read_text())
     page = Path(a.page)
     s = page.read_text()
-    if "design" in res:
-        dt = design_table(res)
-        start, end = "<!-- calibration-design -->", "<!-- /calibration-design -->"
+    tables = [("calibration-design", design_table, "design"), ("calibration-pathwise", pathwise_table, "pathwise"),
+              ("calibration-table", lambda r: report(out, out.with_name("calibration.png")), "calibration")]
+    for marker, make, needs in tables:
+        if needs not in res:
+            continue
+        text = make(res)
+        start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
         if start in s:
-            s = s[:s.index(start) + len(start)] + "\n" + dt + "\n" + s[s.index(end):]
-        print(dt)
-    if "pathwise" in res:
-        pt = pathwise_table(res)
-        start, end = "<!-- calibration-pathwise -->", "<!-- /calibration-pathwise -->"
-        if start in s:
-            s = s[:s.index(start) + len(start)] + "\n" + pt + "\n" + s[s.index(end):]
-        print(pt)
-    if "calibration" not in res:
-        page.write_text(s)
-        return
-    text = report(out, out.with_name("calibration.png"))
-    start, end = "<!-- calibration-table -->", "<!-- /calibration-table -->"
-    if start in s:
-        s = s[:s.index(start) + len(start)] + "\n" + text + "\n" + s[s.index(end):]
-        page.write_text(s)
-    print(text)
+            s = s[:s.index(start) + len(start)] + "\n" + text + "\n" + s[s.index(end):]
+        print(text)
+    page.write_text(s)
 
 
 if __name__ == "__main__":
