@@ -58,6 +58,10 @@ DESIGN_SEEDS = 8
 DESIGN_H = {KEYS[0]: 0.1, KEYS[1]: 4.0}
 
 
+def _log(s):
+    print(s, file=sys.stderr, flush=True)
+
+
 def _save(path, res):
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(res, indent=1))
@@ -83,17 +87,16 @@ def design(out: Path, only=None):
     from jaxgran import calibration as K, config as C
     cfg = C.load(ROOT / "experiments" / "calibration_drum.toml")
     done = json.loads(out.read_text()).get("design", {}) if out.exists() else {}
-    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
     for cond in CANDIDATES:
         if cond in done or (only is not None and cond not in only):
             continue
         c = K.conditioned(cfg, cond)
         points = [dict(HIDDEN, **{k: HIDDEN[k] + sgn * DESIGN_H[k]}) for k in KEYS for sgn in (-1, 1)]
-        y, cost, wall = K.simulate_means(c, points, NAMES, DESIGN_SEEDS, WINDOW, seed0=30_000, log=log)
+        y, cost, wall = K.simulate_means(c, points, NAMES, DESIGN_SEEDS, WINDOW, seed0=30_000, log=_log)
         rec = dict(y={n: v.tolist() for n, v in y.items()}, h=DESIGN_H, seeds=DESIGN_SEEDS, particle_steps=int(cost),
                    wall_s=wall, n_particles=C.n_particles(c), steps_per_revolution=C.steps_per_revolution(c))
         _update(out, lambda r: r.setdefault("design", {}).update({cond: rec}))
-        log(f"design {cond or 'base'}: {cost:.3g} particle-steps in {wall:.0f} s")
+        _log(f"design {cond or 'base'}: {cost:.3g} particle-steps in {wall:.0f} s")
 
 
 WINDOW_DRUM, WINDOW_SEEDS, WINDOW_TIMES, WINDOW_STEPS = "scene.omega=0.25", (0, 1), (2.0, 3.0, 4.0, 5.0), (50, 200)
@@ -106,7 +109,6 @@ def window_gradient(out: Path):
     (the design step's).  Resumable per seed."""
     from jaxgran import Simulation, calibration as K, config as C, initial, measures, sensitivity as S
     base = K.conditioned(C.load(ROOT / "experiments" / "calibration_drum.toml"), WINDOW_DRUM)
-    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
     theta = {k.split(".", 1)[1]: HIDDEN[k] for k in KEYS}
     for seed in WINDOW_SEEDS:
         if out.exists() and str(seed) in json.loads(out.read_text()).get("pathwise", {}).get("runs", {}):
@@ -138,7 +140,7 @@ def window_gradient(out: Path):
                         val = float(np.degrees(np.arctan(abs(val))))
                     rows.append(dict(revolution=t, measure=m, steps=w, value=val,
                                      derivative={f"params.{k}": v for k, v in g.items()}))
-                    log(f"pathwise seed {seed} rev {t} {m} n={w}: " + ", ".join(f"{k} {v:.3g}" for k, v in g.items()))
+                    _log(f"pathwise seed {seed} rev {t} {m} n={w}: " + ", ".join(f"{k} {v:.3g}" for k, v in g.items()))
         rec = dict(rows=rows, wall_s=time.perf_counter() - t0)
         _update(out, lambda r: r.setdefault("pathwise", dict(drum=WINDOW_DRUM, runs={}))["runs"].update({str(seed): rec}))
 
@@ -148,19 +150,18 @@ def run(out: Path, parts=("targets", "calibration", "grid")):
     there: the targets and calibration in one process, the grid in another (one per core)."""
     from jaxgran import calibration as K, config as C
     cfg = C.load(ROOT / "experiments" / "calibration_drum.toml")
-    log = lambda s: print(s, file=sys.stderr, flush=True)   # noqa: E731
     _update(out, lambda r: r.update(config="experiments/calibration_drum.toml", hidden=HIDDEN, start=START,
                                     window=WINDOW, conditions=CONDITIONS, n_particles=C.n_particles(cfg),
                                     steps_per_revolution=C.steps_per_revolution(cfg)))
     res = json.loads(out.read_text())
     labels = [K.label(c, n) for c in CONDITIONS for n in NAMES]
     if "targets" in parts and "targets" not in res:
-        tg = K.measure_targets(cfg, HIDDEN, labels, seeds=TARGET_SEEDS, window=WINDOW, log=log)
+        tg = K.measure_targets(cfg, HIDDEN, labels, seeds=TARGET_SEEDS, window=WINDOW, log=_log)
         res = _update(out, lambda r: r.update(targets={k: list(v) for k, v in tg.items()}))
-        log(f"targets: {res['targets']}")
+        _log(f"targets: {res['targets']}")
     if "calibration" in parts and "calibration" not in res:
         tg = {k: tuple(v) for k, v in res["targets"].items()}
-        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=CAL_SEEDS, window=WINDOW, h=CAL_H, steps=8, log=log,
+        cal = K.calibrate(cfg, tg, KEYS, start=START, seeds=CAL_SEEDS, window=WINDOW, h=CAL_H, steps=8, log=_log,
                           checkpoint=out.with_suffix(".evaluations.json"), max_seeds=CAL_MAX_SEEDS)   # a killed study resumes mid-calibration
         res = _update(out, lambda r: r.update(calibration=cal))
     if "grid" in parts:
@@ -169,14 +170,14 @@ def run(out: Path, parts=("targets", "calibration", "grid")):
             if c in res.get("grid", {}).get("runs", {}):
                 continue
             y, cost, wall = K.simulate_means(K.conditioned(cfg, c), points, NAMES, GRID_SEEDS, WINDOW, seed0=20_000,
-                                             log=log)
+                                             log=_log)
 
             def add(r, c=c, y=y, cost=cost, wall=wall):
                 g = r.setdefault("grid", dict(points=points, seeds=GRID_SEEDS, y={}, runs={}))
                 g["y"].update({K.label(c, n): v.tolist() for n, v in y.items()})
                 g["runs"][c] = dict(particle_steps=int(cost), wall_s=wall)
             res = _update(out, add)
-            log(f"grid {c}: {cost:.3g} particle-steps in {wall:.0f} s")
+            _log(f"grid {c}: {cost:.3g} particle-steps in {wall:.0f} s")
     return res
 
 
@@ -232,6 +233,15 @@ def _label(n):
     return f"{_drum(cond)}: {m}"
 
 
+def _columns(d, m):
+    """The design record ``d``'s CRN Jacobian row of measure ``m`` (per unit of each coefficient),
+    its standard errors, and the single-member scatter of ``m``."""
+    from jaxgran import calibration as K
+    a = np.array(d["y"][m]).reshape(len(KEYS), 2, d["seeds"])
+    J, J_se = K.crn_columns(a, [d["h"][k] for k in KEYS])
+    return J, J_se, math.sqrt(a.var(axis=2, ddof=1).mean())
+
+
 def design_rows(design, target_seeds=TARGET_SEEDS, cal_seeds=CAL_SEEDS, cal_h=None):
     """For every set of one to three candidate drums: the error bars a calibration on it would
     state (targets from ``target_seeds`` seeds, ``cal_seeds`` per difference), the t-ratio of its
@@ -240,18 +250,17 @@ def design_rows(design, target_seeds=TARGET_SEEDS, cal_seeds=CAL_SEEDS, cal_h=No
     Jacobian and the single-member scatter are the design step's, the Jacobian's noise scaled
     to ``cal_seeds`` and, for gamma_s^bb, to the calibration's step at the hidden value."""
     import itertools
+    from jaxgran import calibration as K
     info = {}
     for c, d in design.items():
-        h = np.array([d["h"][k] for k in KEYS])
         for m in NAMES:
-            a = np.array(d["y"][m]).reshape(len(KEYS), 2, d["seeds"])
-            per = (a[:, 1] - a[:, 0]) / (2 * h[:, None])
-            info[c, m] = dict(J=per.mean(1), J_se=per.std(1, ddof=1) / math.sqrt(d["seeds"]),
-                              sd=math.sqrt(a.var(axis=2, ddof=1).mean()), seeds=d["seeds"], h=h)
+            J, J_se, sd = _columns(d, m)
+            info[c, m] = dict(J=J, J_se=J_se, sd=sd, seeds=d["seeds"], h=np.array([d["h"][k] for k in KEYS]))
         info[c] = d["particle_steps"] / (2 * len(KEYS) * d["seeds"])
-    step = np.array([h for h in info[next(iter(design)), NAMES[0]]["h"]])
+    step = info[next(iter(design)), NAMES[0]]["h"]
     if cal_h:   # the calibration's steps at the hidden values: the CRN difference's noise goes as 1/h
-        step = np.array([float(cal_h[k][:-1]) / 100 * HIDDEN[k] if k in cal_h else step[j] for j, k in enumerate(KEYS)])
+        step = np.array([K.relative_step(cal_h[k], k) * HIDDEN[k] if k in cal_h else step[j]
+                         for j, k in enumerate(KEYS)])
     rows = []
     for n in (1, 2, 3):
         for S in itertools.combinations(design, n):
@@ -261,7 +270,6 @@ def design_rows(design, target_seeds=TARGET_SEEDS, cal_seeds=CAL_SEEDS, cal_h=No
                              for x in labs])
             sd = np.array([info[x]["sd"] for x in labs])
             s = sd * math.sqrt(1 / target_seeds + 1 / (2 * len(KEYS) * cal_seeds))
-            from jaxgran import calibration as K
             ev = dict(J=J, J_se=J_se, y_se=np.zeros_like(s))
             idf = K.identifiability(ev, s)
             se = np.sqrt(np.diag(np.linalg.inv((J / s[:, None]).T @ (J / s[:, None]))))
@@ -282,9 +290,7 @@ def design_table(res, top=8):
         cells = []
         ratio = None
         for m in NAMES:
-            a = np.array(r["y"][m]).reshape(len(KEYS), 2, r["seeds"])
-            per = (a[:, 1] - a[:, 0]) / (2 * np.array([r["h"][k] for k in KEYS]))[:, None]
-            J, se = per.mean(1), per.std(1, ddof=1) / math.sqrt(r["seeds"])
+            J, se, _ = _columns(r, m)
             cells += [f"{J[0]:.3g} ± {se[0]:.2g}", f"{J[1]:.3g} ± {se[1]:.2g}"]
             ratio = J[0] / J[1]
         lines.append(f"| {_drum(c)} | " + " | ".join(cells) + f" | {ratio:.0f} | {r['particle_steps'] / (2 * len(KEYS) * r['seeds']):.3g} |")
@@ -310,11 +316,9 @@ def pathwise_table(res):
     d = res["design"][pw["drum"]]
     lines = [f"| measure | estimator | d/d mu_bb | d/d gamma_s^bb |", "|---|---|---|---|"]
     for m in NAMES:
-        a = np.array(d["y"][m]).reshape(len(KEYS), 2, d["seeds"])
-        per = (a[:, 1] - a[:, 0]) / (2 * np.array([d["h"][k] for k in KEYS]))[:, None]
+        J, J_se, _ = _columns(d, m)
         lines.append(f"| {m} | CRN, mean over revolutions {WINDOW[0]:g}-{WINDOW[1]:g} ({d['seeds']} seeds) | "
-                     + " | ".join(f"{per[j].mean():.3g} ± {per[j].std(ddof=1) / math.sqrt(d['seeds']):.2g}"
-                                  for j in range(len(KEYS))) + " |")
+                     + " | ".join(f"{J[j]:.3g} ± {J_se[j]:.2g}" for j in range(len(KEYS))) + " |")
         for w in WINDOW_STEPS:
             sel = [r for r in rows if r["measure"] == m and r["steps"] == w]
             cells = []

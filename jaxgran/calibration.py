@@ -234,6 +234,14 @@ def evaluate(cfg, theta: dict, keys, h: dict, labels, seeds, window, seed0, log=
                 particle_steps=cost, wall_s=wall)
 
 
+def crn_columns(a, h):
+    """One row of the CRN Jacobian and its standard errors from the members ``a`` (coefficient,
+    sign -/+, seed) run at theta_k -/+ h_k: the mean over seeds of each pair's central difference."""
+    a = np.asarray(a, float)
+    per = (a[:, 1] - a[:, 0]) / (2 * np.asarray(h, float))[:, None]
+    return per.mean(1), per.std(1, ddof=1) / math.sqrt(a.shape[-1])
+
+
 def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False):
     """Value and CRN Jacobian of the measures' ensemble means at ``theta`` on one drum: member
     pairs at theta_k -/+ h_k from the same seed.  The value is the mean over every member (to O(h^2))."""
@@ -247,8 +255,7 @@ def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, 
     val, val_se = np.zeros(m), np.zeros(m)
     for i, n in enumerate(names):
         a = y[n].reshape(p, 2, seeds)
-        per = (a[:, 1] - a[:, 0]) / (2 * np.array([h[k] for k in keys]))[:, None]
-        J[i], J_se[i] = per.mean(1), per.std(1, ddof=1) / math.sqrt(seeds)
+        J[i], J_se[i] = crn_columns(a, [h[k] for k in keys])
         # the seeds are the independent units: one mean per seed over its 2p members
         per_seed = a.mean(axis=(0, 1))
         val[i], val_se[i] = per_seed.mean(), per_seed.std(ddof=1) / math.sqrt(seeds)

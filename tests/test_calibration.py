@@ -55,14 +55,19 @@ def degenerate(mu, g, omega):
     return np.array([22.0 + 18.0 * x - 6.0 * x ** 2, 0.4 + 0.9 * x])
 
 
-def test_one_drum_speed_fixes_one_combination_two_speeds_fix_both(fake, monkeypatch):
+def _speed_dependent(monkeypatch, law):
+    """The stand-in drum answers with ``law(mu, g, omega)``, omega read from each drum's config."""
     monkeypatch.setattr(__import__(__name__), "response", None)
 
     def sim(cfg, points, names, seeds, window, seed0, log=print, progress=False):
         om = cfg["scene"]["omega"]
-        globals()["response"] = lambda mu, g: degenerate(mu, g, om)
+        globals()["response"] = lambda mu, g: law(mu, g, om)
         return fake_simulate(cfg, points, names, seeds, window, seed0)
     monkeypatch.setattr(K, "simulate_means", sim)
+
+
+def test_one_drum_speed_fixes_one_combination_two_speeds_fix_both(fake, monkeypatch):
+    _speed_dependent(monkeypatch, degenerate)
     one = K.measure_targets(fake, HIDDEN, NAMES, seeds=8)
     res1 = K.calibrate(fake, one, KEYS, start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=6, steps=6, log=lambda s: None)
     assert abs(res1["correlation"][0][1]) > 0.95 or not all(res1["determined"].values())
@@ -89,13 +94,7 @@ def test_an_undetermined_direction_is_re_evaluated_with_more_seeds_up_to_max_see
     def weak(mu, g, om):
         return np.array([22.0 + 20.0 * mu - 8.0 * mu ** 2 + 0.01 * g * (0.5 / om),
                          0.4 + 0.6 * mu + 0.004 * g * (0.5 / om) ** 0.5])
-
-    def sim(cfg, points, names, seeds, window, seed0, log=print, progress=False):
-        om = cfg["scene"]["omega"]
-        globals()["response"] = lambda mu, g: weak(mu, g, om)
-        return fake_simulate(cfg, points, names, seeds, window, seed0)
-    monkeypatch.setattr(__import__(__name__), "response", None)
-    monkeypatch.setattr(K, "simulate_means", sim)
+    _speed_dependent(monkeypatch, weak)
     labels = NAMES + [K.label("scene.omega=0.25", n) for n in NAMES]
     tg = K.measure_targets(fake, HIDDEN, labels, seeds=400, seed0=10_100)
     args = dict(start={KEYS[0]: 0.3, KEYS[1]: 4.0}, seeds=4, steps=8, seed0=100, h={KEYS[1]: "50%"})
