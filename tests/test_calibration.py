@@ -236,7 +236,7 @@ def _study():
 
 @pytest.mark.slow
 def test_the_small_drum_recovers_hidden_friction_within_its_error_bar():
-    """The real thing (over an hour on one core): targets from jaxgran at the hidden mu_bb,
+    """The real thing (41 min on one core with one host device, see docs/sensitivity.md): targets from jaxgran at the hidden mu_bb,
     gamma_s^bb on the study's three drums, the calibration from its wrong start with its
     re-evaluation at more seeds (experiments/calibration_study.py, whose design step chose the
     drums: docs/sensitivity.md)."""
