@@ -125,3 +125,370 @@ def band_label(out) -> str:
         return "none"
     a, b = out["bands_onset"], out["bands_end"]
     return f"{b}" if a == b else f"{a}->{b}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Readings of a run as the paper reads its plots (issue 32): the band count's history read from
+# the axial space-time array with the end-cap zones set apart, the change events located, the
+# radial class against a null that keeps the bands, and whether the run is long enough to
+# decide its outcome.  All of it numpy on the recorded arrays, so it reads the committed
+# compact results as well as a live run.
+# ---------------------------------------------------------------------------------------------
+
+END_SLICES = 2            # slices (of 2.5) next to each cap read as its end zone: 5 length units
+MEDIAN_REV = 10.0         # running median of the band count (revolutions)
+ESTABLISHED_REV = 10.0    # a count is established once its running median holds this long
+PAPER_BAND_DELTA = 0.15   # the band classes' dead zone (measures.BAND_DELTA)
+TREND_SIGMA = 2.0         # a trend counts when its slope is this many standard errors from zero
+TREND_BLOCK_REV = 5.0     # samples this far apart are taken as independent for the trend's error
+LATE_FRACTION = 1 / 3     # the radial class and trend are read over the last third
+SCATTER_SIGMA = 2.0       # the end of S_r is judged against this many of the run's own late scatter
+
+
+def _band_classes(profile, delta=PAPER_BAND_DELTA, periodic=False):
+    """Per slice: +1 big-rich, -1 small-rich, undecided slices filled with the previous decided
+    class (0 before the first); the numpy twin of :func:`jaxgran.measures.band_count`'s classes."""
+    p = np.where(np.isnan(profile), 0.5, np.asarray(profile, float))
+    if p.shape[0] >= 3:
+        if periodic:
+            p = (np.roll(p, 1) + p + np.roll(p, -1)) / 3
+        else:
+            pad = np.concatenate([p[:1], p, p[-1:]])
+            p = (pad[:-2] + pad[1:-1] + pad[2:]) / 3
+    cls = np.where(p > 0.5 + delta, 1, np.where(p < 0.5 - delta, -1, 0))
+    idx = np.where(cls != 0, np.arange(cls.shape[0]), -1)
+    last = np.maximum.accumulate(idx)
+    return np.where(last >= 0, cls[np.maximum(last, 0)], 0)
+
+
+def _runs(filled):
+    """[(class, first slice, last slice)] of the runs of equal non-zero class."""
+    out, start = [], None
+    for i, c in enumerate(filled):
+        if start is None or c != filled[start]:
+            if start is not None and filled[start] != 0:
+                out.append((int(filled[start]), start, i - 1))
+            start = i
+    if start is not None and filled[start] != 0:
+        out.append((int(filled[start]), start, len(filled) - 1))
+    return out
+
+
+def count_bands(profile, delta=PAPER_BAND_DELTA, periodic=False) -> int:
+    """Band count of one big-fraction profile, as :func:`jaxgran.measures.band_count`."""
+    runs = _runs(_band_classes(profile, delta, periodic))
+    n = len(runs)
+    if periodic and n > 1 and runs[0][0] == runs[-1][0] and runs[0][1] == 0 and runs[-1][2] == len(profile) - 1:
+        n -= 1
+    return n
+
+
+def interior(spacetime_axial, end_slices=END_SLICES, periodic=False):
+    """The axial space-time array without the end zones (both caps; periodic drums have none)."""
+    st = np.asarray(spacetime_axial, float)
+    if periodic or end_slices <= 0 or st.shape[1] <= 2 * end_slices + 2:
+        return st
+    return st[:, end_slices:-end_slices]
+
+
+def interior_band_counts(spacetime_axial, end_slices=END_SLICES, periodic=False):
+    """Band count of each recorded row, read on the interior (end zones set apart)."""
+    st = interior(spacetime_axial, end_slices, periodic)
+    return np.array([count_bands(row, periodic=periodic) for row in st], float)
+
+
+def running_median(rev, x, width=MEDIAN_REV):
+    """Centred running median of ``x`` over ``width`` revolutions."""
+    rev, x = np.asarray(rev, float), np.asarray(x, float)
+    if len(x) < 2:
+        return x.copy()
+    dr = max(float(np.median(np.diff(rev))), 1e-12)
+    h = max(0, int(round(width / dr)) // 2)
+    return np.array([np.median(x[max(0, i - h):i + h + 1]) for i in range(len(x))])
+
+
+def plateaus(rev, counts, hold=ESTABLISHED_REV):
+    """[(start, end, count)] of the stretches over which the (running-median) count is constant
+    for at least ``hold`` revolutions, in time order."""
+    rev, counts = np.asarray(rev, float), np.asarray(counts, float)
+    out, i = [], 0
+    while i < len(counts):
+        j = i
+        while j + 1 < len(counts) and counts[j + 1] == counts[i]:
+            j += 1
+        if rev[j] - rev[i] >= hold or (j == len(counts) - 1 and out and rev[j] - rev[i] >= 0.5 * hold):
+            if out and out[-1][2] == int(counts[i]):
+                # a blip shorter than ``hold`` between two stretches of one count does not end it
+                out[-1] = (out[-1][0], float(rev[j]), out[-1][2])
+            else:
+                out.append((float(rev[i]), float(rev[j]), int(counts[i])))
+        i = j + 1
+    return out
+
+
+def _bands_of(st, rev, t0, t1, periodic=False):
+    win = (rev >= t0) & (rev <= t1)
+    prof = np.nanmean(st[win], axis=0) if np.any(win) else st[np.argmin(np.abs(rev - t0))]
+    return _runs(_band_classes(prof, periodic=periodic))
+
+
+def band_events(rev, spacetime_axial, plateaus_, L, end_slices=END_SLICES, periodic=False):
+    """Each change between consecutive established counts, located from the space-time data:
+    [dict(revolution, z, kind, before, after)], ``kind`` one of 'end band vanished',
+    'two big bands merged', 'two small bands merged', 'band appeared', 'band vanished'.
+    The bands before and after are read on the interior profile averaged over the last (first)
+    half of each plateau; a band of the earlier pattern that no band of its kind overlaps later
+    has vanished (its neighbours merged where they are of one kind and are one band later); a
+    later band that nothing of its kind overlaps earlier has appeared."""
+    rev = np.asarray(rev, float)
+    st = interior(spacetime_axial, end_slices, periodic)
+    off = 0 if (periodic or st.shape[1] == np.asarray(spacetime_axial).shape[1]) else end_slices
+    nq = np.asarray(spacetime_axial).shape[1]
+    dz = L / nq
+    ev = []
+    for (a0, a1, na), (b0, b1, nb) in zip(plateaus_[:-1], plateaus_[1:]):
+        if na == nb:
+            continue
+        before = _bands_of(st, rev, 0.5 * (a0 + a1), a1, periodic)
+        after = _bands_of(st, rev, b0, 0.5 * (b0 + b1), periodic)
+        n_int = st.shape[1]
+
+        def overlaps(band, others):
+            c, s, e = band
+            return [o for o in others if o[0] == c and o[1] <= e and o[2] >= s]
+
+        for k, band in enumerate(before):
+            if overlaps(band, after):
+                continue
+            c, s, e = band
+            z = (off + 0.5 * (s + e + 1)) * dz
+            if not periodic and (s == 0 or e == n_int - 1):
+                kind = "end band vanished"
+            elif 0 < k < len(before) - 1 and before[k - 1][0] == before[k + 1][0] != c and \
+                    any(o[1] <= before[k - 1][2] and o[2] >= before[k + 1][1] for o in overlaps(before[k - 1], after)):
+                kind = f"two {'big' if before[k - 1][0] > 0 else 'small'} bands merged"
+            else:
+                kind = "band vanished"
+            ev.append(dict(revolution=b0, z=float(z), kind=kind, band="big" if c > 0 else "small",
+                           before=na, after=nb))
+        for band in after:
+            if overlaps(band, before):
+                continue
+            c, s, e = band
+            ev.append(dict(revolution=b0, z=float((off + 0.5 * (s + e + 1)) * dz), kind="band appeared",
+                           band="big" if c > 0 else "small", before=na, after=nb))
+    return ev
+
+
+def end_zones(rev, spacetime_axial, end_slices=END_SLICES, window=None):
+    """The end-zone measure: the big volume fraction of the ``end_slices`` next to each cap and of
+    the interior, averaged over ``window`` = (t0, t1) (default the last 10 % of the run), and at the
+    start (the first revolution: a mixed bed's geometric offset, the measure's own part, since a
+    big centre cannot come within d_b/2 of a cap and a small one's within d_s/2).  ``excess`` is
+    end minus interior (negative: small-rich)."""
+    rev = np.asarray(rev, float)
+    st = np.asarray(spacetime_axial, float)
+    if st.ndim != 2 or st.shape[1] <= 2 * end_slices + 2:
+        return None
+    late = (rev >= window[0]) & (rev <= window[1]) if window else _tail(rev)
+    first = rev <= rev[0] + 1.0
+
+    def at(mask):
+        m = np.nanmean(st[mask], axis=0)
+        return dict(low=float(np.nanmean(m[:end_slices])), high=float(np.nanmean(m[-end_slices:])),
+                    interior=float(np.nanmean(m[end_slices:-end_slices])))
+
+    a, s = at(late), at(first)
+    return dict(late=a, start=s, excess_low=a["low"] - a["interior"], excess_high=a["high"] - a["interior"],
+                start_excess_low=s["low"] - s["interior"], start_excess_high=s["high"] - s["interior"],
+                width=end_slices)
+
+
+def band_history(series, spacetime_axial, L, presegregated=False, periodic=False, end_slices=END_SLICES):
+    """The band count as the paper reads it (module section above): the interior count's running
+    median, its established plateaus, the initial count (the highest established count after
+    onset; for a presegregated start the count at t = 0), the final count (the running median at
+    the end), whether it coarsened (a fall from the initial count to a final count that has held
+    for at least ``ESTABLISHED_REV``), the change events and the end zones."""
+    rev = np.asarray(series["revolutions"], float)
+    raw = interior_band_counts(spacetime_axial, end_slices, periodic)
+    med = running_median(rev, raw)
+    pl = plateaus(rev, med)
+    onset = band_outcome(series, presegregated)["onset"]
+    after = [p for p in pl if onset is not None and p[1] >= onset]
+    if presegregated and pl and pl[0][0] <= rev[0] + 1e-9:
+        initial = pl[0][2]
+    else:
+        initial = max((p[2] for p in after), default=None)
+    final = int(med[-1]) if len(med) else None
+    last = pl[-1] if pl else None
+    final_held = bool(last and last[2] == final and last[1] >= rev[-1] - 1e-6 and last[1] - last[0] >= ESTABLISHED_REV)
+    coarsened = bool(initial is not None and final is not None and final < initial and final_held)
+    ev = band_events(rev, spacetime_axial, pl, L, end_slices, periodic)
+    return dict(onset=onset, initial=initial, final=final, coarsened=coarsened, final_held=final_held,
+                final_since=float(last[0]) if last and last[2] == final else None,
+                plateaus=pl, events=ev, counts=med,
+                ends=None if periodic else end_zones(rev, spacetime_axial, end_slices))
+
+
+def _sr_numpy(position, species, diameter):
+    xy = np.asarray(position, float)[:, :2]
+    m = np.asarray(diameter, float) ** 3
+    c = (m[:, None] * xy).sum(0) / m.sum()
+    r = np.sqrt(((xy - c) ** 2).sum(1))
+    big, small = species == species.max(), species == 0
+    return (r[big].mean() - r[small].mean()) / r.mean()
+
+
+def banded_null(position, species, diameter, L, n_shuffles=16, seed=0, width=2.5, periodic=False):
+    """S_r of a bed whose species are shuffled *within each axial slice*: the bands (the axial
+    pattern, slice by slice) kept and any radial order removed.  Returns (mean, standard deviation)
+    over ``n_shuffles`` shuffles, and ``n_shuffles``; the diameters move with the labels."""
+    pos = np.asarray(position, float)
+    sp = np.asarray(species).astype(int)
+    d = np.asarray(diameter, float)
+    nq = max(int(round(L / width)), 1)
+    z = np.mod(pos[:, 2], L) if periodic else pos[:, 2]
+    q = np.clip(np.floor(z / (L / nq)).astype(int), 0, nq - 1)
+    rng = np.random.default_rng(seed)
+    groups = [np.flatnonzero(q == k) for k in range(nq)]
+    vals = []
+    for _ in range(n_shuffles):
+        sp2, d2 = sp.copy(), d.copy()
+        for g in groups:
+            if len(g) > 1:
+                p = rng.permutation(g)
+                sp2[g], d2[g] = sp[p], d[p]
+        vals.append(_sr_numpy(pos, sp2, d2))
+    return float(np.mean(vals)), float(np.std(vals, ddof=1)), int(n_shuffles)
+
+
+def trend(rev, x, t0=None):
+    """Least-squares slope of ``x`` over revolutions >= ``t0`` (default: the last third) and its
+    standard error, samples ``TREND_BLOCK_REV`` apart counted as independent (the series are
+    smoothed and correlated over a few revolutions)."""
+    rev, x = np.asarray(rev, float), np.asarray(x, float)
+    if t0 is None:
+        t0 = rev[-1] - LATE_FRACTION * (rev[-1] - rev[0])
+    m = (rev >= t0) & np.isfinite(x)
+    if m.sum() < 3:
+        return 0.0, math.inf, 0.0
+    r, y = rev[m], x[m]
+    A = np.c_[r - r.mean(), np.ones_like(r)]
+    (slope, mean), *_ = np.linalg.lstsq(A, y, rcond=None)
+    resid = y - A @ np.array([slope, mean])
+    span = r[-1] - r[0]
+    n_eff = max(span / TREND_BLOCK_REV, 2.0)
+    err = float(np.std(resid) * math.sqrt(12.0 / n_eff) / max(span, 1e-12))
+    return float(slope), err, float(np.std(resid))
+
+
+def radial_reading(series, null=None, upto=None) -> dict:
+    """The radial class against a null that keeps the bands.
+
+    ``null`` = (mean, sd, n) of :func:`banded_null` on the run's late state (None: the whole-drum
+    mixed level, 0).  The peak is judged against the mixed bed's threshold as in
+    :func:`radial_class`; the end (mean of the smoothed S_r over the last 10 %) against the banded
+    null, with a threshold of the largest of: that threshold, 3 standard errors of the null's mean,
+    and ``SCATTER_SIGMA`` times the run's own late scatter (the residual of smoothed S_r about its
+    trend over the last third; it is 3-8 times the whole-drum shuffle's scatter).  ``I``: end below null - threshold; ``none``: no peak; ``P``: end
+    above null + half of (peak - null); ``T`` otherwise.  ``upto`` reads the run as if it had
+    stopped there."""
+    rev = np.asarray(series["revolutions"], float)
+    sr = np.asarray(series["S_r"], float)
+    if upto is not None:
+        keep = rev <= upto + 1e-9
+        series = {k: np.asarray(v)[keep] for k, v in series.items() if np.ndim(v) and len(v) == len(rev)}
+        rev, sr = rev[keep], sr[keep]
+    base = radial_class(series)
+    if base["radial"] == "undefined":
+        return dict(base, reference=math.nan, threshold_end=math.nan, late_scatter=math.nan, slope=0.0,
+                    slope_err=math.inf)
+    s = smooth(rev, sr)
+    slope, err, scatter = trend(rev, s)
+    ref, ref_sd, n_null = (0.0, 0.0, 1) if null is None else null
+    thr_end = max(base["threshold"], 3 * ref_sd / math.sqrt(max(n_null, 1)), SCATTER_SIGMA * scatter)
+    peak, end = base["peak"], base["end"]
+    if end < ref - thr_end:
+        cls = "I"
+    elif peak <= base["threshold"]:
+        cls = "none"
+    elif end - ref >= PERMANENT_KEEP * (peak - ref):
+        cls = "P"
+    else:
+        cls = "T"
+    return dict(base, radial=cls, radial_whole_drum=base["radial"], reference=ref, reference_sd=ref_sd,
+                threshold_end=thr_end, late_scatter=scatter, slope=slope, slope_err=err)
+
+
+def _class_of_end(r, end):
+    """The radial class ``r`` (a :func:`radial_reading`) would have with its end at ``end``."""
+    ref, thr = r["reference"], r["threshold_end"]
+    if end < ref - thr:
+        return "I"
+    if r["peak"] <= r["threshold"]:
+        return "none"
+    return "P" if end - ref >= PERMANENT_KEEP * (r["peak"] - ref) else "T"
+
+
+def decided(series, spacetime_axial, L, paper_revolutions, presegregated=False, periodic=False, null=None):
+    """Whether a run is long enough to decide its outcome, by stated rules (docs/model.md,
+    'Outcome rules'): returns dict(decided, bands, radial, why).
+
+    * **bands**: a banded run is decided when its established count has not changed over the
+      last half of the run (the paper's reading of B: "a steady state is read when the pattern
+      holds over the latter half"); a run without bands when the S_a excess stayed below
+      ``BAND_EXCESS`` over the last half and its trend there, extrapolated to the paper's length,
+      does not reach it; a presegregated run when its banded/mixed state holds over the last half
+      and the excess's trend, so extrapolated, does not cross ``BAND_EXCESS``.
+    * **radial**: the class read at 2/3, 5/6 and all of the run is the same, and S_r's trend over
+      the last third (counted only where it is ``TREND_SIGMA`` standard errors from zero),
+      extrapolated to the paper's length, does not move the end across a class boundary.
+    * A run that has reached the paper's revolutions is decided as it stands."""
+    rev = np.asarray(series["revolutions"], float)
+    T = float(rev[-1])
+    if T >= paper_revolutions - 1e-6:
+        return dict(decided=True, bands=True, radial=True, why=f"reached the paper's {paper_revolutions:g} revolutions")
+    why = []
+    hist = band_history(series, spacetime_axial, L, presegregated, periodic)
+    sa = np.asarray(series["S_a"], float) - np.asarray(series.get("S_a_mixed", np.zeros_like(rev)), float)
+    ex = smooth(rev, sa)
+    half = rev >= 0.5 * T
+    s_ex, e_ex, _ = trend(rev, ex, 0.5 * T)
+    s_ex = s_ex if abs(s_ex) > TREND_SIGMA * e_ex else 0.0
+    ex_end = float(np.mean(ex[_tail(rev)]))
+    ex_at_paper = ex_end + s_ex * (paper_revolutions - T)
+    banded_now = hist["final"] is not None and hist["final"] >= 2 and ex_end > BAND_EXCESS
+    if presegregated:
+        state_held = bool(np.all(ex[half] > BAND_EXCESS) or np.all(ex[half] <= BAND_EXCESS))
+        crosses = (ex_end > BAND_EXCESS) != (ex_at_paper > BAND_EXCESS)
+        bands_ok = state_held and not crosses
+        if not state_held:
+            why.append("the bands' state changed in the last half")
+        elif crosses:
+            why.append(f"S_a's excess trends to {ex_at_paper:.2f} by the paper's length (threshold {BAND_EXCESS})")
+    elif banded_now:
+        since = hist["final_since"]
+        bands_ok = since is not None and since <= 0.5 * T + 1e-6
+        if not bands_ok:
+            why.append(f"the band count {hist['final']} holds only since revolution "
+                       f"{since if since is not None else T:.0f} (needs the last half, from {0.5 * T:.0f})")
+    else:
+        below = bool(np.all(ex[half] <= BAND_EXCESS))
+        bands_ok = below and ex_at_paper <= BAND_EXCESS
+        if not below:
+            why.append("S_a's excess rose above the band threshold in the last half")
+        elif not bands_ok:
+            why.append(f"S_a's excess trends to {ex_at_paper:.2f} by the paper's length")
+    reads = [radial_reading(series, null, upto=f * T)["radial"] for f in (2 / 3, 5 / 6)]
+    r = radial_reading(series, null)
+    slope = r["slope"] if abs(r["slope"]) > TREND_SIGMA * r["slope_err"] else 0.0
+    at_paper = _class_of_end(r, r["end"] + slope * (paper_revolutions - T))
+    rad_ok = all(x == r["radial"] for x in reads) and at_paper == r["radial"]
+    if not all(x == r["radial"] for x in reads):
+        why.append(f"the radial class read at 2/3, 5/6 and all of the run: {reads + [r['radial']]}")
+    elif at_paper != r["radial"]:
+        why.append(f"S_r's trend ({slope:+.1e} per revolution) would make it {at_paper} by the paper's length")
+    ok = bool(bands_ok and rad_ok)
+    return dict(decided=ok, bands=bool(bands_ok), radial=bool(rad_ok),
+                why="; ".join(why) if why else f"decided at revolution {T:.0f}")
