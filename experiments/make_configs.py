@@ -16,6 +16,12 @@ particles (same L/D; T and U have 16,800 particles at L = 180, an effective fill
 (coarsening against log time), 200 for their repeats and the presegregated starts, 60
 where the claim is radial segregation without bands (high fill).  Every config states
 its wall reading in ``[wall]`` (docs/model.md, "Wall readings").
+
+``X_small_froude.toml`` is the Froude-matched twin (issue 32): the same twin with Omega x sqrt 2,
+so that Fr = Omega^2 D / 2g equals the paper's at half its diameter (the fixed-Omega twin halves
+Fr: its Omega = 0.1 rows run at Fr 0.015-0.02, below every run of the paper).  The same number of
+revolutions; dt unchanged (the collision time does not depend on Omega), so a revolution costs
+1/sqrt 2 of the fixed-Omega twin's steps.
 """
 import csv
 import math
@@ -31,7 +37,10 @@ TWIN_REVOLUTIONS = {**{r: 150.0 for r in "ABCJKLPQRS"}, **{r: 200.0 for r in "FG
                     **{r: 200.0 for r in "TUV"}, **{r: 60.0 for r in "DHIO"}}
 
 
-def toml(row, small):
+FROUDE = math.sqrt(2.0)
+
+
+def toml(row, small, froude=False):
     D, L = float(row["D"]), float(row["L"])
     k_n = float(row["k_n"])
     dt = 0.005 * math.sqrt(1000.0 / k_n)
@@ -42,11 +51,14 @@ def toml(row, small):
     rev = float(row["revolutions"])
     if small:
         D, L, n, rev = D / 2, L / 2, int(round(n / 8)), TWIN_REVOLUTIONS[row["id"]]
+    omega = float(row["omega"]) * (FROUDE if froude else 1.0)
     lines = [f"# Table I run {row['id']}" + (f" (scaled-down twin: D/2, L/2, N/8, {rev:g} revolutions)" if small else
                                               f" at the paper's size ({row['revolutions']} revolutions)"),
+             *([f"# Froude-matched: Omega = {float(row['omega'])} x sqrt 2, so that Omega^2 D / 2g is the paper's"]
+               if froude else []),
              f"# paper's outcome: radial {row['radial'] or 'none'}, axial bands {row['axial_bands']}",
              "[scene]", f"D = {D}", f"L = {L}", 'ends = "caps"', f"b = {float(row['b'])}",
-             f"omega = {float(row['omega'])}", f"dt = {dt:.6g}", 'dtype = "float32"']
+             f"omega = {omega:.10g}", f"dt = {dt:.6g}", 'dtype = "float32"']
     no_spring = float(row["k_s"]) == 0
     if no_spring:
         # the wall keeps its restoring spring (below), so the history sub-model is on; with k_s = 0
@@ -69,7 +81,7 @@ def toml(row, small):
               f'arrangement = "{row["initial"]}"', f"seed = {seed}", "",
               "[run]", f"revolutions = {rev}", "measure_every = 0.1",
               f"snapshot_every = {2.0 if small else 10.0}", f"checkpoint_every = {1.0 if small else 2.0}",
-              f'name = "{row["id"]}{"_small" if small else ""}"', ""]
+              f'name = "{row["id"]}{"_small" if small else ""}{"_froude" if froude else ""}"', ""]
     return "\n".join(lines)
 
 
@@ -79,7 +91,8 @@ def main(table=DEFAULT_TABLE):
         for small in (False, True):
             name = f"{row['id']}{'_small' if small else ''}.toml"
             (HERE / name).write_text(toml(row, small))
-    print(f"wrote {2 * len(rows)} configurations to {HERE}")
+        (HERE / f"{row['id']}_small_froude.toml").write_text(toml(row, True, froude=True))
+    print(f"wrote {3 * len(rows)} configurations to {HERE}")
 
 
 if __name__ == "__main__":

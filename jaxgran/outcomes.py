@@ -143,6 +143,7 @@ TREND_SIGMA = 2.0         # a trend counts when its slope is this many standard 
 TREND_BLOCK_REV = 5.0     # samples this far apart are taken as independent for the trend's error
 LATE_FRACTION = 1 / 3     # the radial class and trend are read over the last third
 SCATTER_SIGMA = 2.0       # the end of S_r is judged against this many of the run's own late scatter
+NO_BANDS_MIN_REV = 100.0  # no run is called band-free before this (the twins' latest onset is 68, A's)
 
 
 def _band_classes(profile, delta=PAPER_BAND_DELTA, periodic=False):
@@ -439,7 +440,7 @@ def decided(series, spacetime_axial, L, paper_revolutions, presegregated=False, 
       last half of the run (the paper's reading of B: "a steady state is read when the pattern
       holds over the latter half"); a run without bands when the S_a excess stayed below
       ``BAND_EXCESS`` over the last half and its trend there, extrapolated to the paper's length,
-      does not reach it; a presegregated run when its banded/mixed state holds over the last half
+      does not reach it, and it has run at least ``NO_BANDS_MIN_REV``; a presegregated run when its banded/mixed state holds over the last half
       and the excess's trend, so extrapolated, does not cross ``BAND_EXCESS``.
     * **radial**: the class read at 2/3, 5/6 and all of the run is the same, and S_r's trend over
       the last third (counted only where it is ``TREND_SIGMA`` standard errors from zero),
@@ -475,11 +476,13 @@ def decided(series, spacetime_axial, L, paper_revolutions, presegregated=False, 
                        f"{since if since is not None else T:.0f} (needs the last half, from {0.5 * T:.0f})")
     else:
         below = bool(np.all(ex[half] <= BAND_EXCESS))
-        bands_ok = below and ex_at_paper <= BAND_EXCESS
+        bands_ok = below and ex_at_paper <= BAND_EXCESS and T >= NO_BANDS_MIN_REV
         if not below:
             why.append("S_a's excess rose above the band threshold in the last half")
-        elif not bands_ok:
+        elif ex_at_paper > BAND_EXCESS:
             why.append(f"S_a's excess trends to {ex_at_paper:.2f} by the paper's length")
+        elif not bands_ok:
+            why.append(f"no bands yet, but a run is not called band-free before {NO_BANDS_MIN_REV:g} revolutions")
     reads = [radial_reading(series, null, upto=f * T)["radial"] for f in (2 / 3, 5 / 6)]
     r = radial_reading(series, null)
     slope = r["slope"] if abs(r["slope"]) > TREND_SIGMA * r["slope_err"] else 0.0

@@ -20,6 +20,14 @@ its parent, so a killed ``reproduce`` leaves nothing running.
 The repeats of Table I (F and G of E, N of M) are seeds of their parent twin: ``E``
 with ``--seeds 3`` runs E's seeds 0, 1, 2, which are E, F and G.
 
+``--until-decided`` goes on with each job, past its configuration's revolutions, until its
+outcome is decided by the rules of :func:`jaxgran.outcomes.decided` or it reaches the paper's
+revolutions for its row (or ``--max-revolutions``), whichever comes first: it runs in stages
+(each a quarter of the revolutions so far, at least ``STAGE_MIN_REV``), reads the run after each,
+and writes the reading to the job's ``decided.json``; run the same command again to go on.
+``--twin froude`` runs the Froude-matched twins (``<RUN>_small_froude.toml``: Omega x sqrt 2) in
+``DIR/<RUN>_froude/s<seed>/``.
+
 ``--report`` reads the jobs' run files, keeps the compact results (series and
 space-time arrays, no snapshots) under ``--data`` and writes the results page
 (:mod:`jaxgran.report`) from them; the page regenerates from ``--data`` alone.
@@ -35,10 +43,13 @@ from .errors import ConfigError
 
 # Table I itself (its rows, the repeats, the twins' folder) lives in jaxgran.table1, which the
 # results page reads too
-from .table1 import EXPERIMENTS, PRIORITY, REPEATS, table1, twin_config  # noqa: F401 (re-exported)
+from .table1 import EXPERIMENTS, PRIORITY, REPEATS, TWINS, job_name, row_of, table1, twin_config  # noqa: F401
+
+STAGE_MIN_REV = 20.0       # --until-decided: the shortest stage between two readings
+STAGE_FRACTION = 0.25      # ... and otherwise a quarter of the revolutions so far
 
 
-def jobs(runs=None, seeds=1, experiments=None):
+def jobs(runs=None, seeds=1, experiments=None, twin="fixed"):
     """[(run, seed)] in the order they are run: each seed round over the runs, claim-deciding runs first."""
     ids = [r["id"] for r in table1(Path(experiments) / "table1.csv" if experiments else None)]
     if runs:
@@ -62,7 +73,7 @@ def jobs(runs=None, seeds=1, experiments=None):
             if job not in out:
                 out.append(job)
     for r in order:
-        twin_config(REPEATS.get(r, (r,))[0], experiments)
+        twin_config(REPEATS.get(r, (r,))[0], experiments, twin)
     return out
 
 
@@ -75,33 +86,73 @@ def _target(cfg, cap):
     return min(rev, cap) if cap else rev
 
 
-def job_costs(todo, cap=None, experiments=None, sets=()):
-    """Particle-steps of each (run, seed) job, for time estimates and balancing."""
+def paper_revolutions(run_id, seed, experiments=None) -> float:
+    """The revolutions of the paper's run that job (run_id, seed) reproduces (E seed 1 is F's)."""
+    t = table1(Path(experiments) / "table1.csv" if experiments else None)
+    return float(row_of(run_id, seed, t)["revolutions"])
+
+
+def job_costs(todo, cap=None, experiments=None, sets=(), twin="fixed", until_decided=False):
+    """Particle-steps of each (run, seed) job, for time estimates and balancing (``until_decided``:
+    to the paper's revolutions, the most such a job may run)."""
     from . import config as C
     out = []
     for r, s in todo:
-        cfg = C.load(twin_config(r, experiments), [f"initial.seed={s}", *sets])
-        out.append(C.n_particles(cfg) * _target(cfg, cap) * C.steps_per_revolution(cfg))
+        cfg = C.load(twin_config(r, experiments, twin), [f"initial.seed={s}", *sets])
+        rev = _target(cfg, cap)
+        if until_decided:
+            paper = paper_revolutions(r, s, experiments)
+            rev = max(rev, min(paper, cap) if cap else paper)
+        out.append(C.n_particles(cfg) * rev * C.steps_per_revolution(cfg))
     return out
 
 
-def run_job(run_id, seed, out, cap=None, progress=True, log=print, experiments=None, sets=()):
-    """Create, resume or skip one job; returns a summary dict."""
+def reading(run, run_id, seed, experiments=None) -> dict:
+    """A live job read by the outcome rules: :func:`jaxgran.outcomes.decided` on its series and
+    axial space-time array, the banded null from its current state (the last snapshot)."""
+    import numpy as np
+    from . import outcomes as O
+    sc = run.cfg["scene"]
+    L, per = float(sc["L"]), sc.get("ends") == "periodic"
+    pre = run.cfg["initial"]["arrangement"] == "presegregated"
+    series = {k: np.asarray(v) for k, v in run.series.items()}
+    st = np.asarray(run.spacetime["axial"], float)
+    null = O.banded_null(np.asarray(run.state.position), np.asarray(run.particles["species"]),
+                         np.asarray(run.particles["diameter"]), L, periodic=per)
+    paper = paper_revolutions(run_id, seed, experiments)
+    d = O.decided(series, st, L, paper, pre, per, null)
+    h = O.band_history(series, st, L, pre, per)
+    r = O.radial_reading(series, null)
+    return dict(d, revolutions=float(run.revolutions), paper_revolutions=paper, radial_class=r["radial"],
+                bands_initial=h["initial"], bands_final=h["final"], coarsened=h["coarsened"],
+                banded_null=list(null), events=h["events"])
+
+
+def _write_reading(d, rd):
+    import json
+    import os
+    tmp = Path(d) / "decided.json.tmp"
+    tmp.write_text(json.dumps(rd, indent=1, default=float))
+    os.replace(tmp, Path(d) / "decided.json")
+
+
+def run_job(run_id, seed, out, cap=None, progress=True, log=print, experiments=None, sets=(), twin="fixed",
+            until_decided=False):
+    """Create, resume or skip one job; returns a summary dict.  ``until_decided``: go on in
+    stages until the outcome rules call the job decided, or to the paper's revolutions (module
+    docstring)."""
     from . import config as C
     from .runner import Run
-    d = job_dir(out, run_id, seed)
-    cfg = C.load(twin_config(run_id, experiments), [f"initial.seed={seed}", *sets])
+    d = job_dir(out, job_name(run_id, twin), seed)
+    cfg = C.load(twin_config(run_id, experiments, twin), [f"initial.seed={seed}", *sets])
     target = _target(cfg, cap)
     cfg["run"]["revolutions"] = target
+    if until_decided:
+        paper = paper_revolutions(run_id, seed, experiments)
+        limit = min(paper, cap) if cap else paper
+        return _run_until_decided(run_id, seed, d, cfg, target, limit, progress, log, experiments)
     if (d / "run.h5").is_file():
-        run = Run.open(d)
-        # the job's configuration must be the one asked for: resuming it under other values would
-        # report the stored ones as if they were the new
-        diff = C.differences(cfg, run.cfg, ignore=("run.revolutions",))
-        if diff:
-            what = "; ".join(f"{k} = {b!r} there, {a!r} asked for" for k, a, b in diff[:4])
-            raise ConfigError(f"{run_id} seed {seed}: the job in {d} was run with another configuration ({what}): "
-                              f"use another --out for the new values, or delete {d} to start it again")
+        run = _open_job(run_id, seed, d, cfg)
         want = run.steps_for(target)
         if run.step >= want:
             log(f"jaxgran reproduce: {run_id} seed {seed}: done ({run.revolutions:.1f} revolutions), skipped")
@@ -117,22 +168,70 @@ def run_job(run_id, seed, out, cap=None, progress=True, log=print, experiments=N
                 n=int(run.state.n))
 
 
-def reproduce(runs=None, seeds=1, out="runs/reproduce", cap=None, progress=True, log=print, experiments=None,
-              sets=()):
-    """Run every job in turn (see module docstring); prints progress with the time left."""
+def _open_job(run_id, seed, d, cfg):
+    """Open a job's run; its configuration must be the one asked for: resuming it under other
+    values would report the stored ones as if they were the new."""
     from . import config as C
-    todo = jobs(runs, seeds, experiments)
+    from .runner import Run
+    run = Run.open(d)
+    diff = C.differences(cfg, run.cfg, ignore=("run.revolutions",))
+    if diff:
+        what = "; ".join(f"{k} = {b!r} there, {a!r} asked for" for k, a, b in diff[:4])
+        raise ConfigError(f"{run_id} seed {seed}: the job in {d} was run with another configuration ({what}): "
+                          f"use another --out for the new values, or delete {d} to start it again")
+    return run
+
+
+def _run_until_decided(run_id, seed, d, cfg, target, limit, progress, log, experiments):
+    from .runner import Run
+    target = min(target, limit)
+    if (d / "run.h5").is_file():
+        run = _open_job(run_id, seed, d, cfg)
+        target = max(target, min(run.revolutions, limit))
+    else:
+        log(f"jaxgran reproduce: {run_id} seed {seed}: starting ({target:g} revolutions, then until decided or "
+            f"{limit:g}) in {d}")
+        run = Run.create(cfg, d, force=True, log=log)
+    ran = False
+    while True:
+        want = run.steps_for(target)
+        if run.step < want:
+            run.cfg["run"]["revolutions"] = target
+            run.total_steps = want
+            log(f"jaxgran reproduce: {run_id} seed {seed}: running from {run.revolutions:.1f} to {target:g} "
+                f"revolutions")
+            run.execute(progress=progress)
+            ran = True
+        rd = reading(run, run_id, seed, experiments)
+        _write_reading(d, rd)
+        at_limit = run.revolutions >= limit - 1e-6
+        if rd["decided"] or at_limit:
+            why = rd["why"] if rd["decided"] else f"stopped at {limit:g} revolutions, undecided: {rd['why']}"
+            log(f"jaxgran reproduce: {run_id} seed {seed}: {run.revolutions:.1f} revolutions, "
+                f"{'decided' if rd['decided'] else 'not decided'} ({why})")
+            break
+        log(f"jaxgran reproduce: {run_id} seed {seed}: not decided at {run.revolutions:.1f} revolutions "
+            f"({rd['why']})")
+        target = min(limit, run.revolutions + max(STAGE_MIN_REV, STAGE_FRACTION * run.revolutions))
+    return dict(run=run_id, seed=seed, status="ran" if ran else "done", revolutions=run.revolutions,
+                wall_s=run.wall_s, n=int(run.state.n), decided=rd["decided"], why=rd["why"])
+
+
+def reproduce(runs=None, seeds=1, out="runs/reproduce", cap=None, progress=True, log=print, experiments=None,
+              sets=(), twin="fixed", until_decided=False):
+    """Run every job in turn (see module docstring); prints progress with the time left."""
+    todo = jobs(runs, seeds, experiments, twin)
     # cost of each job in particle-steps, for the overall time estimate
-    cost = job_costs(todo, cap, experiments, sets)
+    cost = job_costs(todo, cap, experiments, sets, twin, until_decided)
     total = sum(cost)
     done_cost, rate = 0.0, None
     t0 = time.perf_counter()
     results = []
     for k, ((r, s), c) in enumerate(zip(todo, cost)):
-        d = job_dir(out, r, s)
+        d = job_dir(out, job_name(r, twin), s)
         log(f"jaxgran reproduce: job {k + 1}/{len(todo)}: {r} seed {s}")
         t1 = time.perf_counter()
-        res = run_job(r, s, out, cap, progress, log, experiments, sets)
+        res = run_job(r, s, out, cap, progress, log, experiments, sets, twin, until_decided)
         results.append(res)
         dt = time.perf_counter() - t1
         if res["status"] == "ran" and dt > 30:
@@ -181,7 +280,8 @@ def auto_jobs(n_jobs: int) -> int:
     return max(1, min(cores, int(n_jobs)))
 
 
-def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, log=print, experiments=None, sets=()):
+def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, log=print, experiments=None, sets=(),
+                 twin="fixed", until_decided=False):
     """Run the jobs in ``n_proc`` processes side by side, the cores split between them (each
     process pinned to its share, its native kernels given that many threads); each process
     runs its queue as :func:`reproduce` does (resumable, finished jobs skipped)."""
@@ -189,8 +289,8 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
     import subprocess
     import sys
     from . import config as C
-    todo = jobs(runs, seeds, experiments)
-    costs = job_costs(todo, cap, experiments, sets)
+    todo = jobs(runs, seeds, experiments, twin)
+    costs = job_costs(todo, cap, experiments, sets, twin, until_decided)
     k = max(1, min(int(n_proc), len(todo)))
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
     per = max(1, len(cores) // k)
@@ -201,6 +301,7 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
         args = [sys.executable, "-c", "import sys; from jaxgran.cli import console; sys.exit(console())", "reproduce",
                 "--out", str(out), "--quiet", *(["--max-revolutions", str(cap)] if cap else []),
                 *(["--experiments", str(experiments)] if experiments else []),
+                "--twin", twin, *(["--until-decided"] if until_decided else []),
                 *[x for s_ in sets for x in ("--set", s_)], *[x for r, s in q for x in ("--job", f"{r}:{s}")]]
         env = dict(os.environ, JAXGRAN_NATIVE_THREADS=str(len(mine)))
         log(f"jaxgran reproduce: process {i + 1}/{k} on cores {mine}: "
@@ -223,8 +324,10 @@ def cli(a):
     cap = a.max_revolutions
     if cap is not None and not (math.isfinite(cap) and cap > 0):
         raise ConfigError(f"--max-revolutions {cap!r} is not allowed: expected a finite number > 0")
+    if a.twin not in TWINS:
+        raise ConfigError(f"--twin {a.twin!r} is not allowed: expected one of {', '.join(TWINS)}")
     if a.jobs == "auto":
-        a.jobs = None if a.job else auto_jobs(len(jobs(a.runs or None, a.seeds, a.experiments)))
+        a.jobs = None if a.job else auto_jobs(len(jobs(a.runs or None, a.seeds, a.experiments, a.twin)))
     else:
         try:
             a.jobs = int(a.jobs)
@@ -235,13 +338,16 @@ def cli(a):
     if a.job:
         for spec in a.job:
             rid, _, seed = spec.partition(":")
-            jobs([rid], 1, a.experiments)          # validates the run id and its twin
-            run_job(rid, int(seed), a.out, cap, progress=not a.quiet, experiments=a.experiments, sets=a.set)
+            jobs([rid], 1, a.experiments, a.twin)          # validates the run id and its twin
+            run_job(rid, int(seed), a.out, cap, progress=not a.quiet, experiments=a.experiments, sets=a.set,
+                    twin=a.twin, until_decided=a.until_decided)
         return
     if a.jobs and a.jobs > 1:
-        side_by_side(a.runs or None, a.seeds, a.out, cap, a.jobs, sets=a.set, experiments=a.experiments)
+        side_by_side(a.runs or None, a.seeds, a.out, cap, a.jobs, sets=a.set, experiments=a.experiments,
+                     twin=a.twin, until_decided=a.until_decided)
         return
-    reproduce(a.runs or None, a.seeds, a.out, cap, progress=not a.quiet, sets=a.set, experiments=a.experiments)
+    reproduce(a.runs or None, a.seeds, a.out, cap, progress=not a.quiet, sets=a.set, experiments=a.experiments,
+              twin=a.twin, until_decided=a.until_decided)
 
 
 def add_parser(sub):
@@ -254,6 +360,12 @@ def add_parser(sub):
     r.add_argument("--experiments", default=None,
                    help="folder with table1.csv and the <RUN>_small.toml twins (default: ./experiments)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.add_argument("--until-decided", action="store_true",
+                   help="go on with each job until its outcome is decided (jaxgran.outcomes.decided) or it reaches "
+                        "the paper's revolutions (or --max-revolutions); writes DIR/<RUN>/s<seed>/decided.json")
+    r.add_argument("--twin", default="fixed", choices=sorted(TWINS),
+                   help="the twin's scaling: fixed (the paper's Omega at D/2, the default) or froude (Omega x sqrt 2, "
+                        "the paper's Froude number; jobs in DIR/<RUN>_froude/)")
     r.add_argument("--jobs", default="auto",
                    help="run the jobs in this many processes side by side, the cores split between them "
                         "(default auto: one per core, at most one per job; 1: one process on all cores)")

@@ -183,7 +183,8 @@ def test_every_experiment_config_loads_and_fits():
     root = Path(__file__).resolve().parent.parent / "experiments"
     files = sorted(root.glob("*.toml"))
     extra = {"E_halfL.toml", "calibration_drum.toml"}   # E at full D with L/2; the calibration drum
-    assert len(files) == 44 + len(extra) and extra <= {f.name for f in files}   # 22 runs of Table I and their twins
+    assert len(files) == 66 + len(extra) and extra <= {f.name for f in files}   # 22 runs of Table I, their twins
+    assert len(list(root.glob("*_small_froude.toml"))) == 22                   # and their Froude-matched twins
     for f in files:
         cfg = C.load(f)
         sc = C.scene_from(cfg)

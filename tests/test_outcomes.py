@@ -203,3 +203,12 @@ def test_the_new_rules_on_the_committed_runs():
     s, st, L, z = load("V_s0")
     null = O.banded_null(z["final_position"], z["species"], z["diameter"], L)
     assert O.radial_class(s)["radial"] == "I" and O.radial_reading(s, null)["radial"] != "I"
+
+
+def test_a_short_run_without_bands_is_not_called_band_free():
+    s = series(lambda r: 0.2 * (1 - np.exp(-r / 5)), rev_max=60)
+    st = _spacetime(s["revolutions"], lambda r: [])
+    d = O.decided(s, st, 60.0, paper_revolutions=500)
+    assert not d["bands"] and "band-free" in d["why"]
+    s = series(lambda r: 0.2 * (1 - np.exp(-r / 5)), rev_max=150)
+    assert O.decided(s, _spacetime(s["revolutions"], lambda r: []), 60.0, paper_revolutions=500)["decided"]

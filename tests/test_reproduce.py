@@ -172,3 +172,32 @@ def test_the_committed_results_page_is_what_its_committed_data_say(tmp_path, mon
     monkeypatch.chdir(tmp_path)
     report.write_page(Path("docs/reproduction"), Path("docs/reproduction.md"), experiments=ROOT / "experiments")
     assert (docs / "reproduction.md").read_text() == (ROOT / "docs" / "reproduction.md").read_text()
+
+
+def test_until_decided_goes_on_in_stages_to_the_paper_length_and_is_then_skipped(experiments, tmp_path, capsys):
+    """--until-decided: a job not decided at its configured revolutions goes on in stages; at the
+    paper's revolutions (here a table whose E ran 0.16) it stops, decided as it stands, its reading
+    in decided.json; the same command again runs nothing.  --twin froude uses <RUN>_small_froude."""
+    import csv
+    import json
+    rows = list(csv.DictReader(open(experiments / "table1.csv")))
+    for r in rows:
+        if r["id"] == "E":
+            r["revolutions"] = "0.16"
+    with open(experiments / "table1.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (experiments / "E_small_froude.toml").write_text(TWIN.format(id="E", ks=500.0).replace(
+        "[initial]", "[initial]").replace("D = 8.0", "D = 8.0\nomega = 0.2828427125"))
+    out = tmp_path / "jobs"
+    res = R.run_job("E", 0, out, progress=False, experiments=experiments, until_decided=True, twin="froude")
+    assert res["revolutions"] == pytest.approx(0.16, abs=1e-3) and res["decided"]
+    rd = json.loads((out / "E_froude" / "s0" / "decided.json").read_text())
+    assert rd["decided"] and "paper's 0.16" in rd["why"] and rd["paper_revolutions"] == 0.16
+    log = capsys.readouterr().out
+    assert "running from 0.1 to 0.16" in log
+    again = R.run_job("E", 0, out, progress=False, experiments=experiments, until_decided=True, twin="froude")
+    assert again["status"] == "done"
+    with pytest.raises(ConfigError, match="--twin 'half' is not allowed"):
+        R.jobs(["E"], experiments=experiments, twin="half")
