@@ -204,7 +204,7 @@ def _run_until_decided(run_id, seed, d, cfg, target, limit, progress, log, exper
             ran = True
         rd = reading(run, run_id, seed, experiments)
         _write_reading(d, rd)
-        at_limit = run.revolutions >= limit - 1e-6
+        at_limit = run.step >= run.steps_for(limit)      # steps, not revolutions: the last step rounds
         if rd["decided"] or at_limit:
             why = rd["why"] if rd["decided"] else f"stopped at {limit:g} revolutions, undecided: {rd['why']}"
             log(f"jaxgran reproduce: {run_id} seed {seed}: {run.revolutions:.1f} revolutions, "
@@ -213,6 +213,8 @@ def _run_until_decided(run_id, seed, d, cfg, target, limit, progress, log, exper
         log(f"jaxgran reproduce: {run_id} seed {seed}: not decided at {run.revolutions:.1f} revolutions "
             f"({rd['why']})")
         target = min(limit, run.revolutions + max(STAGE_MIN_REV, STAGE_FRACTION * run.revolutions))
+        if run.steps_for(target) <= run.step:     # nothing left to run: never read the same state twice
+            break
     return dict(run=run_id, seed=seed, status="ran" if ran else "done", revolutions=run.revolutions,
                 wall_s=run.wall_s, n=int(run.state.n), decided=rd["decided"], why=rd["why"])
 

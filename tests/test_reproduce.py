@@ -199,5 +199,8 @@ def test_until_decided_goes_on_in_stages_to_the_paper_length_and_is_then_skipped
     assert "running from 0.1 to 0.16" in log
     again = R.run_job("E", 0, out, progress=False, experiments=experiments, until_decided=True, twin="froude")
     assert again["status"] == "done"
+    # a cap that the last step rounds below (0.3 revolutions of this drum end a little short of 0.3)
+    capped = R.run_job("E", 1, out, cap=0.13, progress=False, experiments=experiments, until_decided=True)
+    assert capped["revolutions"] == pytest.approx(0.13, abs=1e-3) and not capped["decided"]
     with pytest.raises(ConfigError, match="--twin 'half' is not allowed"):
         R.jobs(["E"], experiments=experiments, twin="half")
