@@ -25,10 +25,15 @@ from .plots import CMAP, render
 from .table1 import REPEATS, table1
 
 CLAIMS = {
-    1: "Early radial segregation with a small-particle core, transient in some runs and permanent in others",
-    2: "Without the restoring spring (M, N, O) radial segregation is inverted once bands form",
-    3: "High fill (D, H, I, O) keeps radial segregation and forms no bands",
-    4: "Bands form over tens to hundreds of revolutions and coarsen, the count falling roughly with log(time)",
+    1: "\"The radial component of the segregation may be transient or long lasting\": radial segregation "
+       "appears first, peaking after 10-20 revolutions, with a core of small particles",
+    2: "Without the restoring force (k_s = 0, runs M, N) radial segregation becomes inverted when axial bands "
+       "appear; with it, the core is small particles (O, at high fill, forms no bands and keeps its core)",
+    3: "High fill (rho >= 0.4: D, H, I, O) favours permanent radial segregation and suppresses axial "
+       "segregation",
+    4: "\"The axial component may or may not develop\": bands form over tens to hundreds of revolutions and "
+       "coarsen, by end bands vanishing and big bands merging (run B: \"the initial 17 bands are eventually "
+       "reduced to 11\"), the count falling roughly logarithmically with time, as in experiment",
     5: "From a presegregated start, equal friction for all pairs (U) mixes while unequal friction (T, V) keeps "
        "the bands; smaller size ratios (P: b = 1.5, Q: b = 1.3) give bands without radial segregation",
 }
@@ -79,12 +84,51 @@ def load(data):
     return runs
 
 
-def outcome(run) -> dict:
+def _paper_row(meta, table=None):
+    from .table1 import row_of
+    return row_of(meta["run"], meta["seed"], table)
+
+
+def outcome(run, table=None) -> dict:
+    """A run read as the paper reads its plots (:mod:`jaxgran.outcomes`): the radial class against
+    the banded null of its last state, the band count's established initial and final values on the
+    interior (end zones apart), the change events, the end zones, and whether the run is decided.
+    Cached in the run's dict: the page reads each run several times."""
+    if "_outcome" in run:
+        return run["_outcome"]
     meta = run["meta"]
+    sc = meta["config"]["scene"]
     pre = meta["config"]["initial"]["arrangement"] == "presegregated"
-    rad = O.radial_class(run["series"])
-    band = O.band_outcome(run["series"], presegregated=pre)
-    return dict(**rad, **band, bands=O.band_label(band), presegregated=pre)
+    L, per = float(sc["L"]), sc.get("ends") == "periodic"
+    s = run["series"]
+    st = run["spacetime"].get("axial")
+    null = (O.banded_null(run["final_position"], run["species"], run["diameter"], L, periodic=per)
+            if "final_position" in run else None)
+    rad = O.radial_reading(s, null)
+    band = O.band_outcome(s, presegregated=pre)
+    paper = float(_paper_row(meta, table)["revolutions"])
+    out = dict(**rad, **band, presegregated=pre, paper_revolutions=paper, null=null)
+    if st is not None and len(st):
+        h = O.band_history(s, st, L, pre, per)
+        out.update(bands_onset=h["initial"], bands_end=h["final"], coarsened=h["coarsened"], events=h["events"],
+                   ends=h["ends"], plateaus=h["plateaus"], counts=h["counts"],
+                   bands_whole_drum=O.band_label(band))
+        dec = O.decided(s, st, L, paper, pre, per, null)
+    else:
+        out.update(coarsened=False, events=[], ends=None, plateaus=[], counts=None)
+        dec = dict(decided=False, bands=False, radial=False, why="no axial space-time data")
+    banded = (band["onset"] is not None and band.get("banded_end", True) and out["bands_end"] is not None
+              and out["bands_end"] >= 2)
+    a, b = out["bands_onset"], out["bands_end"]
+    out["bands"] = "none" if not banded else (f"{b}" if a in (None, b) else f"{a}->{b}")
+    out["decided"] = dec
+    run["_outcome"] = out
+    return out
+
+
+def _dec(x) -> str:
+    d = x["decided"]
+    return "decided" if d["decided"] else "undecided"
 
 
 def _by_run(runs):
@@ -179,24 +223,68 @@ def fig_series(by, path):
     return path
 
 
-def fig_bands(by, path):
-    fig = Figure(figsize=(6, 3.2), constrained_layout=True)
-    ax = fig.subplots()
-    any_ = False
-    for rid, rs in sorted(by.items()):
-        for r in rs:
-            s = r["series"]
-            rev = s["revolutions"]
-            ok = rev > 0.5
-            if np.nanmax(s["bands"][ok], initial=0) < 2:
-                continue
-            any_ = True
-            ax.plot(rev[ok], O.smooth(rev[ok], s["bands"][ok], width=4.0), lw=1, label=f"{rid} s{r['meta']['seed']}")
-    ax.set_xscale("log")
-    ax.set_xlabel("revolutions (log scale)")
-    ax.set_ylabel("band count (4-revolution mean)")
-    if any_:
-        ax.legend(fontsize=6, ncol=3)
+# the claims' runs, one panel each in the band-count figure
+BAND_PANELS = (("claims 1, 4: mixed, with the spring", "ABCEJKLR"), ("claim 2: no spring", "MNO"),
+               ("claim 3: high fill", "DHIO"), ("claim 5: presegregated; P, Q: size ratio", "TUVPQS"))
+
+
+def _label_of(rid, seed):
+    inv = {v: k for k, v in REPEATS.items()}
+    return inv.get((rid, seed), rid) if seed else rid
+
+
+def fig_bands(by, table, path):
+    """Band count on the interior (10-revolution running median) against log(revolutions), one
+    panel per claim, each line labelled where it ends; the paper's initial and final counts as
+    points (the final at the paper's length, the initial at the time jaxgran's initial count was
+    established, since the paper does not give that time)."""
+    rows = {t["id"]: t for t in table}
+    panels = [(t, [r for r in ids if r in by]) for t, ids in BAND_PANELS]
+    panels = [p for p in panels if p[1]]
+    if not panels:
+        return None
+    fig = Figure(figsize=(11, 3.0 * len(panels) + 0.4), constrained_layout=True)
+    axs = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
+    for ax, (title, ids) in zip(axs, panels):
+        k = 0
+        labels = []
+        for rid in ids:
+            for r in by[rid]:
+                x = outcome(r)
+                if x.get("counts") is None:
+                    continue
+                rev = np.asarray(r["series"]["revolutions"])
+                ok = rev > 0.5
+                name = _label_of(rid, r["meta"]["seed"])
+                lab = f"{name}" + (f" (s{r['meta']['seed']})" if name == rid and r["meta"]["seed"] else "")
+                col = f"C{k % 10}"
+                k += 1
+                ax.plot(rev[ok], x["counts"][ok], lw=1.1, color=col)
+                labels.append([rev[-1] * 1.03, float(x["counts"][-1]), lab, col])
+                paper = rows.get(name)
+                if paper and paper["axial_bands"] not in ("none", ""):
+                    nums = [int(v) for v in paper["axial_bands"].split()[0].split("->")]
+                    prev = float(paper["revolutions"])
+                    ax.plot([prev], [nums[-1]], marker="o", color=col, ms=5, mec="k", mew=0.5)
+                    if len(nums) > 1:
+                        t0 = next((p[0] for p in x["plateaus"] if p[2] == x["bands_onset"]), None) or 20.0
+                        ax.plot([t0], [nums[0]], marker="s", color=col, ms=5, mec="k", mew=0.5)
+        # direct labels at the lines' ends, nudged apart where lines end together
+        top = max([y for _, y, _, _ in labels] + [2.0])
+        gap = 0.07 * top
+        labels.sort(key=lambda t: (t[1], t[0]))
+        for i in range(1, len(labels)):
+            if abs(labels[i][0] / labels[i - 1][0] - 1) < 0.5 and labels[i][1] - labels[i - 1][1] < gap:
+                labels[i][1] = labels[i - 1][1] + gap
+        for x_, y_, lab, col in labels:
+            ax.text(x_, y_, lab, fontsize=7, color=col, va="center")
+        ax.set_xscale("log")
+        ax.set_xlim(0.8, 8000)
+        ax.set_title(f"{title} (lines: jaxgran; circle: the paper's final count at its length; square: its initial "
+                     f"count)", fontsize=9)
+        ax.set_ylabel("bands in the interior", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axs[-1].set_xlabel("revolutions (log scale)", fontsize=8)
     fig.savefig(path, dpi=110)
     return path
 
@@ -259,10 +347,27 @@ def mixing_contrast(by, runs=("T", "U"), width=5.0):
     return dict(runs=have, window=(t_end - width, t_end), S_a=late, diff=diff, sigma=sigma)
 
 
-def verdicts(by, outs):
-    """One (verdict, evidence) per claim from the outcomes (rules in the text)."""
+def _keeps(items) -> str:
+    """The runs that keep a claim from 'reproduced', each with its decided state and its cause."""
+    if not items:
+        return ""
+    return (" Runs that keep it from 'reproduced': " + "; ".join(
+        f"{r} s{x['seed']} ({what}; {_dec(x)} at {x['revolutions']:.0f} of the paper's {x['paper_revolutions']:.0f} "
+        f"revolutions: {x['decided']['why']})" for r, x, what in items) + ".")
+
+
+def _n_decided(items) -> str:
+    n = sum(x["decided"]["decided"] for _, x in items)
+    return f"{n} of {len(items)} of them decided"
+
+
+def verdicts(by, outs, table=None):
+    """One (verdict, evidence) per claim from the outcomes (rules in the text).  A claim is
+    'reproduced' when every run it is judged on meets it; otherwise the runs that keep it from it
+    are named with their decided state and why."""
     def o(rid):
-        return outs.get(rid, [])
+        return [dict(x, seed=r["meta"]["seed"], revolutions=r["meta"]["revolutions"])
+                for r, x in zip(by.get(rid, []), outs.get(rid, []))]
 
     v = {}
     mixed_spring = [r for r in "ABCEFGJKLR" if o(r)]
@@ -271,56 +376,86 @@ def verdicts(by, outs):
     classes = sorted({x["radial"] for _, x in peaks})
     if peaks:
         ok = len(core) == len(peaks)
-        ev = "; ".join(f"{r}: {x['radial']} (peak {x['peak']:.3f} at {x['peak_rev']:.0f} rev, end {x['end']:.3f})"
-                       for r, x in peaks)
+        ev = "; ".join(f"{r}: {x['radial']} (peak {x['peak']:.3f} at {x['peak_rev']:.0f} rev, end {x['end']:+.3f} "
+                       f"against a banded null of {x['reference']:+.3f}, threshold {x['threshold_end']:.3f})" for r, x in peaks)
+        keep = [(r, x, f"radial {x['radial']}") for r, x in peaks if x["radial"] not in ("P", "T")]
+        rows = {t["id"]: t for t in (table or table1())}
+        same = [(r, x) for r, x in peaks if x["radial"] == (rows[_label_of(r, x["seed"])]["radial"] or "none")]
+        differ = [f"{_label_of(r, x['seed'])} {x['radial']} (paper {rows[_label_of(r, x['seed'])]['radial']}; {_dec(x)})"
+                  for r, x in peaks if (r, x) not in same]
         v[1] = ("reproduced" if ok and len(classes) > 1 else "partly reproduced" if ok or core else "not reproduced",
-                f"{len(core)} of {len(peaks)} mixed runs with the spring form a small-particle core; classes {classes}. {ev}")
+                f"{len(core)} of {len(peaks)} mixed runs with the spring form a small-particle core that is "
+                f"transient or permanent ({_n_decided(peaks)}); classes {classes}; row by row, the class is the "
+                f"paper's in {len(same)} of {len(peaks)}" + (f" (not: {', '.join(differ)})" if differ else "")
+                + f". {ev}." + _keeps(keep))
     ns = [(r, x) for r in "MN" if o(r) for x in o(r)]
     hi = [(r, x) for r in "O" if o(r) for x in o(r)]
     if ns or hi:
         inv = [x for _, x in ns if x["radial"] == "I"]
         with_bands = [x for x in inv if x["onset"] is not None]
-        # O (high fill, no spring) forms no bands in the paper and keeps its core (P): the claim says
-        # the inversion follows the bands, so O is judged as "no bands, not inverted"
         o_ok = [x for _, x in hi if x["radial"] != "I" and x["bands"] == "none"]
-        ev = "; ".join(f"{r}: {x['radial']} (end {x['end']:.3f}, bands {x['bands']})" for r, x in ns + hi)
+        ev = "; ".join(f"{r}: {x['radial']} (end {x['end']:+.3f}, banded null {x['reference']:+.3f}, bands {x['bands']})"
+                       for r, x in ns + hi)
         good = len(with_bands) + len(o_ok)
         n = len(ns) + len(hi)
-        # the claim ties the inversion to band formation: inverted without bands is only part of it
+        keep = ([(r, x, f"radial {x['radial']}, bands {x['bands']}") for r, x in ns
+                 if not (x["radial"] == "I" and x["onset"] is not None)]
+                + [(r, x, f"radial {x['radial']}, bands {x['bands']}") for r, x in hi
+                   if not (x["radial"] != "I" and x["bands"] == "none")])
         v[2] = ("reproduced" if good == n else "partly reproduced" if good or inv else "not reproduced",
-                f"{len(inv)} of {len(ns)} mixed runs without the spring (M, N) end inverted, {len(with_bands)} of "
-                f"them after bands formed; {len(o_ok)} of {len(hi)} high-fill runs without it (O) form no bands "
-                f"and are not inverted, as the paper's O. {ev}")
+                f"{len(inv)} of {len(ns)} mixed runs without the spring (M, N) end inverted beyond their bands' "
+                f"null, {len(with_bands)} of them after bands formed ({_n_decided(ns + hi)}); {len(o_ok)} of {len(hi)} high-fill runs "
+                f"without it (O) form no bands and are not inverted, as the paper's O. {ev}." + _keeps(keep))
     hf = [(r, x) for r in "DHIO" if o(r) for x in o(r)]
     if hf:
         good = [x for _, x in hf if x["radial"] == "P" and x["bands"] == "none"]
-        ev = "; ".join(f"{r}: {x['radial']}, bands {x['bands']} (S_a {x['S_a_end']:.3f} vs mixed {x['S_a_mixed']:.3f})"
+        ev = "; ".join(f"{r}: {x['radial']}, bands {x['bands']} (S_a {x['S_a_end']:.3f} vs mixed {x['S_a_mixed']:.3f}"
+                       + (f"; end zones {x['ends']['late']['low']:.2f} and {x['ends']['late']['high']:.2f} against "
+                          f"an interior of {x['ends']['late']['interior']:.2f}" if x.get("ends") else "") + ")"
                        for r, x in hf)
+        keep = [(r, x, f"radial {x['radial']}, bands {x['bands']}") for r, x in hf
+                if not (x["radial"] == "P" and x["bands"] == "none")]
         v[3] = ("reproduced" if len(good) == len(hf) else "partly reproduced" if good else "not reproduced",
-                f"{len(good)} of {len(hf)} high-fill runs are permanent with no bands. {ev}")
+                f"{len(good)} of {len(hf)} high-fill runs are permanent with no bands in the interior "
+                f"({_n_decided(hf)}). {ev}."
+                + _keeps(keep))
     band_runs = [(r, x) for r in "ABCEFGJKLMNPQR" if o(r) for x in o(r)]
     if band_runs:
-        formed = [(r, x) for r, x in band_runs if x["onset"] is not None]
-        ev = "; ".join(f"{r}: onset {_fmt(x['onset'], 0)} rev, bands {x['bands']}" for r, x in band_runs)
-        coarsen = [x for _, x in formed if x["bands_onset"] and x["bands_end"] and x["bands_end"] < x["bands_onset"]]
+        formed = [(r, x) for r, x in band_runs if x["bands"] != "none"]
+        ev = "; ".join(f"{r}: onset {_fmt(x['onset'], 0)} rev, bands {x['bands']}"
+                       + (" (coarsened)" if x["coarsened"] else "") for r, x in band_runs)
+        coarsen = [(r, x) for r, x in formed if x["coarsened"]]
+        keep = [(r, x, f"bands {x['bands']}" + ("" if x["bands"] != "none" else ", none formed"))
+                for r, x in band_runs if not x["coarsened"]]
         verdict = ("not reproduced" if not formed else
                    "reproduced" if len(formed) == len(band_runs) and coarsen else "partly reproduced")
-        v[4] = (verdict, f"bands formed in {len(formed)} of {len(band_runs)} runs, coarsened in {len(coarsen)}. {ev}")
+        v[4] = (verdict, f"bands formed in {len(formed)} of {len(band_runs)} runs ({_n_decided(band_runs)}); "
+                "the count fell and held "
+                f"(coarsened) in {len(coarsen)}"
+                + (f" ({', '.join(f'{r} s' + str(x['seed']) for r, x in coarsen)})"
+                   if coarsen else "")
+                + f". {ev}." + " A run that has not coarsened within its length does not count against the "
+                "claim when it is undecided (its count still changing, or too short for the paper's reading)."
+                + _keeps(keep))
     pre = {r: o(r) for r in "TUVPQ" if o(r)}
     if pre:
-        parts, score, n = [], 0, 0
+        parts, score, n, keep = [], 0, 0, []
         for r, want in (("T", "kept"), ("V", "kept"), ("U", "mixed")):
             for x in pre.get(r, []):
                 n += 1
                 got = "mixed" if x["bands"] == "none" else "kept"
                 score += got == want
                 parts.append(f"{r}: bands {x['bands']} ({got}; paper: {want})")
+                if got != want:
+                    keep.append((r, x, f"bands {got}"))
         for r in "PQ":
             for x in pre.get(r, []):
                 n += 1
                 good = x["radial"] == "none" and x["bands"] != "none"
                 score += good
                 parts.append(f"{r}: radial {x['radial']}, bands {x['bands']} (paper: none, bands)")
+                if not good:
+                    keep.append((r, x, f"radial {x['radial']}, bands {x['bands']}"))
         mix = mixing_contrast(by)
         if mix:
             r0, r1 = mix["runs"]
@@ -330,7 +465,8 @@ def verdicts(by, outs):
                          + ", ".join(f"{r} {' '.join(f'{y:.3f}' for y in mix['S_a'][r])}" for r in mix["runs"])
                          + f"; {faster} mixes faster by {abs(mix['diff']):.3f}{sig}")
         v[5] = ("reproduced" if score == n else "partly reproduced" if score else "not reproduced",
-                f"{score} of {n} runs as the paper. " + "; ".join(parts))
+                f"{score} of {n} runs as the paper ({_n_decided([(r, x) for r in pre for x in pre[r]])}). "
+                + "; ".join(parts) + "." + _keeps(keep))
     return v
 
 
@@ -544,17 +680,207 @@ def standing(table, by, outs, vs) -> list:
     return out
 
 
+def _budget(rs, paper_rev) -> float:
+    """CPU hours for one seed of this row to the paper's revolutions, at the speed its jobs ran."""
+    steps = sum(r["meta"]["n"] * r["meta"]["revolutions"] * 2 * math.pi
+                / (r["meta"]["config"]["scene"]["omega"] * r["meta"]["config"]["scene"]["dt"]) for r in rs)
+    wall = sum(r["meta"]["wall_s"] for r in rs)
+    if not steps or not wall:
+        return math.nan
+    r = rs[0]
+    sc = r["meta"]["config"]["scene"]
+    return r["meta"]["n"] * paper_rev * 2 * math.pi / (sc["omega"] * sc["dt"]) / (steps / wall) / 3600
+
+
+def _each(table, by):
+    """(row id, run) for every run of Table I in table order, the repeats under their own ids."""
+    for t in table:
+        rid = t["id"]
+        if rid in REPEATS:
+            parent, seed = REPEATS[rid]
+            rs = [r for r in by.get(parent, []) if r["meta"]["seed"] == seed]
+        else:
+            rs = [r for r in by.get(rid, []) if (rid, r["meta"]["seed"]) not in
+                  {(p, s_) for p, s_ in REPEATS.values()}]
+        for r in rs:
+            yield rid, r
+
+
+def events_section(table, by) -> list:
+    L = ["## How the bands changed, run by run", "",
+         "Every change between two established band counts (each held for at least "
+         f"{O.ESTABLISHED_REV:g} revolutions), located in the axial space-time data: the band that vanished or "
+         "appeared, where, and what became of its neighbours (`jaxgran.outcomes.band_events`), as the paper tells "
+         "run B's story. Counts are of the interior.", ""]
+    n = 0
+    for rid, r in _each(table, by):
+        x = outcome(r)
+        ev = x.get("events") or []
+        if not ev and x["bands"] == "none":
+            continue
+        n += 1
+        story = "; ".join(f"rev {e['revolution']:.0f}, z = {e['z']:.0f}: {e['kind']}"
+                          + (f" (the {e['band']} band between them dispersed)" if "merged" in e["kind"] else
+                             f" ({e['band']})") + f", {e['before']} → {e['after']}" for e in ev)
+        L.append(f"- **{rid}** (seed {r['meta']['seed']}, {r['meta']['revolutions']:.0f} rev): bands {x['bands']}"
+                 + ("; coarsened" if x["coarsened"] else "") + (f". {story}." if story else "."))
+    return L + ([""] if n else ["No run formed bands.", ""])
+
+
+def decided_section(table, by) -> list:
+    L = ["## Which outcomes are decided, and why", "",
+         "A run is decided when its band count has held over the last half of the run (the paper's reading of B: "
+         "\"during the latter portion of the run, extending over more than half its total length, there is no "
+         "suggestion of further pattern change\"), or, without bands, when none formed in at least "
+         f"{O.NO_BANDS_MIN_REV:g} revolutions and S_a's trend does not reach the band threshold by the paper's "
+         "length; and when its radial class is the same read at 2/3, 5/6 and all of the run and S_r's trend (where "
+         f"{O.TREND_SIGMA:g} standard errors from zero) does not cross a class boundary by the paper's length; or "
+         "when it has reached the paper's length. `jaxgran reproduce RUN --until-decided` continues a job until then.",
+         "", "| run | seed | rev | paper rev | decided | why |", "|---|---|---|---|---|---|"]
+    for rid, r in _each(table, by):
+        x = outcome(r)
+        L.append(f"| {rid} | {r['meta']['seed']} | {r['meta']['revolutions']:.0f} | {x['paper_revolutions']:.0f} | "
+                 f"{_dec(x)} | {x['decided']['why']} |")
+    return L + [""]
+
+
+def end_zone_section(table, by) -> list:
+    rows = [(rid, r, outcome(r)["ends"]) for rid, r in _each(table, by)
+            if outcome(r).get("ends") and r["meta"]["config"]["initial"]["arrangement"] == "mixed"]
+    if not rows:
+        return []
+    start = [e["start_excess_low"] for _, _, e in rows] + [e["start_excess_high"] for _, _, e in rows]
+    unbanded = [(rid, r, e) for rid, r, e in rows if outcome(r)["bands"] == "none"]
+    late_u = [e["excess_low"] for _, _, e in unbanded] + [e["excess_high"] for _, _, e in unbanded]
+    small_caps = sum(v < -0.1 for _, _, e in rows for v in (e["excess_low"], e["excess_high"]))
+    big_caps = sum(v > 0.1 for _, _, e in rows for v in (e["excess_low"], e["excess_high"]))
+    L = ["## End zones: the slices next to the caps", "",
+         f"The big volume fraction of the {rows[0][2]['width']} slices (of 2.5) next to each cap against the "
+         "interior's, in the first revolution (the bed still mixed: what the measure itself does at a cap, where a "
+         "big particle's centre cannot come within 0.9 and a small one's within 0.5) and over the last 10 % of the "
+         f"run, mixed starts only. In the first revolution the end slices sit {np.mean(start):+.2f} on average "
+         f"(range {min(start):+.2f} to {max(start):+.2f}) from the interior: the measure's share is that small. "
+         f"Late in the run, {small_caps} of the {2 * len(rows)} caps are small-rich (excess below -0.1) and "
+         f"{big_caps} big-rich: an end slice carries the band that reaches the cap, and in the runs without bands ("
+         + ", ".join(sorted({rid for rid, _, _ in unbanded})) + ") the end zones still turn small-rich by "
+         + (f"{-max(late_u):.2f} to {-min(late_u):.2f}" if late_u else "–")
+         + " over tens of revolutions, at every drum size (the full-size E too, docs/model.md, 'End zones'): they "
+         "are the model's, made by the dynamics at its smooth caps. The paper: \"There is no preferred particle "
+         "type near the end caps nor a tendency for bands to nucleate there.\" Band counts are therefore read on "
+         "the interior, and the end zones reported here beside them.", "",
+         "| run | seed | start: z = 0, z = L (excess) | late: z = 0, z = L (big fraction) | late interior | late excess |",
+         "|---|---|---|---|---|---|"]
+    for rid, r, e in rows:
+        L.append(f"| {rid} | {r['meta']['seed']} | {e['start_excess_low']:+.2f}, {e['start_excess_high']:+.2f} | "
+                 f"{e['late']['low']:.2f}, {e['late']['high']:.2f} | {e['late']['interior']:.2f} | "
+                 f"{e['excess_low']:+.2f}, {e['excess_high']:+.2f} |")
+    return L + [""]
+
+
+# the twins' scaling rule judged (issue 32 item 3): the rows run both ways
+SCALING_ROWS = "BCJE"
+
+
+def _froude(sc, g=5.0):
+    return sc["omega"] ** 2 * sc["D"] / (2 * g)
+
+
+def _late_mean(r, key, frac=0.5):
+    rev = np.asarray(r["series"]["revolutions"])
+    x = np.asarray(r["series"].get(key, np.full_like(rev, np.nan)), float)
+    m = rev >= rev[-1] * (1 - frac)
+    return float(np.nanmean(x[m])) if np.any(m) else math.nan
+
+
+def scaling_rows(by):
+    rows = []
+    for rid in SCALING_ROWS:
+        for kind, key in (("fixed Ω", rid), ("Froude-matched (Ω × √2)", f"{rid}_froude")):
+            for r in by.get(key, []):
+                if key == rid and r["meta"]["seed"] > 1:
+                    continue
+                x = outcome(r)
+                sc = r["meta"]["config"]["scene"]
+                horizon = min(150.0, r["meta"]["revolutions"])
+                keep = np.asarray(r["series"]["revolutions"]) <= horizon + 1e-9
+                cut = dict(r, series={k: np.asarray(v)[keep] for k, v in r["series"].items()},
+                           spacetime={k: np.asarray(v)[keep] for k, v in r["spacetime"].items()})
+                cut.pop("_outcome", None)
+                cut.pop("final_position", None)
+                y = outcome(cut) if horizon < r["meta"]["revolutions"] - 1e-6 else x
+                rows.append(dict(run=rid, kind=kind, seed=r["meta"]["seed"], Fr=_froude(sc), omega=sc["omega"],
+                                 horizon=horizon, radial=y["radial"], peak=y["peak"], peak_rev=y["peak_rev"],
+                                 end=y["end"], bands=y["bands"], onset=y["onset"],
+                                 speed=_late_mean(cut, "surface_speed"), repose=_late_mean(cut, "repose_deg")))
+    return rows
+
+
+def fig_scaling(by, path):
+    rows = [rid for rid in SCALING_ROWS if by.get(f"{rid}_froude")]
+    if not rows:
+        return None
+    fig = Figure(figsize=(11, 2.4 * len(rows) + 0.4), constrained_layout=True)
+    axs = fig.subplots(len(rows), 2, squeeze=False)
+    for (a1, a2), rid in zip(axs, rows):
+        for key, ls in ((rid, "-"), (f"{rid}_froude", "--")):
+            for r in by.get(key, [])[:2]:
+                rev = np.asarray(r["series"]["revolutions"])
+                lab = f"{key} s{r['meta']['seed']} (Fr {_froude(r['meta']['config']['scene']):.3f})"
+                a1.plot(rev, O.smooth(rev, r["series"]["S_r"]), ls=ls, lw=1, label=lab)
+                a2.plot(rev, O.smooth(rev, np.asarray(r["series"]["S_a"]) - np.asarray(r["series"]["S_a_mixed"])),
+                        ls=ls, lw=1, label=lab)
+        a1.set_ylabel(f"{rid}: S_r", fontsize=8)
+        a2.set_ylabel(f"{rid}: S_a − mixed level", fontsize=8)
+        a1.axhline(0, color="0.6", lw=0.6)
+        a2.legend(fontsize=6)
+        for a in (a1, a2):
+            a.set_xlim(0, 150)
+            a.tick_params(labelsize=7)
+    for a in axs[-1]:
+        a.set_xlabel("revolutions (2-revolution running mean)", fontsize=8)
+    axs[0][0].set_title("S_r: solid fixed Ω, dashed Froude-matched", fontsize=9)
+    axs[0][1].set_title("axial segregation above its mixed level", fontsize=9)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def scaling_section(by, fig) -> list:
+    """What the twin's scaling changes: the fixed-Omega twin halves the Froude number; the
+    Froude-matched twin (Omega x sqrt 2) keeps the paper's."""
+    L = ["## What the twin's scaling changes: fixed Ω against the paper's Froude number", "",
+         "The twins halve D at the paper's Ω (and g = 5), so Fr = Ω²D/2g is half the paper's: the Ω = 0.1 twins "
+         "(B, C, J) run at Fr 0.0075-0.015, below every run of the paper (0.03-0.16). The Froude-matched twins "
+         "(`experiments/<RUN>_small_froude.toml`, `jaxgran reproduce RUN --twin froude`) run at Ω × √2, the "
+         "paper's Fr. Both read over their first 150 revolutions (or all they ran); surface speed and repose are "
+         "means over the second half of that.", ""]
+    rows = scaling_rows(by)
+    if not any(r["kind"].startswith("Froude") for r in rows):
+        return L + ["**Not run yet**: `jaxgran reproduce B C J E --seeds 2 --twin froude --max-revolutions 150` "
+                    "runs them; until then the twin rule stays fixed Ω, chosen by nothing but precedent.", ""]
+    L += ["| run | twin | seed | Ω | Fr | rev read | radial (peak at rev, end) | bands (onset) | surface speed | "
+          "repose (°) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['run']} | {r['kind']} | {r['seed']} | {r['omega']:.3f} | {r['Fr']:.4f} | {r['horizon']:.0f} | "
+                 f"{r['radial']} ({r['peak']:.3f} at {r['peak_rev']:.0f}, {r['end']:+.3f}) | {r['bands']}"
+                 + (f" ({r['onset']:.0f})" if r["onset"] is not None else "")
+                 + f" | {r['speed']:.2f} | {r['repose']:.1f} |")
+    if fig:
+        L += ["", f"![Fixed Ω against Froude-matched twins]({fig})"]
+    return L + [""]
+
+
 def write_page(data, page, experiments=None):
     data, page = Path(data), Path(page)
     runs = load(data)
     table = table1(Path(experiments) / "table1.csv" if experiments else None)
     by = _by_run(runs)
-    outs = {rid: [outcome(r) for r in rs] for rid, rs in by.items()}
+    outs = {rid: [outcome(r, table) for r in rs] for rid, rs in by.items()}
     figs = Path(data)
     rel = lambda p: Path(p).relative_to(page.parent).as_posix() if p else None   # noqa: E731
     f1 = rel(fig_spacetime(by, table, figs / "spacetime_axial.png"))
     f2 = rel(fig_series(by, figs / "segregation.png"))
-    f3 = rel(fig_bands(by, figs / "bands_log.png"))
+    f3 = rel(fig_bands(by, table, figs / "bands_log.png"))
+    f6 = rel(fig_scaling(by, figs / "scaling.png"))
     f4 = rel(fig_end_states(by, table, figs / "end_states.png"))
     sizes = _by_run(load(data / "sizes")) if (data / "sizes" / "index.json").is_file() else {}
     f5 = rel(fig_sizes(by, sizes, figs / "sizes.png")) if sizes else None
@@ -565,12 +891,16 @@ def write_page(data, page, experiments=None):
          "Each run is the scaled-down twin of its Table I row (`experiments/<RUN>_small.toml`: D/2, L/2, "
          f"N/8), with the wall reading each configuration states ({wall_summary(runs)}; `docs/model.md`, "
          "'Wall readings'). "
-         "Outcome rules: `jaxgran/outcomes.py` (radial class from S_r(t) against its noise; bands from S_a "
-         "against its shuffled-label level). **The twins ran far fewer revolutions than the paper's runs "
-         "(column 'rev'); outcomes that need hundreds of revolutions are not decided by them.**", "",
+         "Outcome rules: `jaxgran/outcomes.py` (the radial class from S_r(t) against a null that keeps the bands; "
+         "bands from S_a against its shuffled-label level, counted on the interior with the end-cap zones apart; "
+         "an outcome is marked decided or undecided by stated rules). **Most twins ran far fewer revolutions "
+         "than the paper's runs (column 'rev'); the 'decided' column says which outcomes their length decides.**",
+         "",
          "| run | L, D, fill, N (twin) | b, Ω, k_s, γ_s | start | paper: radial, bands | paper rev | "
-         "jaxgran: radial (per seed) | S_r peak (rev) | bands onset → end | S_a end / mixed | rev | seeds | CPU min |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "jaxgran: radial (per seed) | S_r peak (rev) | S_r end − banded null | bands: initial → final (onset rev) | "
+         "end zones: big fraction at z = 0, L / interior | rev | decided | seeds | CPU min | CPU h to the paper's "
+         "length, one seed |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         rid = t["id"]
         rs = by.get(rid, [])
@@ -583,26 +913,42 @@ def write_page(data, page, experiments=None):
         par = f"{t['b']}, {t['omega']}, {t['k_s']}, {t['gamma_s_all'] or '10/2'}"
         if not rs:
             L.append(f"| {rid} | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
-                     f"{t['revolutions']} | not run | | | | | | |")
+                     f"{t['revolutions']} | not run | | | | | | | | | |")
             continue
         rad = ", ".join(x["radial"] for x in oc)
         peak = ", ".join(f"{x['peak']:.3f} ({x['peak_rev']:.0f})" for x in oc)
-        bands = ", ".join(x["bands"] + (f" @{x['onset']:.0f}" if x["onset"] is not None else "") for x in oc)
-        sa = ", ".join(f"{x['S_a_end']:.2f}/{x['S_a_mixed']:.2f}" for x in oc)
+        rel = ", ".join(f"{x['end'] - x['reference']:+.3f}" for x in oc)
+        bands = ", ".join(x["bands"] + (f" ({x['onset']:.0f})" if x["onset"] is not None and x["bands"] != "none"
+                                        else "") for x in oc)
+        ends = "; ".join(f"{x['ends']['late']['low']:.2f}, {x['ends']['late']['high']:.2f} / "
+                         f"{x['ends']['late']['interior']:.2f}" if x.get("ends") else "–" for x in oc)
         rev = ", ".join(f"{r['meta']['revolutions']:.0f}" for r in rs)
+        dec = ", ".join(_dec(x) for x in oc)
         cpu = sum(r["meta"]["wall_s"] for r in rs) / 60
         L.append(f"| {rid} | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
-                 f"{t['revolutions']} | {rad} | {peak} | {bands} | {sa} | {rev} | {len(rs)} | {cpu:.0f} |")
+                 f"{t['revolutions']} | {rad} | {peak} | {rel} | {bands} | {ends} | {rev} | {dec} | {len(rs)} | "
+                 f"{cpu:.0f} | {_budget(rs, float(t['revolutions'])):.1f} |")
     L += ["", "Seeds: `s0` is the twin's own seed; F and G are E's seeds 1 and 2, N is M's seed 1. "
           "Spreads over seeds: " + "; ".join(
               f"{rid}: S_r peak {_spread([x['peak'] for x in oc], 3)}, S_a end {_spread([x['S_a_end'] for x in oc])}"
-              for rid, oc in sorted(outs.items()) if len(oc) > 1) + ".", ""]
+              for rid, oc in sorted(outs.items()) if len(oc) > 1 and rid in {t['id'] for t in table}) + ".", ""]
+    L += ["How the columns read (`docs/model.md`, 'Outcome rules'): the radial class judges S_r's end against a "
+          "null that keeps the bands (the labels shuffled within each axial slice of the last state) and the run's "
+          "own late scatter; the band counts are read on the interior, the end zones (the two slices of 2.5 next to "
+          "each cap) set apart and reported in their own column; the initial count is the highest count that held "
+          f"for {O.ESTABLISHED_REV:g} revolutions after onset, the final count the running median at the end; a "
+          "run is 'decided' by the stated rules of `jaxgran.outcomes.decided` (why, run by run, below). The budget "
+          "column is one seed to the paper's revolutions at the speed these jobs ran (one core each).", ""]
     L += ["## Verdicts on the paper's central claims", ""]
-    vs = verdicts(by, outs)
+    vs = verdicts(by, outs, table)
     for k, text in CLAIMS.items():
         verdict, ev = vs.get(k, ("not run", "no run of this claim has been made yet"))
         L += [f"**Claim {k}. {text}.** Verdict: **{verdict}** (at twin scale and the revolutions run). "
               f"Evidence: {ev}", ""]
+    L += events_section(table, by)
+    L += decided_section(table, by)
+    L += end_zone_section(table, by)
+    L += scaling_section(by, f6)
     L += size_section(by, sizes, f5)
     L += readings_section(data.parent, vs)
     L += ["## Where the study stands", ""]
@@ -610,7 +956,8 @@ def write_page(data, page, experiments=None):
     L += ["## Figures", ""]
     for title, f in (("Axial space-time plots in Table I order (first seed of each run)", f1),
                      ("S_a and S_r against revolutions, grouped by claim", f2),
-                     ("Band count against log(revolutions)", f3), ("End states", f4)):
+                     ("Band count (interior, 10-revolution running median) against log(revolutions), one panel "
+                      "per claim, the paper's initial and final counts as points", f3), ("End states", f4)):
         if f:
             L += [f"### {title}", "", f"![{title}]({f})", ""]
     page.write_text("\n".join(L) + "\n")

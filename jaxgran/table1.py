@@ -10,7 +10,9 @@ from .errors import ConfigError
 
 HERE = Path(__file__).resolve().parent
 # the twins' configurations: ./experiments of a checkout, else the one beside the package
-EXPERIMENTS = Path("experiments") if Path("experiments/table1.csv").is_file() else HERE.parent / "experiments"
+# (absolute: a later chdir must not move it)
+EXPERIMENTS = (Path("experiments").resolve() if Path("experiments/table1.csv").is_file()
+               else HERE.parent / "experiments")
 REPEATS = {"F": ("E", 1), "G": ("E", 2), "N": ("M", 1)}   # Table I repeats: (parent, seed)
 # the claim-deciding runs first (issue order: E and its repeats, M, H, T, U, Q), then the rest
 PRIORITY = ["E", "M", "H", "T", "U", "Q"]
