@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -39,8 +40,33 @@ CLAIMS = {
 }
 
 
-def collect(out, data) -> list:
-    """Compact results of every job under ``out`` into ``data`` (keeps entries already there)."""
+# configuration keys that do not change a run's trajectory: a job that differs from a collected
+# result only in these is the same run (longer or shorter)
+SAME_RUN_IGNORES = ("run.revolutions", "run.snapshot_every", "run.checkpoint_every", "run.name")
+
+
+def replaces(old: dict, cfg: dict, revolutions: float):
+    """Why collecting a run (``cfg``, ``revolutions``) over the collected result ``old`` (its index
+    entry) would lose or mix something, or None when it only extends it."""
+    diff = C_differences(cfg, old["config"], SAME_RUN_IGNORES) if "config" in old else []
+    if diff:
+        what = "; ".join(f"{k} = {b!r} there, {a!r} in the run" for k, a, b in diff[:3])
+        return f"another configuration ({what})"
+    if revolutions < float(old.get("revolutions", 0.0)) - 1e-6:
+        return f"a shorter run ({revolutions:.1f} revolutions against the {old['revolutions']:.1f} collected)"
+    return None
+
+
+def C_differences(a, b, ignore):
+    from .config import differences
+    return differences(a, b, ignore=ignore)
+
+
+def collect(out, data, force=False, log=print) -> list:
+    """Compact results of every job under ``out`` into ``data`` (keeps entries already there).
+    A run that is shorter than the result already collected under its name, or of another
+    configuration, is not collected (one line says so) unless ``force``: the committed results
+    are not replaced by a shorter or different run by accident."""
     out, data = Path(out), Path(data)
     data.mkdir(parents=True, exist_ok=True)
     index_path = data / "index.json"
@@ -50,8 +76,18 @@ def collect(out, data) -> list:
         try:
             r = io.read_run(h5, checkpoint=False)
         except Exception as e:   # a run being written right now, or damaged: keep the last collected copy
-            print(f"jaxgran report: skipped {h5}: {e}")
+            log(f"jaxgran report: skipped {h5}: {e}")
             continue
+        key = f"{run_id}_s{seed}"
+        cfg = tomllib.loads(r["attrs"]["config"])
+        revs = float(np.asarray(r["series"]["revolutions"])[-1]) if len(r["series"].get("revolutions", [])) else 0.0
+        why = replaces(index[key], cfg, revs) if key in index else None
+        if why and not force:
+            log(f"jaxgran report: kept {data / key}.npz ({index[key].get('revolutions', 0):.1f} revolutions): "
+                f"{h5} is {why}; --force replaces it")
+            continue
+        if why:
+            log(f"jaxgran report: replaced {data / key}.npz with {h5}, {why} (--force)")
         s, st = r["series"], r["spacetime"]
         snaps = r["snapshots"]
         arrays = {f"series_{k}": np.asarray(s[k]) for k in s}
@@ -61,13 +97,15 @@ def collect(out, data) -> list:
             arrays["final_revolutions"] = np.asarray(snaps["revolutions"][-1])
         arrays["diameter"] = np.asarray(r["particles"]["diameter"], np.float32)
         arrays["species"] = np.asarray(r["particles"]["species"], np.int8)
-        key = f"{run_id}_s{seed}"
-        np.savez_compressed(data / f"{key}.npz", **arrays)
-        cfg = tomllib.loads(r["attrs"]["config"])
+        tmp = data / f".{key}.tmp.npz"
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, data / f"{key}.npz")
         index[key] = dict(run=run_id, seed=seed, config=cfg, n=int(r["attrs"]["n_particles"]),
                           wall_s=float(r["attrs"].get("wall_s", 0.0)), complete=bool(r["attrs"].get("complete")),
                           revolutions=float(np.asarray(s["revolutions"])[-1]))
-    index_path.write_text(json.dumps(index, indent=1, sort_keys=True))
+    tmp = index_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(index, indent=1, sort_keys=True))
+    os.replace(tmp, index_path)
     return sorted(index)
 
 
@@ -965,12 +1003,12 @@ def write_page(data, page, experiments=None):
 
 
 def main(out="runs/reproduce", data="docs/reproduction", page="docs/reproduction.md", collect=True,
-         experiments=None, sizes_out="runs/sizes"):
+         experiments=None, sizes_out="runs/sizes", force=False):
     if collect:
-        keys = collect_(out, data)
+        keys = collect_(out, data, force=force)
         print(f"jaxgran report: {len(keys)} runs in {data}")
         if Path(sizes_out).is_dir():
-            keys = collect_(sizes_out, Path(data) / "sizes")
+            keys = collect_(sizes_out, Path(data) / "sizes", force=force)
             print(f"jaxgran report: {len(keys)} runs of other sizes in {Path(data) / 'sizes'}")
     p = write_page(data, page, experiments)
     print(f"jaxgran report: wrote {p}")

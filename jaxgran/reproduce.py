@@ -321,7 +321,7 @@ def cli(a):
     if a.report:
         from . import report
         report.main(out=a.out, data=a.data, page=a.page, collect=not a.no_collect, experiments=a.experiments,
-                    sizes_out=a.sizes_out)
+                    sizes_out=a.sizes_out, force=a.force)
         return
     cap = a.max_revolutions
     if cap is not None and not (math.isfinite(cap) and cap > 0):
@@ -378,6 +378,9 @@ def add_parser(sub):
     r.add_argument("--sizes-out", default="runs/sizes", metavar="DIR",
                    help="with --report: also collect runs of other drum sizes, DIR/<NAME>/s<seed>/run.h5 (E_halfL, "
                         "E_full; default runs/sizes)")
+    r.add_argument("--force", action="store_true",
+                   help="with --report: collect a run even where it is shorter than, or of another configuration "
+                        "than, the result already collected under its name (each replacement is named)")
     r.add_argument("--no-collect", action="store_true",
                    help="with --report: regenerate the page from --data only, without reading runs")
     r.set_defaults(fn=cli)

@@ -204,3 +204,25 @@ def test_until_decided_goes_on_in_stages_to_the_paper_length_and_is_then_skipped
     assert capped["revolutions"] == pytest.approx(0.13, abs=1e-3) and not capped["decided"]
     with pytest.raises(ConfigError, match="--twin 'half' is not allowed"):
         R.jobs(["E"], experiments=experiments, twin="half")
+
+
+def test_collect_never_replaces_a_result_by_a_shorter_or_different_run(experiments, tmp_path):
+    """The README's report step after a short trial run must not overwrite the committed,
+    longer result of the same name: one line says so; --force replaces it and says what."""
+    import json
+    from jaxgran import report
+    long_out, short_out, other_out, data = (tmp_path / n for n in ("long", "short", "other", "data"))
+    R.run_job("E", 0, long_out, progress=False, experiments=experiments)
+    R.run_job("E", 0, short_out, cap=0.04, progress=False, experiments=experiments)
+    R.run_job("E", 0, other_out, cap=0.1, progress=False, experiments=experiments, sets=("params.gamma_n=4.0",))
+    lines = []
+    report.collect(long_out, data, log=lines.append)
+    before = (data / "E_s0.npz").read_bytes()
+    report.collect(short_out, data, log=lines.append)
+    assert (data / "E_s0.npz").read_bytes() == before
+    assert "kept" in lines[-1] and "a shorter run" in lines[-1] and "--force" in lines[-1]
+    report.collect(other_out, data, log=lines.append)
+    assert (data / "E_s0.npz").read_bytes() == before and "another configuration (params.gamma_n" in lines[-1]
+    report.collect(short_out, data, force=True, log=lines.append)
+    assert "replaced" in lines[-1] and json.loads((data / "index.json").read_text())["E_s0"]["revolutions"] < 0.05
+    assert not list(data.glob("*.tmp*"))
