@@ -394,6 +394,15 @@ def _keeps(items) -> str:
         f"revolutions: {x['decided']['why']})" for r, x, what in items) + ".")
 
 
+CLAIM_RUNS = {1: "ABCEFGJKLR", 2: "MNO", 3: "DHIO", 4: "ABCEFGJKLMNPQR", 5: "TUVPQ"}
+
+
+def _decided_note(by, outs, k) -> str:
+    xs = [x for r in CLAIM_RUNS[k] for x in outs.get(r, [])]
+    n = sum(x["decided"]["decided"] for x in xs)
+    return f"; {n} of {len(xs)} of its runs decided" if xs else ""
+
+
 def _n_decided(items) -> str:
     n = sum(x["decided"]["decided"] for _, x in items)
     return f"{n} of {len(items)} of them decided"
@@ -459,22 +468,28 @@ def verdicts(by, outs, table=None):
                 + _keeps(keep))
     band_runs = [(r, x) for r in "ABCEFGJKLMNPQR" if o(r) for x in o(r)]
     if band_runs:
+        rows = {t["id"]: t for t in (table or table1())}
         formed = [(r, x) for r, x in band_runs if x["bands"] != "none"]
         ev = "; ".join(f"{r}: onset {_fmt(x['onset'], 0)} rev, bands {x['bands']}"
                        + (" (coarsened)" if x["coarsened"] else "") for r, x in band_runs)
-        coarsen = [(r, x) for r, x in formed if x["coarsened"]]
-        keep = [(r, x, f"bands {x['bands']}" + ("" if x["bands"] != "none" else ", none formed"))
-                for r, x in band_runs if not x["coarsened"]]
+        # the rows whose count falls in the paper (17->11, 6->3, ...) are where coarsening is judged
+        falls = [(r, x) for r, x in band_runs if "->" in rows[_label_of(r, x["seed"])]["axial_bands"]]
+        coarsen = [(r, x) for r, x in falls if x["coarsened"]]
+        against = [(r, x) for r, x in falls if not x["coarsened"] and x["decided"]["decided"]]
+        keep = [(r, x, f"bands {x['bands']}" + (", none formed" if x["bands"] == "none" else "")
+                 + f"; paper {rows[_label_of(r, x['seed'])]['axial_bands']}")
+                for r, x in falls if not x["coarsened"]] + \
+               [(r, x, "no bands") for r, x in band_runs if x["bands"] == "none" and (r, x) not in falls]
         verdict = ("not reproduced" if not formed else
-                   "reproduced" if len(formed) == len(band_runs) and coarsen else "partly reproduced")
-        v[4] = (verdict, f"bands formed in {len(formed)} of {len(band_runs)} runs ({_n_decided(band_runs)}); "
-                "the count fell and held "
+                   "reproduced" if len(formed) == len(band_runs) and coarsen and not against else "partly reproduced")
+        v[4] = (verdict, f"bands formed in {len(formed)} of {len(band_runs)} runs ({_n_decided(band_runs)}); of "
+                f"the {len(falls)} runs whose count falls in the paper "
+                f"({', '.join(sorted({_label_of(r, x['seed']) for r, x in falls}))}), the count fell and held "
                 f"(coarsened) in {len(coarsen)}"
-                + (f" ({', '.join(f'{r} s' + str(x['seed']) for r, x in coarsen)})"
-                   if coarsen else "")
-                + f". {ev}." + " A run that has not coarsened within its length does not count against the "
-                "claim when it is undecided (its count still changing, or too short for the paper's reading)."
-                + _keeps(keep))
+                + (f" ({', '.join(_label_of(r, x['seed']) + ' s' + str(x['seed']) for r, x in coarsen)})" if coarsen
+                   else "")
+                + f", {len(against)} are decided without coarsening and {len(falls) - len(coarsen) - len(against)} "
+                "undecided; with so few changes the log-time law cannot be judged yet. " + ev + "." + _keeps(keep))
     pre = {r: o(r) for r in "TUVPQ" if o(r)}
     if pre:
         parts, score, n, keep = [], 0, 0, []
@@ -981,7 +996,8 @@ def write_page(data, page, experiments=None):
     vs = verdicts(by, outs, table)
     for k, text in CLAIMS.items():
         verdict, ev = vs.get(k, ("not run", "no run of this claim has been made yet"))
-        L += [f"**Claim {k}. {text}.** Verdict: **{verdict}** (at twin scale and the revolutions run). "
+        L += [f"**Claim {k}. {text}.** Verdict: **{verdict}** (at twin scale and the revolutions run"
+              f"{_decided_note(by, outs, k)}). "
               f"Evidence: {ev}", ""]
     L += events_section(table, by)
     L += decided_section(table, by)
