@@ -404,7 +404,14 @@ def _stiffness(normal, k_n, reach, epsilon):
 def _collision_time(species, params, density, normal="linear") -> float:
     """Shortest contact time among species pairs (the lightest particle of each species; a
     wall counts as infinite mass, m_eff = m).  Linear law (Eqs. 1-2): pi / omega of the
-    damped oscillator; Hertz and LJ: pi / omega of the linearised law at a 5 % overlap."""
+    damped oscillator; Hertz and LJ: pi / omega of the linearised law at a 5 % overlap.
+
+    An overdamped pair (gamma_n / 2 m_eff > omega_0) has no collision time, but it has a
+    response time: the overlap relaxes with rates beta -+ sqrt(beta^2 - omega_0^2), and the
+    leapfrog must resolve the fast one, lambda = beta + sqrt(beta^2 - omega_0^2) (its explicit
+    damping step is unstable once lambda dt ~ 2).  Such a pair counts with pi / lambda, the
+    time the same check then asks to be resolved in MIN_STEPS_PER_CONTACT steps; at critical
+    damping pi / lambda = pi / omega_0, the undamped collision time."""
     tc = math.inf
     kn = np.asarray(params.k_n)
     gn = np.asarray(params.gamma_n)
@@ -418,9 +425,14 @@ def _collision_time(species, params, density, normal="linear") -> float:
                 k = kn[a, b]
             else:
                 k = _stiffness(normal, kn[a, b], 0.5 * ((sa.d - sa.spread) + (sb.d - sb.spread)), eps)
-            w2 = k / meff - (gn[a, b] / (2 * meff)) ** 2
+            beta = gn[a, b] / (2 * meff)
+            w2 = k / meff - beta ** 2
             if k > 0 and w2 > 0:
                 tc = min(tc, math.pi / math.sqrt(w2))
+            elif k > 0 or beta > 0:
+                # overdamped (or a pure dashpot): the fast relaxation rate must be resolved
+                fast = beta + math.sqrt(max(-w2, 0.0))
+                tc = min(tc, math.pi / fast)
     return tc
 
 
@@ -549,8 +561,9 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
     law = "" if contact.normal == "linear" else f" (the {contact.normal} law linearised at a 5 % overlap)"
     _check(tc / dt >= MIN_STEPS_PER_CONTACT, "dt", dt,
            f"<= collision time / {MIN_STEPS_PER_CONTACT} = {tc / MIN_STEPS_PER_CONTACT:.4g}: the shortest "
-           f"contact{law} lasts {tc:.4g}, only {tc / dt:.2f} steps, and a particle held by ~12 contacts makes "
-           f"the leapfrog unstable near 5 steps per contact (docs/accuracy.md)")
+           f"contact{law} lasts {tc:.4g} (for an overdamped pair: pi over its fast relaxation rate), only "
+           f"{tc / dt:.2f} steps, and a particle held by ~12 contacts makes the leapfrog unstable near 5 steps "
+           f"per contact (docs/accuracy.md)")
     _check(domain_lo is not None and domain_hi is not None, "domain_lo/domain_hi",
            (domain_lo, domain_hi), "bounds for a scene without a cylinder")
     lo = np.asarray(domain_lo, float)
