@@ -848,13 +848,18 @@ def _late_mean(r, key, frac=0.5):
 def scaling_rows(by):
     rows = []
     for rid in SCALING_ROWS:
+        both = [r for key in (rid, f"{rid}_froude") for r in by.get(key, [])
+                if not (key == rid and r["meta"]["seed"] > 1)]
+        if not by.get(f"{rid}_froude"):
+            continue
+        # one horizon for the row: both twins read over the same revolutions
+        horizon = min([150.0] + [r["meta"]["revolutions"] for r in both])
         for kind, key in (("fixed Ω", rid), ("Froude-matched (Ω × √2)", f"{rid}_froude")):
             for r in by.get(key, []):
                 if key == rid and r["meta"]["seed"] > 1:
                     continue
                 x = outcome(r)
                 sc = r["meta"]["config"]["scene"]
-                horizon = min(150.0, r["meta"]["revolutions"])
                 keep = np.asarray(r["series"]["revolutions"]) <= horizon + 1e-9
                 cut = dict(r, series={k: np.asarray(v)[keep] for k, v in r["series"].items()},
                            spacetime={k: np.asarray(v)[keep] for k, v in r["spacetime"].items()})
@@ -900,12 +905,18 @@ def fig_scaling(by, path):
 def scaling_section(by, fig) -> list:
     """What the twin's scaling changes: the fixed-Omega twin halves the Froude number; the
     Froude-matched twin (Omega x sqrt 2) keeps the paper's."""
+    t1 = table1()
+    fr_paper = [float(t["omega"]) ** 2 * float(t["D"]) / 10 for t in t1]
+    slow = [float(t["omega"]) ** 2 * float(t["D"]) / 2 / 10 for t in t1 if float(t["omega"]) < 0.15]
+    ids = ", ".join(t["id"] for t in t1 if float(t["omega"]) < 0.15)
     L = ["## What the twin's scaling changes: fixed Ω against the paper's Froude number", "",
          "The twins halve D at the paper's Ω (and g = 5), so Fr = Ω²D/2g is half the paper's: the Ω = 0.1 twins "
-         "(B, C, J) run at Fr 0.0075-0.015, below every run of the paper (0.03-0.16). The Froude-matched twins "
+         f"({ids}) run at Fr {min(slow):.3f}-{max(slow):.3f}, below every run of the paper "
+         f"({min(fr_paper):.2f}-{max(fr_paper):.2f}). The Froude-matched twins "
          "(`experiments/<RUN>_small_froude.toml`, `jaxgran reproduce RUN --twin froude`) run at Ω × √2, the "
-         "paper's Fr. Both read over their first 150 revolutions (or all they ran); surface speed and repose are "
-         "means over the second half of that.", ""]
+         "paper's Fr. Both twins of a row are read over the same revolutions (150, or as far as every run of the "
+         "row has gone); surface speed and repose are means over the second half of that. A row appears once its "
+         "Froude-matched twin has run.", ""]
     rows = scaling_rows(by)
     if not any(r["kind"].startswith("Froude") for r in rows):
         return L + ["**Not run yet**: `jaxgran reproduce B C J E --seeds 2 --twin froude --max-revolutions 150` "
