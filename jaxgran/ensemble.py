@@ -73,6 +73,9 @@ def members(cfg: dict, seeds: int = 4, grid: dict = None, seed0: int = None):
         raise ConfigError(f"--grid initial.seed and --seeds {seeds} both choose the seeds: give the seeds as "
                           f"the grid's values with --seeds 1, or drop the grid axis")
     keys = list(grid)
+    if "run.name" in grid:
+        raise ConfigError("--grid run.name is not allowed: a sweep writes one folder of one name (--out); the "
+                          "members are told apart by their labels")
     s0 = cfg["initial"]["seed"] if seed0 is None else seed0
     out = []
     for combo in itertools.product(*(grid[k] for k in keys)) if keys else [()]:
@@ -100,8 +103,10 @@ def groups(mem):
         ini = {k: v for k, v in c["initial"].items() if k != "seed"}
         # the scene's static Model (geometry, named sub-models, wall tables, ...), the initial-state
         # shapes, the run options that pick kernels, and the scene table itself
+        # every [run] key but the name: a group runs with its first member's [run] (revolutions,
+        # measure and snapshot intervals, settling, kernels), so members differing there are apart
         key = (C.scene_from(c).model, json.dumps({"scene": c["scene"], "initial": ini, "run": {
-            k: c["run"][k] for k in ("kernel", "neighbours")}}, sort_keys=True))
+            k: v for k, v in c["run"].items() if k != "name"}}, sort_keys=True))
         by.setdefault(key, []).append((c, lab))
     return list(by.values())
 

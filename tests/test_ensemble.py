@@ -81,3 +81,56 @@ def test_sweep_command_writes_one_file_with_a_member_axis(tmp_path):
     for name in ("ensemble_segregation", "ensemble_bands", "ensemble_spacetime_axial"):
         assert (out / f"{name}.png").exists()
     assert main(["sweep", str(cfg), "--seeds", "2", "--out", str(out)]) == 2      # no overwrite without --force
+
+
+# two valid values of every configuration key, for the grid walk below (a new key must be added here)
+GRID_VALUES = {
+    "scene.D": (8.0, 9.0), "scene.L": (8.0, 9.0), "scene.ends": ("periodic", "caps"), "scene.b": (1.8, 1.5),
+    "scene.omega": (0.2, 0.3), "scene.dt": (0.005, 0.004), "scene.dtype": ("float32", "float64"),
+    "scene.skin": (0.3, 0.4), "scene.normal": ("linear", "hertz"), "scene.damping": ("viscous", "none"),
+    "scene.friction": ("viscous_coulomb", "none"), "scene.tangential": ("paper", "lammps"),
+    "scene.rolling": ("none", "sds"), "params.k_n": (1000.0, 1200.0), "params.gamma_n": (5.0, 4.0),
+    "params.k_s": (500.0, 400.0), "params.u_reset": (0.1, 0.2), "params.gravity_y": (-5.0, -4.0),
+    "params.gamma_s.bb": (10.0, 8.0), "params.mu.bb": (0.5, 0.4), "params.k_r.bb": (0.0, 1.0),
+    "params.gamma_r.bb": (0.0, 1.0), "params.mu_r.bb": (0.0, 0.1), "wall.coefficients": ("own", "big"),
+    "wall.type": ("smooth", "spheres"), "wall.bumps": (1.1, 1.2), "wall.spring": ("pairs", "own"),
+    "wall.own_k_s": (500.0, 400.0), "wall.k_n.s": (-1.0, 900.0), "wall.gamma_n.s": (-1.0, 4.0),
+    "wall.gamma_s.s": (-1.0, 3.0), "wall.mu.s": (-1.0, 0.2), "wall.k_s.s": (-1.0, 300.0),
+    "wall.k_r.s": (-1.0, 1.0), "wall.gamma_r.s": (-1.0, 1.0), "wall.mu_r.s": (-1.0, 0.1),
+    "initial.fill": (0.3, 0.35), "initial.N": (0, 60), "initial.arrangement": ("mixed", "presegregated"),
+    "initial.seed": (0, 1), "initial.big_fraction": (-1.0, 0.3), "run.revolutions": (0.01, 0.03),
+    "run.measure_every": (0.005, 0.01), "run.snapshot_every": (0.01, 0.02), "run.checkpoint_every": (0.01, 0.02),
+    "run.settle_stages": (2, 3), "run.kernel": ("auto", "jnp"), "run.neighbours": ("auto", "sweep"),
+}
+
+
+def test_every_grid_key_is_honoured_per_member_or_refused():
+    """jaxgran sweep --grid KEY=A,B: for every configuration key, the two members either run in
+    programs of their own (so each uses its own value) or share one program whose stacked
+    parameters carry their different values; none is silently run with the other's value
+    (members used to be grouped on the scene and initial state only: a grid over run.revolutions
+    ran both members for the first one's revolutions).  run.name is refused."""
+    from jaxgran import config as C
+    from jaxgran import ensemble as E
+    keys = {f"{sec}.{k}" for sec, fs in C.SCHEMA.items() for k in fs}
+    walked = {k.rsplit(".", 1)[0] if k.count(".") == 2 else k for k in GRID_VALUES}
+    assert keys - {"run.name"} == walked, "add the new configuration keys to GRID_VALUES"
+    base = C.load(None, ["scene.D=8.0", "scene.L=8.0", "scene.ends=periodic", "initial.N=60",
+                         "run.revolutions=0.01", "run.measure_every=0.005", "run.snapshot_every=0.01",
+                         "run.checkpoint_every=0.01", "run.settle_stages=2"])
+    for key, vals in GRID_VALUES.items():
+        # keys that only act beside another choice get it
+        extra = {"wall.own_k_s": ["wall.spring=own"], "wall.bumps": ["wall.type=spheres"]}.get(key, [])
+        cfg = C.apply_sets(base, extra) if extra else base
+        mem = E.members(cfg, seeds=1, grid={key: list(vals)})
+        assert [lab[key] for _, lab in mem] == list(vals)
+        gs = E.groups(mem)
+        if len(gs) == 2:
+            continue
+        (c0, _), (c1, _) = gs[0]
+        p0, p1 = C.scene_from(c0).params, C.scene_from(c1).params
+        leaves = zip(__import__("jax").tree_util.tree_leaves(p0), __import__("jax").tree_util.tree_leaves(p1))
+        assert key == "initial.seed" or any(not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in leaves), \
+            f"--grid {key}: both members in one program with the same parameters: the value would be dropped"
+    with pytest.raises(ConfigError, match="run.name is not allowed"):
+        E.members(base, seeds=1, grid={"run.name": ["a", "b"]})
