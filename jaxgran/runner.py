@@ -162,6 +162,7 @@ class Run:
             raise io.RunFileError(f"{out / 'run.h5'}: an ensemble file (jaxgran sweep), which has no checkpoint to "
                                   f"resume; jaxgran plot reads it")
         cfg = C.from_stored(data["attrs"].get("config"), where=str(out / "run.h5"))
+        _stored_config_matches(cfg, data, out / "run.h5")
         run = cls(cfg, out)
         run._lock = lock
         was = (data["attrs"].get("kernel"), data["attrs"].get("builder"))
@@ -295,6 +296,58 @@ class Run:
         if self.step >= self.total_steps:
             self.save()
         return self
+
+
+def _stored_config_matches(cfg: dict, data: dict, path: Path):
+    """The stored configuration must describe the checkpoint it sits beside: particle count,
+    precision, particle sizes, the drum, and the steps per revolution the records were measured
+    with (an edited config, its digest recomputed, used to resume with the checkpoint's values
+    while reporting the new ones, the revolutions series stepping backwards)."""
+    st, a = data["checkpoint"], data["attrs"]
+    bad = []
+    n = C.n_particles(cfg)
+    if int(st.n) != n:
+        bad.append(f"N = {n} in the config, {int(st.n)} particles in the checkpoint")
+    dt_state = np.asarray(st.position).dtype.name
+    if dt_state != cfg["scene"]["dtype"]:
+        bad.append(f"dtype = {cfg['scene']['dtype']!r} in the config, {dt_state} in the checkpoint")
+    spr = C.steps_per_revolution(cfg)
+    rec = data.get("series", {})
+    if len(rec.get("step", [])) and float(rec["revolutions"][-1]) > 0:
+        spr_rec = float(rec["step"][-1]) / float(rec["revolutions"][-1])
+        if abs(spr_rec / spr - 1) > 1e-6:
+            bad.append(f"{spr:.6g} steps per revolution from the config's omega and dt, {spr_rec:.6g} in the "
+                       f"records")
+    for key, want in (("omega", cfg["scene"]["omega"]), ("dt", cfg["scene"]["dt"]),
+                      ("n_particles", n)):
+        if key in a and abs(float(a[key]) - float(want)) > 1e-12 * max(1.0, abs(float(want))):
+            bad.append(f"{key} = {want!r} in the config, {a[key]!r} recorded with the checkpoint")
+    d = np.asarray(data["particles"].get("diameter", []), float)
+    if d.size:
+        d_big = cfg["scene"]["b"] * C.D_SMALL
+        if d.max() > d_big + 1e-6 or (np.any(np.asarray(data["particles"]["species"]) > 0)
+                                       and d.max() < d_big - 0.2 - 1e-6):
+            bad.append(f"b = {cfg['scene']['b']} in the config, largest particle {d.max():.4f} in the checkpoint")
+    if cfg["scene"]["ends"] == "caps" and len(np.asarray(st.position)):
+        z = np.asarray(st.position)[:, 2]
+        if z.min() < -1.0 or z.max() > cfg["scene"]["L"] + 1.0:
+            bad.append(f"L = {cfg['scene']['L']} in the config, particles at z = {z.min():.2f}..{z.max():.2f}")
+    # the recorded profiles' widths follow the drum: L / 2.5 axial slices, D columns of the surface
+    import math
+    sp = data.get("spacetime", {})
+    D, L = cfg["scene"]["D"], cfg["scene"]["L"]
+    for key, want, what in (("axial", max(int(round(L / 2.5)), 1), f"L = {L}"),
+                            ("surface_big", max(int(math.ceil(D)), 1), f"D = {D}")):
+        a = np.asarray(sp.get(key, []))
+        if a.ndim == 2 and a.shape[0] and a.shape[1] != want:
+            bad.append(f"{what} in the config, records of {a.shape[1]} {key} columns (expected {want})")
+    r = np.hypot(*np.asarray(st.position)[:, :2].T) if len(np.asarray(st.position)) else np.zeros(0)
+    if r.size and r.max() > cfg["scene"]["D"] / 2 + 1.0:
+        bad.append(f"D = {cfg['scene']['D']} in the config, a particle at r = {r.max():.2f} in the checkpoint")
+    if bad:
+        raise io.RunFileError(f"{path}: its stored configuration does not describe its checkpoint ({'; '.join(bad)}); "
+                              f"the file was not changed and is not resumed: restore the run's own configuration, "
+                              f"or start a new run")
 
 
 def _where(e: SimulationError, what: str) -> SimulationError:

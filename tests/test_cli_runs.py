@@ -191,3 +191,30 @@ def test_every_experiment_config_loads_and_fits():
         n = C.n_particles(cfg)
         sites = initial.lattice_sites(sc, sc.species[0].d + 0.02)
         assert n <= len(sites), f.name
+
+
+@pytest.mark.parametrize("edit, words", [
+    (("scene", "omega", 0.3), "steps per revolution"),
+    (("initial", "N", 120), "N = 120 in the config, 150 particles"),
+    (("scene", "dtype", "float64"), "dtype = 'float64' in the config, float32"),
+    (("scene", "D", 10.0), "D = 10.0 in the config"),
+    (("scene", "L", 10.0), "L = 10.0 in the config"),
+])
+def test_a_stored_config_that_no_longer_describes_its_checkpoint_is_not_resumed(tmp_path, capsys, edit, words):
+    """Edited under a finished run, its digest recomputed (a tool or a hand that knows the
+    format), a stored config that no longer matches the checkpoint is refused in one line, and
+    the file is left as it was."""
+    import tomllib
+    out = tmp_path / "r"
+    assert main(["run", str(write(tmp_path, TINY.format(rev=0.04))), "--out", str(out), "--quiet"]) == 0
+    with h5py.File(out / "run.h5", "r+") as f:
+        cfg = tomllib.loads(f.attrs["config"])
+        sec, key, val = edit
+        cfg[sec][key] = val
+        f.attrs["config"] = C.dumps(cfg)
+        f.attrs["digest"] = io.digest(f)
+    before = (out / "run.h5").read_bytes()
+    assert main(["resume", str(out), "--revolutions", "0.08"]) == 2
+    err = capsys.readouterr().err
+    assert "does not describe its checkpoint" in err and words in err and err.count("\n") == 1
+    assert (out / "run.h5").read_bytes() == before
