@@ -174,6 +174,9 @@ def _image(data) -> bytes:
 
 
 DIGEST = "digest"
+# one identity per run (a random hex string, made when the run is created), in run.h5 and in every
+# records segment and snapshot it counts: files of two runs are never combined
+RUN_ID = "run_id"
 
 
 def _canonical(v) -> bytes:
@@ -226,11 +229,17 @@ def snapshot_path(run_dir, index: int) -> Path:
     return Path(run_dir) / SNAPSHOT_DIR / f"{index:06d}.h5"
 
 
-def write_snapshot(run_dir, index: int, snap: dict):
-    """Write snapshot ``index`` of a run (arrays of one time) atomically, once."""
+def _identity(run_id):
+    return {} if run_id is None else {RUN_ID: str(run_id)}
+
+
+def write_snapshot(run_dir, index: int, snap: dict, run_id=None):
+    """Write snapshot ``index`` of a run (arrays of one time) atomically, once, stamped with the
+    run's identity."""
     path = snapshot_path(run_dir, index)
     path.parent.mkdir(exist_ok=True)
-    write_atomic(path, dict(attrs=dict(format=FORMAT, version=VERSION, kind="snapshot", index=index),
+    write_atomic(path, dict(attrs=dict(format=FORMAT, version=VERSION, kind="snapshot", index=index,
+                                       **_identity(run_id)),
                             snapshots={k: np.asarray(v) for k, v in snap.items()}))
 
 
@@ -238,18 +247,21 @@ def records_path(run_dir, index: int) -> Path:
     return Path(run_dir) / RECORDS_DIR / f"{index:06d}.h5"
 
 
-def write_records(run_dir, index: int, series: dict, spacetime: dict, row0: int):
+def write_records(run_dir, index: int, series: dict, spacetime: dict, row0: int, run_id=None):
     """Write the measured rows since the last checkpoint (rows ``row0 ...``) as segment
-    ``index``, atomically, once."""
+    ``index``, atomically, once, stamped with the run's identity."""
     path = records_path(run_dir, index)
     path.parent.mkdir(exist_ok=True)
-    write_atomic(path, dict(attrs=dict(format=FORMAT, version=VERSION, kind="records", index=index, row0=row0),
+    write_atomic(path, dict(attrs=dict(format=FORMAT, version=VERSION, kind="records", index=index, row0=row0,
+                                       **_identity(run_id)),
                             series={k: np.asarray(v) for k, v in series.items()},
                             spacetime={k: np.asarray(v) for k, v in spacetime.items()}))
 
 
-def _counted(run_path: Path, path_of, count: int, what: str):
-    """The ``count`` files (``path_of(dir, k)``) that ``run_path`` counts, opened in turn."""
+def _counted(run_path: Path, path_of, count: int, what: str, run_id=None):
+    """The ``count`` files (``path_of(dir, k)``) that ``run_path`` counts, opened in turn; each
+    must carry a digest (files of the layouts before digests excepted) and, where the run has an
+    identity, the same identity: a file copied from another run is refused, never combined."""
     for k in range(count):
         p = path_of(run_path.parent, k)
         if not p.exists():
@@ -262,14 +274,24 @@ def _counted(run_path: Path, path_of, count: int, what: str):
                                f"and its checkpoint are not affected, but the run's {what}s are incomplete: restore "
                                f"a copy of this file") from None
         with f:
-            verify(f, p, what, advice=f"{run_path.name} and its checkpoint are not affected, but the run's {what}s "
-                                      f"are incomplete: restore a copy of this file")
+            advice = (f"{run_path.name} and its checkpoint are not affected, but the run's {what}s are incomplete: "
+                      f"restore a copy of this file")
+            if f.attrs.get(DIGEST) is None and int(f.attrs.get("version", 0)) >= VERSION:
+                raise RunFileError(f"{p}: this {what} carries no checksum, which every {what} of this layout has; "
+                                   f"it was not changed. {advice}")
+            verify(f, p, what, advice=advice)
+            theirs = f.attrs.get(RUN_ID)
+            theirs = theirs.decode() if isinstance(theirs, bytes) else theirs
+            if run_id is not None and theirs != run_id:
+                raise RunFileError(f"{p}: this {what} belongs to another run (run id {theirs or 'none'}, not "
+                                   f"{run_id} of {run_path.name}); it was not changed and is not combined with "
+                                   f"this run: restore this run's own file")
             yield f
 
 
-def _read_records(run_path: Path, count: int, rows: int):
+def _read_records(run_path: Path, count: int, rows: int, run_id=None):
     series, spacetime = {}, {}
-    for f in _counted(run_path, records_path, count, "record segment"):
+    for f in _counted(run_path, records_path, count, "record segment", run_id):
         for grp, out in (("series", series), ("spacetime", spacetime)):
             for name in f[grp]:
                 out.setdefault(name, []).append(f[grp][name][()])
@@ -277,9 +299,9 @@ def _read_records(run_path: Path, count: int, rows: int):
     return cat(series), cat(spacetime)
 
 
-def _read_snapshots(run_path: Path, count: int, arrays: bool) -> dict:
+def _read_snapshots(run_path: Path, count: int, arrays: bool, run_id=None) -> dict:
     out = {}
-    for f in _counted(run_path, snapshot_path, count, "snapshot"):
+    for f in _counted(run_path, snapshot_path, count, "snapshot", run_id):
         for name in f["snapshots"]:
             if arrays or name in ("revolutions", "step"):
                 out.setdefault(name, []).append(f["snapshots"][name][()])
@@ -318,15 +340,20 @@ def _read_run(path, checkpoint, snapshots=True):
         if kind in ("snapshot", "records"):
             raise RunFileError(f"{path}: a jaxgran {kind} file, not a run's run.h5 (the run is the run.h5 in "
                                f"the folder above); it was not changed")
+        if f.attrs.get(DIGEST) is None and int(f.attrs.get("version", 0)) >= VERSION:
+            raise RunFileError(f"{path}: this run file carries no checksum, which every run file of this layout has; "
+                               f"it was not changed. It cannot be resumed: start again with --force, or restore a copy")
         verify(f, path)
         out["attrs"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
+        run_id = out["attrs"].get(RUN_ID)
+        run_id = run_id.decode() if isinstance(run_id, bytes) else run_id
         for grp in GROUPS:
             out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}
         if "record_files" in f.attrs:
             out["series"], out["spacetime"] = _read_records(path, int(f.attrs["record_files"]),
-                                                            int(f.attrs["record_rows"]))
+                                                            int(f.attrs["record_rows"]), run_id)
         if "snapshot_files" in f.attrs:
-            out["snapshots"] = _read_snapshots(path, int(f.attrs["snapshot_files"]), snapshots)
+            out["snapshots"] = _read_snapshots(path, int(f.attrs["snapshot_files"]), snapshots, run_id)
         out["checkpoint"] = None
         if checkpoint and "checkpoint" in f:
             g = f["checkpoint"]

@@ -65,6 +65,9 @@ class Run:
         self._segments = 0
         self.particles = {}
         self.wall_s = 0.0
+        # the run's identity, stamped on run.h5 and every file it counts (jaxgran.io.RUN_ID); a run
+        # opened from a file of a layout without one keeps none
+        self.run_id = None
 
     def steps_for(self, revolutions: float) -> int:
         """Steps of a run of ``revolutions``: it ends at that step exactly (the last chunk
@@ -104,6 +107,7 @@ class Run:
             raise ConfigError(f"output directory {str(out)!r} cannot be written ({e.strerror or e}): "
                               f"choose another --out") from None
         run.out = tmp
+        run.run_id = os.urandom(16).hex()
         if init.species.min() == init.species.max():
             log(f"jaxgran: warning: only one species ({'big' if init.species[0] else 'small'}) in this bed: "
                 f"S_a, S_r and the band count are undefined (NaN) and are not plotted")
@@ -179,6 +183,8 @@ class Run:
         cap = Capacity(pairs=int(ca["capacity_pairs"]), window=int(ca["capacity_window"]),
                        neighbours=int(ca["capacity_neighbours"]), cells=int(ca["capacity_cells"]))
         run.sim.set_capacity(st.position, cap)
+        rid = data["attrs"].get(io.RUN_ID)
+        run.run_id = rid.decode() if isinstance(rid, bytes) else rid
         run.state = st
         run.particles = data["particles"]
         run.wall_s = float(data["attrs"].get("wall_s", 0.0))
@@ -233,13 +239,13 @@ class Run:
         next resume ignores and rewrites."""
         cap = self.sim.capacity
         for snap in self._pending:
-            io.write_snapshot(self.out, self._snap_written, snap)
+            io.write_snapshot(self.out, self._snap_written, snap, self.run_id)
             self._snap_written += 1
         self._pending = []
         r0, r1 = self._rows_written, len(self.series["step"])
         if r1 > r0:
             io.write_records(self.out, self._segments, {k: v[r0:r1] for k, v in self.series.items()},
-                             {k: v[r0:r1] for k, v in self.spacetime.items()}, r0)
+                             {k: v[r0:r1] for k, v in self.spacetime.items()}, r0, self.run_id)
             self._segments += 1
             self._rows_written = r1
         data = dict(
@@ -251,7 +257,7 @@ class Run:
                        native_library=_native_library() if self.sim.engine.kernel == "native" else "",
                        complete=self.step >= self.total_steps, wall_s=self.wall_s,
                        snapshot_files=self._snap_written, record_files=self._segments,
-                       record_rows=self._rows_written),
+                       record_rows=self._rows_written, **({io.RUN_ID: self.run_id} if self.run_id else {})),
             particles=self.particles,
             series={}, spacetime={},
             checkpoint=self.state,

@@ -218,3 +218,25 @@ def test_a_stored_config_that_no_longer_describes_its_checkpoint_is_not_resumed(
     err = capsys.readouterr().err
     assert "does not describe its checkpoint" in err and words in err and err.count("\n") == 1
     assert (out / "run.h5").read_bytes() == before
+
+
+@pytest.mark.parametrize("swap", ["run.h5", "records/000001.h5", "snapshots/000001.h5"])
+def test_files_of_two_runs_are_never_combined(tmp_path, capsys, swap):
+    """A run.h5, records segment or snapshot copied from a run of another seed into a run's
+    folder: plot, export and resume used to exit 0 and mix one run's particles and checkpoint with
+    the other's series.  Every file carries the run's identity; the mixed folder is refused in one
+    line by every command, and nothing is changed."""
+    import shutil
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out, seed in ((a, 3), (b, 4)):
+        text = TINY.format(rev=0.06).replace("seed = 3", f"seed = {seed}")
+        assert main(["run", str(write(tmp_path, text, f"c{seed}.toml")), "--out", str(out), "--quiet"]) == 0
+    assert io.read_run(a)["attrs"][io.RUN_ID] != io.read_run(b)["attrs"][io.RUN_ID]
+    shutil.copy(b / swap, a / swap)
+    capsys.readouterr()
+    for cmd in (["plot", str(a)], ["export", str(a), "-o", str(tmp_path / "x.xyz")],
+                ["resume", str(a), "--revolutions", "0.1"]):
+        assert main(cmd) == 2, cmd
+        err = capsys.readouterr().err
+        assert "belongs to another run" in err and err.count("\n") == 1, (cmd, err)
+    assert not (tmp_path / "x.xyz").exists()
