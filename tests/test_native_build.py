@@ -82,3 +82,26 @@ def test_self_test_passes_on_the_real_library_and_catches_a_wrong_kernel(monkeyp
     with jax.enable_x64(True):
         msg = core.native_self_test()
     assert msg and "differs from the jnp reference" in msg
+
+
+def test_a_truncated_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch, capsys):
+    """A truncated (or overwritten) library in the cache used to be loaded as it was and crash
+    every run with SIGBUS and no message.  The build writes the library's digest beside it; a
+    library that does not match is said so in one line and rebuilt."""
+    cxx, log = _fake_cxx(tmp_path, sleep=0.0)
+    monkeypatch.setenv("CXX", str(cxx))
+    monkeypatch.setenv("JAXGRAN_CACHE", str(tmp_path / "cache"))
+    import importlib
+    B = importlib.import_module("jaxgran.native.build")
+    so = B.build()
+    assert B.verified(so) and log.read_text().count("compile") == 1
+    assert B.build() == so and log.read_text().count("compile") == 1      # cached and verified: no compile
+    so.write_bytes(so.read_bytes()[:3])                                      # truncated
+    assert not B.verified(so)
+    capsys.readouterr()
+    assert B.build() == so and log.read_text().count("compile") == 2
+    err = capsys.readouterr().err
+    assert "does not match its digest" in err and "rebuilding" in err and err.count("\n") == 1
+    assert B.verified(so)
+    B._digest_path(so).unlink()                                              # a library cached before digests
+    assert B.build() == so and log.read_text().count("compile") == 3

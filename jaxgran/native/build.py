@@ -91,14 +91,38 @@ def _file_lock(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def _digest_path(so: Path) -> Path:
+    return so.with_name(so.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def verified(so: Path) -> bool:
+    """Whether the cached library is the one its build wrote: its SHA-256 equals the digest file
+    written beside it (a truncated or overwritten library, loaded, crashes the process with SIGBUS
+    and no message; one from before digests has none and is rebuilt)."""
+    try:
+        return _digest_path(so).read_text().strip() == _sha256(so)
+    except OSError:
+        return False
+
+
 def build(verbose: bool = False, timeout: float = None) -> Path:
     """Compile the kernels (if not cached) and return the library path.
 
     One process compiles while others wait on a lock file next to the library and then
     use its result; the compiler is stopped after ``timeout`` seconds
-    (``$JAXGRAN_BUILD_TIMEOUT``, default 900)."""
+    (``$JAXGRAN_BUILD_TIMEOUT``, default 900).  A cached library is used only if it matches its
+    digest; one that does not (truncated, changed, or cached before digests) is said so in one
+    line and rebuilt."""
     so = library_path()
-    if so.exists():
+    if so.exists() and verified(so):
         return so
     cxx = _compiler()
     if cxx is None:
@@ -106,22 +130,36 @@ def build(verbose: bool = False, timeout: float = None) -> Path:
     timeout = float(os.environ.get("JAXGRAN_BUILD_TIMEOUT", 900) if timeout is None else timeout)
     so.parent.mkdir(parents=True, exist_ok=True)
     with _file_lock(so.with_name(so.name + ".lock")):
-        if so.exists():             # another process built it while this one waited
+        if so.exists() and verified(so):      # another process built it while this one waited
             return so
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
-        os.close(fd)
-        cmd = [cxx, *_flags(), "-I", jax.ffi.include_dir(), *map(str, SRCS), "-o", tmp]
-        if verbose:
-            say("jaxgran: compiling the native CPU kernels once (about a minute): " + " ".join(cmd))
+        if so.exists():
+            say(f"jaxgran: the cached native library {so} does not match its digest (truncated, changed, or "
+                f"cached before digests): rebuilding it")
+            so.unlink()
+        return _compile(cxx, so, timeout, verbose)
+
+
+def _compile(cxx, so: Path, timeout: float, verbose: bool) -> Path:
+    """Compile into a temporary file, write its digest, then rename both into place (atomic: a
+    concurrent or killed build never leaves half a library that passes the check)."""
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
+    os.close(fd)
+    cmd = [cxx, *_flags(), "-I", jax.ffi.include_dir(), *map(str, SRCS), "-o", tmp]
+    if verbose:
+        say("jaxgran: compiling the native CPU kernels once (about a minute): " + " ".join(cmd))
+    try:
         try:
-            try:
-                r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-            except subprocess.TimeoutExpired:
-                raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
-            if r.returncode != 0:
-                raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
-            os.replace(tmp, so)          # atomic: a concurrent or killed build never leaves half a library
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
+        if r.returncode != 0:
+            raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+        dg = _digest_path(so)
+        dg_tmp = dg.with_name(dg.name + ".tmp")
+        dg_tmp.write_text(_sha256(Path(tmp)) + "\n")
+        os.replace(dg_tmp, dg)
+        os.replace(tmp, so)          # atomic: a concurrent or killed build never leaves half a library
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return so
