@@ -309,12 +309,33 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
         log(f"jaxgran reproduce: process {i + 1}/{k} on cores {mine}: "
             + ", ".join(f"{r} seed {s}" for r, s in q) + f" ({load[i] / 1e9:.1f} G particle-steps)")
         procs.append(subprocess.Popen(args, env=env, preexec_fn=lambda m=tuple(mine): _child_setup(m)))
-    rcs = [p.wait() for p in procs]
+    rcs = _wait_forwarding_interrupts(procs, log)
     bad = [i + 1 for i, rc in enumerate(rcs) if rc != 0]
     if bad:
         raise ConfigError(f"reproduce --jobs {k}: process(es) {bad} failed (their messages are above); "
                           f"run the same command again to resume")
     log(f"jaxgran reproduce: {len(todo)} jobs done in {k} processes")
+
+
+def _wait_forwarding_interrupts(procs, log=print, poll=0.2):
+    """Wait for the job processes; an interrupt noted here (Ctrl-C, or a SIGTERM sent to this
+    process alone, which its children do not see) is passed on to each of them as SIGTERM, so that
+    they stop at their next safe point with their checkpoints, and then raised here."""
+    import signal
+    from .errors import interrupt_pending
+    sent = False
+    while any(p.poll() is None for p in procs):
+        if interrupt_pending() and not sent:
+            for p in procs:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGTERM)
+            log(f"jaxgran reproduce: stopping the {sum(p.poll() is None for p in procs)} job process(es) at their "
+                f"next checkpoint")
+            sent = True
+        time.sleep(poll)
+    if sent:
+        raise KeyboardInterrupt
+    return [p.returncode for p in procs]
 
 
 def cli(a):

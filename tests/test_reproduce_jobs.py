@@ -84,3 +84,29 @@ def test_killing_reproduce_leaves_no_job_process_behind(tmp_path):
     while children() and time.time() - t0 < 10:
         time.sleep(0.1)
     assert children() == []
+
+
+def test_sigterm_to_reproduce_stops_its_job_processes_at_a_checkpoint(tmp_path):
+    """SIGTERM sent to `reproduce --jobs 2` alone (as a batch system or `kill PID` does) used to
+    print "interrupt noted" while its job processes ran to the end.  It is passed on: both jobs
+    stop at their next checkpoint, the command exits as interrupted, and the jobs resume."""
+    import signal
+    import time
+    d, out, cmd = _two_twins(tmp_path, "jobs_term")
+    # the installed command (console), which notes signals as a user's `jaxgran` does
+    long = [c.replace("from jaxgran.cli import main; sys.exit(main())", "from jaxgran.cli import console; "
+                      "sys.exit(console())") for c in cmd]
+    for rid in ("E", "M"):     # long enough that nothing finishes before the signal
+        (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid, ks=500.0).replace("revolutions = 0.03",
+                                                                                   "revolutions = 5.0"))
+    p = subprocess.Popen(long, env=dict(os.environ, JAX_PLATFORMS="cpu"), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not all((out / r / "s0" / "run.h5").exists() for r in ("E", "M")) and time.time() - t0 < 300:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    so, se = p.communicate(timeout=300)
+    assert p.returncode != 0 and "stopping the 2 job process(es)" in so, (so, se[-800:])
+    for rid in ("E", "M"):
+        st = io.read_run(out / rid / "s0", checkpoint=False, snapshots=False)["series"]["step"]
+        assert np.asarray(st)[-1] < round(5.0 * 2 * np.pi / (0.2 * 0.005))    # stopped early, checkpoint kept
