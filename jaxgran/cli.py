@@ -56,6 +56,8 @@ def cmd_resume(a):
         import math
         if not (math.isfinite(a.revolutions) and a.revolutions > 0):
             raise ConfigError(f"--revolutions {a.revolutions!r} is not allowed: expected a finite number > 0")
+        from .config import check_steps
+        check_steps(run.cfg, a.revolutions, what="--revolutions")
         if run.steps_for(a.revolutions) < run.step:
             raise ConfigError(f"--revolutions {a.revolutions!r} is not allowed: the run in {out} has already done "
                               f"{run.revolutions:.3f} revolutions (expected at least that)")

@@ -265,7 +265,26 @@ def validate(cfg: dict) -> dict:
     if cfg["run"]["measure_every"] > cfg["run"]["revolutions"]:
         raise ConfigError(f"'run.measure_every' = {cfg['run']['measure_every']} is not allowed: expected "
                           f"<= run.revolutions = {cfg['run']['revolutions']}")
+    check_steps(cfg)
     return cfg
+
+
+# the step counter is a 32-bit integer in the state (and in every records row)
+MAX_STEPS = 2 ** 31 - 1
+
+
+def check_steps(cfg: dict, revolutions=None, what="run.revolutions"):
+    """Every interval of the run in steps must be a count the state can hold: revolutions of
+    1e308 used to pass validation and end in an OverflowError traceback."""
+    spr = steps_per_revolution(cfg)
+    for key in ("revolutions", "measure_every", "snapshot_every", "checkpoint_every"):
+        v = cfg["run"][key] if (key != "revolutions" or revolutions is None) else revolutions
+        name = what if key == "revolutions" else f"run.{key}"
+        steps = v * spr
+        if not math.isfinite(steps) or steps > MAX_STEPS:
+            limit = MAX_STEPS / spr
+            raise ConfigError(f"'{name}' = {v!r} is not allowed: expected <= {limit:.6g} revolutions (at "
+                              f"{spr:.6g} steps per revolution the run's step counter holds {MAX_STEPS} steps)")
 
 
 # the scene's field names -> the configuration keys that set them (for messages)

@@ -240,3 +240,14 @@ def test_files_of_two_runs_are_never_combined(tmp_path, capsys, swap):
         err = capsys.readouterr().err
         assert "belongs to another run" in err and err.count("\n") == 1, (cmd, err)
     assert not (tmp_path / "x.xyz").exists()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--revolutions", "1e308"], "'run.revolutions' = 1e+308 is not allowed: expected <="),
+    (["--set", "run.snapshot_every=1e308"], "'run.snapshot_every' = 1e+308 is not allowed"),
+])
+def test_counts_beyond_the_step_counter_are_refused_before_any_work(tmp_path, capsys, args, words):
+    out = tmp_path / "r"
+    assert main(["run", str(write(tmp_path, TINY.format(rev=0.02))), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "step counter" in err and err.count("\n") == 1 and not out.exists()
