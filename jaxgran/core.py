@@ -91,7 +91,11 @@ def engine(model, neighbours: str = "auto", kernel: str = "auto") -> Engine:
 
 def _threads():
     # the native kernels read their thread count when built: a later setting is another engine
-    return os.environ.get("JAXGRAN_NATIVE_THREADS", "0")
+    raw = os.environ.get("JAXGRAN_NATIVE_THREADS", "0")
+    if raw.strip() and not raw.strip().isdigit():
+        from .errors import ConfigError
+        raise ConfigError(f"JAXGRAN_NATIVE_THREADS = {raw!r} is not allowed: expected an integer >= 0 (0: every core)")
+    return raw
 
 
 def cache_info() -> dict:

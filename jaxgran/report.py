@@ -70,9 +70,13 @@ def collect(out, data, force=False, log=print) -> list:
     out, data = Path(out), Path(data)
     data.mkdir(parents=True, exist_ok=True)
     index_path = data / "index.json"
-    index = json.loads(index_path.read_text()) if index_path.exists() else {}
+    index = _read_index(index_path) if index_path.exists() else {}
     for h5 in sorted(out.glob("*/s*/run.h5")):
-        run_id, seed = h5.parent.parent.name, int(h5.parent.name[1:])
+        run_id, tail = h5.parent.parent.name, h5.parent.name[1:]
+        if not tail.isdigit():
+            log(f"jaxgran report: skipped {h5.parent}: not a job folder (expected <RUN>/s<seed>/)")
+            continue
+        seed = int(tail)
         try:
             r = io.read_run(h5, checkpoint=False)
         except Exception as e:   # a run being written right now, or damaged: keep the last collected copy
@@ -109,12 +113,47 @@ def collect(out, data, force=False, log=print) -> list:
     return sorted(index)
 
 
+def _save(fig, path, dpi=110):
+    """A figure written atomically: a full disk or a file-size limit leaves the previous picture,
+    never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _read_index(path: Path) -> dict:
+    from .errors import ConfigError
+    try:
+        index = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no compact results here (expected index.json beside the <RUN>_s<seed>.npz "
+                          f"files; `jaxgran reproduce --report --out JOBS` collects them)") from None
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: not a readable index of compact results ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0] if str(e) else ''}); restore it (it is committed with the data) "
+                          f"or collect the runs again") from None
+    if not isinstance(index, dict):
+        raise ConfigError(f"{path}: not an index of compact results (expected a JSON object)")
+    return index
+
+
 def load(data):
+    from .errors import ConfigError
     data = Path(data)
-    index = json.loads((data / "index.json").read_text())
+    index = _read_index(data / "index.json")
     runs = {}
     for key, meta in index.items():
-        z = np.load(data / f"{key}.npz")
+        try:
+            z = np.load(data / f"{key}.npz")
+            z.files  # noqa: B018 (reads the archive's table)
+        except Exception as e:   # zipfile.BadZipFile, OSError, ValueError, EOFError
+            raise ConfigError(f"{data / key}.npz: a compact result that index.json lists cannot be read "
+                              f"({type(e).__name__}); restore it or collect its run again") from None
         series = {k[7:]: z[k] for k in z.files if k.startswith("series_")}
         spacetime = {k[10:]: z[k].astype(np.float32) for k in z.files if k.startswith("spacetime_")}
         extra = {k: z[k] for k in z.files if not k.startswith(("series_", "spacetime_"))}
@@ -224,7 +263,7 @@ def fig_spacetime(by, table, path):
     if im is not None:
         cb = fig.colorbar(im, ax=axs, shrink=0.6, location="right")
         cb.set_label("big volume fraction", fontsize=8)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     return path
 
 
@@ -257,7 +296,7 @@ def fig_series(by, path):
             a.tick_params(labelsize=7)
     for a in axs[-1]:
         a.set_xlabel("revolutions (2-revolution running mean)", fontsize=8)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     return path
 
 
@@ -323,7 +362,7 @@ def fig_bands(by, table, path):
         ax.set_ylabel("bands in the interior", fontsize=8)
         ax.tick_params(labelsize=7)
     axs[-1].set_xlabel("revolutions (log scale)", fontsize=8)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     return path
 
 
@@ -357,7 +396,7 @@ def fig_end_states(by, table, path):
         a2.set_ylim(-Rmax - 0.5, Rmax + 0.5)
     axs[0][0].set_title("from the side, every drum to the same scale (red big, blue small)", fontsize=9)
     axs[0][1].set_title("slice at L/2", fontsize=9)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     return path
 
 
@@ -593,7 +632,7 @@ def fig_sizes(by, sizes, path):
     ax.set_xlabel("revolutions (log scale)", fontsize=8)
     ax.set_ylabel("band count (4-revolution mean)", fontsize=8)
     ax.legend(fontsize=7)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     return path
 
 
@@ -898,7 +937,7 @@ def fig_scaling(by, path):
         a.set_xlabel("revolutions (2-revolution running mean)", fontsize=8)
     axs[0][0].set_title("S_r: solid fixed Ω, dashed Froude-matched", fontsize=9)
     axs[0][1].set_title("axial segregation above its mixed level", fontsize=9)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     return path
 
 
@@ -940,7 +979,7 @@ def write_page(data, page, experiments=None):
     by = _by_run(runs)
     outs = {rid: [outcome(r, table) for r in rs] for rid, rs in by.items()}
     figs = Path(data)
-    rel = lambda p: Path(p).relative_to(page.parent).as_posix() if p else None   # noqa: E731
+    rel = lambda p: os.path.relpath(Path(p).resolve(), page.resolve().parent) if p else None   # noqa: E731
     f1 = rel(fig_spacetime(by, table, figs / "spacetime_axial.png"))
     f2 = rel(fig_series(by, figs / "segregation.png"))
     f3 = rel(fig_bands(by, table, figs / "bands_log.png"))

@@ -226,3 +226,43 @@ def test_collect_never_replaces_a_result_by_a_shorter_or_different_run(experimen
     report.collect(short_out, data, force=True, log=lines.append)
     assert "replaced" in lines[-1] and json.loads((data / "index.json").read_text())["E_s0"]["revolutions"] < 0.05
     assert not list(data.glob("*.tmp*"))
+
+
+def test_the_report_reads_damaged_or_odd_data_folders_in_one_line(tmp_path, capsys):
+    """A truncated index.json or compact .npz, a stray folder under --out, and a page written
+    outside the data's folder: one line or the right result, no traceback."""
+    from jaxgran import report
+    from jaxgran.cli import main
+    data = tmp_path / "data"
+    shutil.copytree(ROOT / "docs" / "reproduction", data, ignore=shutil.ignore_patterns("*.png", "sizes"))
+    # a page outside the data's folder: its figure links go up and across
+    page = tmp_path / "elsewhere" / "page.md"
+    page.parent.mkdir()
+    assert main(["reproduce", "--report", "--no-collect", "--data", str(data), "--page", str(page)]) == 0
+    assert "](../data/bands_log.png)" in page.read_text()
+    capsys.readouterr()
+    npz = data / "H_s0.npz"
+    npz.write_bytes(npz.read_bytes()[:100])
+    assert main(["reproduce", "--report", "--no-collect", "--data", str(data), "--page", str(page)]) == 2
+    err = capsys.readouterr().err
+    assert "H_s0.npz: a compact result that index.json lists cannot be read" in err and err.count("\n") == 1
+    (data / "index.json").write_text('{"E_s0": ')
+    assert main(["reproduce", "--report", "--no-collect", "--data", str(data), "--page", str(page)]) == 2
+    err = capsys.readouterr().err
+    assert "not a readable index" in err and err.count("\n") == 1
+    jobs = tmp_path / "jobs" / "E" / "scratch"
+    jobs.mkdir(parents=True)
+    (jobs / "run.h5").write_bytes(b"")
+    lines = []
+    report.collect(tmp_path / "jobs", tmp_path / "fresh", log=lines.append)
+    assert lines == [f"jaxgran report: skipped {jobs}: not a job folder (expected <RUN>/s<seed>/)"]
+
+
+def test_native_threads_that_are_not_a_number_are_one_line(tmp_path):
+    env = dict(os.environ, JAXGRAN_NATIVE_THREADS="abc", JAX_PLATFORMS="cpu")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(TWIN.format(id="E", ks=500.0).replace("revolutions = 0.1", "revolutions = 0.02"))
+    q = subprocess.run(_cli("run", str(cfg), "--out", str(tmp_path / "r"), "--quiet"), env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert q.returncode == 2 and "JAXGRAN_NATIVE_THREADS = 'abc' is not allowed" in q.stderr
+    assert "Traceback" not in q.stderr

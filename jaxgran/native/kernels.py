@@ -30,6 +30,20 @@ ROLLING_CODES = {n: m.native for n, m in _sm.ROLLING.items() if m.native is not 
 FLAG_DAMPING, FLAG_FRICTION, FLAG_SPIN, FLAG_PERIODIC, FLAG_ROUGH, FLAG_CAPS = (_sm.FLAGS[n] for n in _sm.FLAG_BITS)
 
 
+def native_threads() -> int:
+    """``$JAXGRAN_NATIVE_THREADS``: the native kernels' thread count (0 or unset: every core)."""
+    from ..errors import ConfigError
+    raw = os.environ.get("JAXGRAN_NATIVE_THREADS", "0").strip() or "0"
+    try:
+        n = int(raw)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise ConfigError(f"JAXGRAN_NATIVE_THREADS = {raw!r} is not allowed: expected an integer >= 0 "
+                          f"(0: every core)")
+    return n
+
+
 def effect_flags(scene) -> int:
     """The ``flags`` attribute the pair kernel is called with for ``scene``."""
     return ((FLAG_DAMPING if scene.damping else 0) | (FLAG_FRICTION if scene.friction else 0)
@@ -200,7 +214,7 @@ def pair_kernel(scene):
     periodic = bool(scene.periodic_z)
     L = float(scene.cylinder.L) if periodic else 0.0
     attrs = dict(**model_codes(scene), flags=np.int64(effect_flags(scene)),
-                 threads=np.int64(int(os.environ.get("JAXGRAN_NATIVE_THREADS", "0"))))
+                 threads=np.int64(native_threads()))
 
     def native(params, pos, vel, om, parts, pairs):
         dt_ = pos.dtype
