@@ -85,6 +85,7 @@ class Run:
         settling leaves the old results (``--force``) untouched and nothing to resume, and
         running the same command again starts it afresh."""
         out = Path(out)
+        check_output_folder(out)
         if out.exists() and not out.is_dir():
             raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
         run = cls(cfg, out)
@@ -383,6 +384,25 @@ def exchange(a: Path, b: Path) -> bool:
     return rc == 0
 
 
+def check_output_folder(out: Path):
+    """A run's output folder must be a folder of its own: not a symbolic link (``--force`` would
+    replace the link, not the run it points to, and the run's lock would be another file), not the
+    current folder or one above it (``--out .`` with ``--force`` would replace the working folder),
+    and writable.  One line, before any work."""
+    out = Path(out)
+    if out.is_symlink():
+        raise ConfigError(f"output {str(out)!r} is a symbolic link (to {os.readlink(out)!r}): give the folder itself "
+                          f"as --out")
+    res = out.resolve()
+    cwd = Path.cwd().resolve()
+    if res == cwd or res in cwd.parents or out.name in ("", ".", ".."):
+        raise ConfigError(f"output {str(out)!r} is the current folder or one above it: a run needs a folder of its "
+                          f"own, e.g. --out runs/NAME")
+    parent = next((p for p in [res, *res.parents] if p.exists()), None)
+    if parent is not None and not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"output {str(out)!r} cannot be written ({parent} is read-only): choose another --out")
+
+
 def _staging(out: Path) -> Path:
     return out.parent / f".{out.name}.new"
 
@@ -396,7 +416,9 @@ def _lock(out: Path):
     gets a clear error (within one process the lock is shared)."""
     import atexit
     import fcntl
-    path = (out.parent / f".{out.name}.lock").resolve()
+    # on the folder the path resolves to: a symbolic link to a run folder must not be a way around it
+    res = Path(out).resolve()
+    path = res.parent / f".{res.name}.lock"
     if str(path) in _LOCKS:
         return _LOCKS[str(path)]
     while True:

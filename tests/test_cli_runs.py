@@ -251,3 +251,34 @@ def test_counts_beyond_the_step_counter_are_refused_before_any_work(tmp_path, ca
     assert main(["run", str(write(tmp_path, TINY.format(rev=0.02))), "--out", str(out), *args]) == 2
     err = capsys.readouterr().err
     assert words in err and "step counter" in err and err.count("\n") == 1 and not out.exists()
+
+
+def test_output_folders_that_are_links_the_working_folder_or_read_only_are_one_line(tmp_path, capsys, monkeypatch):
+    cfg = str(write(tmp_path, TINY.format(rev=0.02)))
+    real = tmp_path / "real"
+    assert main(["run", cfg, "--out", str(real), "--quiet"]) == 0
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    monkeypatch.chdir(tmp_path / "real")
+    capsys.readouterr()
+    for out, words in ((str(link), "is a symbolic link"), (".", "the current folder or one above it"),
+                       ("..", "the current folder or one above it")):
+        assert main(["run", cfg, "--out", out, "--force", "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert words in err and err.count("\n") == 1
+    assert (real / "run.h5").exists() and link.is_symlink()
+    if os.geteuid() != 0:                       # root writes anywhere: the read-only case needs a user
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o555)
+        assert main(["run", cfg, "--out", str(ro / "r"), "--quiet"]) == 2
+        assert "read-only" in capsys.readouterr().err
+
+
+def test_a_link_to_a_run_folder_shares_its_lock(tmp_path):
+    from jaxgran import runner
+    real = tmp_path / "real"
+    real.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    fd = runner._lock(real)
+    assert runner._lock(link) == fd          # one lock file for the folder and every link to it
