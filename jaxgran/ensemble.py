@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
+import shutil
 import math
 import time
 from pathlib import Path
@@ -338,8 +340,31 @@ def cli(a):
     grid = parse_grid(a.grid)
     mem = members(cfg, a.seeds, grid)
     out = Path(a.out) if a.out else Path("runs") / (cfg["run"]["name"] + "-sweep")
+    from .runner import check_output_folder
+    check_output_folder(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
     if out.exists() and any(out.iterdir()) and not a.force:
         raise ConfigError(f"output directory {str(out)!r} exists and is not empty: use --force or another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.toml").write_text(C.dumps(cfg))
-    run_groups(cfg, mem, out, progress=not a.quiet)
+    # the sweep is written into a staging folder that replaces ``out`` whole once it is done:
+    # --force onto a run's folder used to replace config.toml and keep the old run.h5 beside it
+    tmp = out.parent / f".{out.name}.sweep-new"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    try:
+        (tmp / "config.toml").write_text(C.dumps(cfg))
+        run_groups(cfg, mem, tmp, progress=not a.quiet, log=lambda m: print(m.replace(str(tmp), str(out))))
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        old = out.parent / f".{out.name}.sweep-old"
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old)
+    else:
+        os.replace(tmp, out)
+    print(f"jaxgran: sweep written to {out}")

@@ -282,3 +282,17 @@ def test_a_link_to_a_run_folder_shares_its_lock(tmp_path):
     link.symlink_to(real)
     fd = runner._lock(real)
     assert runner._lock(link) == fd          # one lock file for the folder and every link to it
+
+
+def test_sweep_force_replaces_a_run_folder_whole(tmp_path, capsys):
+    """`sweep --force` onto a finished run's folder used to replace config.toml and keep the old
+    run.h5 (and its records and snapshots) beside the ensemble: a folder of two runs mixed."""
+    cfg = str(write(tmp_path, TINY.format(rev=0.02)))
+    out = tmp_path / "r"
+    assert main(["run", cfg, "--out", str(out), "--quiet"]) == 0
+    assert (out / "run.h5").exists()
+    assert main(["sweep", cfg, "--seeds", "2", "--out", str(out), "--force", "--quiet"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert "run.h5" not in names and "records" not in names and "snapshots" not in names
+    assert "ensemble.h5" in names and "config.toml" in names
+    assert not list(tmp_path.glob(".r.sweep-*"))
