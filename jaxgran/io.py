@@ -370,8 +370,10 @@ def export_xyz(run: dict, path, every: int = 1):
     Columns: ``type`` (``small`` / ``big``: OVITO's particle types; ASE keeps them as the
     ``type`` array and reads the atoms as dummy symbols ``X``, not as chemical elements),
     position, radius, velocity as ``velo`` (OVITO) and as ``masses`` + ``momenta`` (ASE's
-    ``get_velocities()``); the frame line carries the time in revolutions, a cell around
-    the drum and ``pbc`` (``F F T`` for an axially periodic drum)."""
+    ``get_velocities()``), the angular velocity as ``omega`` where the run has spins; the frame
+    line carries the time as ``Time`` in revolutions (``Time_unit="revolutions"``), ``Step`` and
+    ``Time_MD`` (in MD time units, step x dt), a cell around the drum and ``pbc`` (``F F T`` for an
+    axially periodic drum).  Units: MD (docs/model.md, 'Units')."""
     if int(every) < 1:
         raise ConfigError(f"every = {every}: expected an integer >= 1 (keep every k-th snapshot)")
     snaps = run["snapshots"]
@@ -387,6 +389,9 @@ def export_xyz(run: dict, path, every: int = 1):
     pbc = "F F T" if cfg["scene"].get("ends") == "periodic" else "F F F"
     lattice = f'Lattice="{D + 2} 0 0 0 {D + 2} 0 0 0 {L}" Origin="{-(D + 2) / 2} {-(D + 2) / 2} 0"'
     pos, vel = snaps["position"], snaps["velocity"]
+    spin = snaps.get("omega")
+    dt = float(run["attrs"].get("dt", cfg["scene"].get("dt", 0.0)))
+    props = "type:S:1:pos:R:3:radius:R:1:velo:R:3:masses:R:1:momenta:R:3" + (":omega:R:3" if spin is not None else "")
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"-o {path}: is a directory; give a file name, e.g. {path / 'snapshots.xyz'}")
@@ -395,9 +400,11 @@ def export_xyz(run: dict, path, every: int = 1):
         with open(tmp, "w") as fh:
             for k in range(0, pos.shape[0], every):
                 fh.write(f"{len(d)}\n")
-                fh.write(f'{lattice} Properties=type:S:1:pos:R:3:radius:R:1:velo:R:3:masses:R:1:momenta:R:3 '
-                         f'Time={snaps["revolutions"][k]:.6f} pbc="{pbc}"\n')
-                rows = np.column_stack([pos[k], 0.5 * d, vel[k], m, m[:, None] * vel[k]])
+                step = int(snaps["step"][k]) if "step" in snaps else -1
+                fh.write(f'{lattice} Properties={props} Time={snaps["revolutions"][k]:.6f} Time_unit="revolutions" '
+                         f'Step={step} Time_MD={step * dt:.6f} pbc="{pbc}"\n')
+                cols = [pos[k], 0.5 * d, vel[k], m, m[:, None] * vel[k]] + ([spin[k]] if spin is not None else [])
+                rows = np.column_stack(cols)
                 for name, r in zip(names, rows):
                     fh.write(name + " " + " ".join(f"{x:.7g}" for x in r) + "\n")
         os.replace(tmp, path)

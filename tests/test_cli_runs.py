@@ -155,6 +155,10 @@ def test_plots_and_export(tmp_path):
     np.testing.assert_allclose(atoms.get_velocities(), run["snapshots"]["velocity"][-1], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(atoms.positions, run["snapshots"]["position"][-1], rtol=1e-6, atol=1e-5)
     assert list(atoms.pbc) == [False, False, True]                   # the TINY drum is axially periodic
+    # masses, angular velocities and the time's unit travel with the frames
+    np.testing.assert_allclose(atoms.get_masses(), run["particles"]["mass"], rtol=1e-6)
+    np.testing.assert_allclose(atoms.arrays["omega"], run["snapshots"]["omega"][-1], rtol=1e-5, atol=1e-6)
+    assert atoms.info["Time_unit"] == "revolutions" and atoms.info["Step"] == run["snapshots"]["step"][-1]
     # layout documented in io.py
     with h5py.File(out / "run.h5") as f:
         for k in ("checkpoint/position", "checkpoint/pairs/u", "checkpoint/wall_u"):
