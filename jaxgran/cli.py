@@ -157,7 +157,10 @@ def cmd_accuracy(a):
 
 def build_parser():
     p = argparse.ArgumentParser(prog="jaxgran", description="Differentiable DEM of granular matter in a rotating drum "
-                                "(Rapaport, PRE 75, 031301, 2007) in JAX.")
+                                "(Rapaport, PRE 75, 031301, 2007) in JAX.",
+                                epilog="Any command also takes --log FILE: its messages are appended to FILE as plain "
+                                       "lines (progress as a line every 30 s instead of a bar, as whenever the output "
+                                       "is not a terminal).")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     r = sub.add_parser("run", help="run a drum experiment (no CONFIG: the small default scene, "
@@ -266,7 +269,61 @@ def build_parser():
     return p
 
 
+class _Tee:
+    """A stream that also writes to a log file; the log gets plain lines (no carriage returns,
+    and the runs, seeing no terminal, print plain progress lines instead of a bar)."""
+
+    def __init__(self, stream, log):
+        self.stream, self.log = stream, log
+
+    def write(self, text):
+        self.stream.write(text)
+        self.log.write(text.replace("\r", "\n"))
+        return len(text)
+
+    def flush(self):
+        self.stream.flush()
+        self.log.flush()
+
+    def isatty(self):
+        return False
+
+    def fileno(self):
+        return self.stream.fileno()
+
+
+def _split_log(argv):
+    """``--log FILE`` (or ``--log=FILE``) anywhere on the command line: every command's messages
+    are also written to FILE (appended), as plain lines."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for i, x in enumerate(argv):
+        if x == "--log" and i + 1 < len(argv):
+            return argv[:i] + argv[i + 2:], argv[i + 1]
+        if x.startswith("--log="):
+            return argv[:i] + argv[i + 1:], x[len("--log="):]
+    return argv, None
+
+
 def main(argv=None):
+    argv, log_path = _split_log(argv)
+    if log_path is None:
+        return _main(argv)
+    try:
+        log = open(log_path, "a", buffering=1)
+    except OSError as e:
+        print(f"jaxgran: error: --log {log_path}: cannot be written ({e.strerror or type(e).__name__})",
+              file=sys.stderr)
+        return 2
+    out, err = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _Tee(out, log), _Tee(err, log)
+    try:
+        return _main(argv)
+    finally:
+        sys.stdout, sys.stderr = out, err
+        log.close()
+
+
+def _main(argv=None):
     a = build_parser().parse_args(argv)
     try:
         import jax

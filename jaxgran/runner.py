@@ -270,9 +270,13 @@ class Run:
     def execute(self, progress: bool = True, callback=None, max_chunks: int = None):
         """Run to the configured number of revolutions (or ``max_chunks`` more chunks)."""
         from tqdm import tqdm
+        # a terminal gets the progress bar; a file or a pipe (a log, a batch system) gets a plain
+        # line every PLAIN_EVERY_S seconds instead of carriage-return redraws
+        tty = progress and _isatty(sys.stderr)
         bar = tqdm(total=self.total_steps, initial=self.step, unit="rev", unit_scale=1.0 / self.spr,
-                   disable=not progress, file=sys.stderr, mininterval=1.0,
+                   disable=not tty, file=sys.stderr, mininterval=1.0,
                    bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]")
+        plain = _PlainProgress(self, enabled=progress and not tty)
         n_done = 0
         N = self.state.n
         try:
@@ -292,6 +296,7 @@ class Run:
                 bar.set_postfix_str(f"{N * n / dt:,.0f} p-steps/s, S_a={float(m['S_a']):.3f}, "
                                     f"S_r={float(m['S_r']):.3f}", refresh=False)
                 bar.update(n)
+                plain.update(N * n / dt, m)
                 if callback is not None:
                     callback(self, m)
         except SimulationError as e:
@@ -355,6 +360,42 @@ def _stored_config_matches(cfg: dict, data: dict, path: Path):
         raise io.RunFileError(f"{path}: its stored configuration does not describe its checkpoint ({'; '.join(bad)}); "
                               f"the file was not changed and is not resumed: restore the run's own configuration, "
                               f"or start a new run")
+
+
+PLAIN_EVERY_S = 30.0
+
+
+def _isatty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+class _PlainProgress:
+    """Progress as plain lines (one every ``PLAIN_EVERY_S`` seconds and one at the end of the
+    run), for output that is not a terminal."""
+
+    def __init__(self, run, enabled):
+        self.run, self.enabled = run, enabled
+        self.t0 = self.last = time.perf_counter()
+        self.rev0 = run.revolutions
+
+    def update(self, rate, m):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        r = self.run
+        done = r.step >= r.total_steps
+        if now - self.last < PLAIN_EVERY_S and not done:
+            return
+        self.last = now
+        total = r.total_steps / r.spr
+        per_rev = (now - self.t0) / max(r.revolutions - self.rev0, 1e-9)
+        left = (total - r.revolutions) * per_rev
+        print(f"jaxgran: {r.revolutions:.2f} of {total:.2f} revolutions ({100 * r.step / r.total_steps:.0f} %), "
+              f"{rate:,.0f} particle-steps/s, S_a = {float(m['S_a']):.3f}, S_r = {float(m['S_r']):.3f}, "
+              f"about {left / 60:.1f} min left", file=sys.stderr, flush=True)
 
 
 def _where(e: SimulationError, what: str) -> SimulationError:

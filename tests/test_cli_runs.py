@@ -300,3 +300,19 @@ def test_sweep_force_replaces_a_run_folder_whole(tmp_path, capsys):
     assert "run.h5" not in names and "records" not in names and "snapshots" not in names
     assert "ensemble.h5" in names and "config.toml" in names
     assert not list(tmp_path.glob(".r.sweep-*"))
+
+
+def test_log_file_gets_plain_lines(tmp_path, capsys, monkeypatch):
+    """--log FILE: the messages also go to FILE, as plain lines: progress is a line (no carriage
+    returns), as whenever the output is not a terminal."""
+    from jaxgran import runner
+    monkeypatch.setattr(runner, "PLAIN_EVERY_S", 0.0)
+    log = tmp_path / "run.log"
+    out = tmp_path / "r"
+    assert main(["run", str(write(tmp_path, TINY.format(rev=0.04))), "--out", str(out), "--no-plots",
+                 "--log", str(log)]) == 0
+    text = log.read_text()
+    assert "\r" not in text and "jaxgran: 0.04 of 0.04 revolutions (100 %)" in text
+    assert "settled in" in text and "particle-steps/s" in text
+    assert main(["run", str(write(tmp_path, TINY.format(rev=0.04))), "--out", str(out), "--log",
+                 str(tmp_path / "nowhere" / "x.log")]) == 2
