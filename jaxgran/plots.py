@@ -40,6 +40,8 @@ from .outcomes import smooth
 
 BIG, SMALL = np.array([0.85, 0.12, 0.1]), np.array([0.12, 0.3, 0.9])
 CMAP = LinearSegmentedColormap.from_list("small_big", [tuple(SMALL), (1, 1, 1), tuple(BIG)])
+# an empty bin (no particle there: NaN) is drawn grey, never in the mixed colour: white is 50 % big
+CMAP.set_bad((0.55, 0.55, 0.55))
 
 
 def _cfg(run):
@@ -165,7 +167,9 @@ def plot_spacetime(run, kind, path):
                    interpolation="nearest")
     ax.set_xlabel(xl)
     ax.set_ylabel("revolutions")
-    ax.set_title(f"{'axial' if kind == 'axial' else 'radial'} space-time plot (red big, blue small)", fontsize=10)
+    ax.set_title(f"{'axial' if kind == 'axial' else 'radial'} space-time plot (red big, blue small"
+                 + (", grey: no particle at that depth" if kind != "axial" and np.isnan(np.asarray(st, float)).any()
+                    else "") + ")", fontsize=10)
     fig.colorbar(im, ax=ax, label="big-particle volume fraction")
     fig.savefig(path, dpi=110)
 

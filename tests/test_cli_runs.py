@@ -316,3 +316,10 @@ def test_log_file_gets_plain_lines(tmp_path, capsys, monkeypatch):
     assert "settled in" in text and "particle-steps/s" in text
     assert main(["run", str(write(tmp_path, TINY.format(rev=0.04))), "--out", str(out), "--log",
                  str(tmp_path / "nowhere" / "x.log")]) == 2
+
+
+def test_empty_space_time_bins_are_not_drawn_as_mixed():
+    """spacetime_radial.png drew the depths the bed never reaches white, the colour of a 50 % mix."""
+    from jaxgran.plots import CMAP
+    nan, mixed = CMAP(np.ma.masked_invalid([np.nan, 0.5]))
+    assert not np.allclose(nan, mixed) and np.allclose(nan[:3], nan[0])      # grey, not white
