@@ -31,3 +31,16 @@ def test_a_flipped_byte_in_the_data_is_caught_by_the_digest(tmp_path):
         assert "records" in str(e) and "checksum" in str(e) and "checkpoint are not affected" in str(e)
     else:
         raise AssertionError("a changed series value was read without a word")
+
+
+def test_files_swapped_in_from_another_run_are_refused(tmp_path):
+    """The swap generator: a run.h5, records segment or snapshot of a run of another seed copied
+    over the run's own (its digest intact, so only the run's identity can tell)."""
+    ref = F.make_run(tmp_path / "reference", revolutions=0.03)
+    other = F.make_run(tmp_path / "other", revolutions=0.03, seed=4)
+    rng = random.Random(5)
+    rows = []
+    while len({r["file_kind"] for r in rows}) < 3 and len(rows) < 60:
+        rows += [r for r in F.damage_cases(ref, 6, rng, tmp_path, other=other) if r["kind"] == "swap"]
+    assert rows and all(r["outcome"] == "refused" for r in rows), rows
+    assert {r["file_kind"] for r in rows} == {"run.h5", "records", "snapshots"}

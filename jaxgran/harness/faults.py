@@ -7,7 +7,8 @@ Makes a tiny run (a few checkpoints, records segments and snapshots), then tries
 of a random file of the run (``run.h5``, a records segment, a snapshot), a truncation at a
 random length, a zeroed block, a deleted file.  Each damaged copy is read as ``jaxgran
 resume`` and ``plot`` read it (:func:`jaxgran.io.read_run`, checkpoint included), and the
-outcome is one of:
+outcome is one of (a further kind, ``swap``, replaces one file by the same file of a run of
+another seed):
 
 * ``refused``: a one-line :class:`~jaxgran.io.RunFileError` naming the damaged file;
 * ``unchanged``: the byte was one no reader uses (padding, free space): every array and
@@ -61,14 +62,17 @@ snapshot_every = 0.01
 settle_stages = 1
 name = "faults"
 """
-KINDS = ("flip", "truncate", "zero", "delete")
+KINDS = ("flip", "truncate", "zero", "delete", "swap")
+# "swap": a file replaced by the file of the same name from another run (another seed), as a
+# copy between run folders does; the run's identity in every file must refuse it
 
 
-def make_run(out: Path, revolutions=None) -> Path:
-    """The undamaged run, made in this process."""
+def make_run(out: Path, revolutions=None, seed=None) -> Path:
+    """The undamaged run, made in this process (``seed``: another run of the same drum)."""
     cfg_path = out.parent / "faults.toml"
     cfg_path.write_text(TINY)
     sets = [f"run.revolutions={revolutions}"] if revolutions else []
+    sets += [f"initial.seed={seed}"] if seed is not None else []
     run = Run.create(C.load(cfg_path, sets), out, force=True, log=lambda *a: None)
     run.execute(progress=False)
     return out
@@ -105,9 +109,12 @@ def _equal(a: dict, b: dict) -> bool:
     return True
 
 
-def damage(run_dir: Path, rng: random.Random, kind: str):
-    """Damage one random file of ``run_dir`` in place; returns (file, what was done)."""
+def damage(run_dir: Path, rng: random.Random, kind: str, other: Path = None):
+    """Damage one random file of ``run_dir`` in place; returns (file, what was done).  ``swap``
+    replaces it with ``other``'s file of the same name (a run of another seed)."""
     files = sorted(p for p in run_dir.rglob("*.h5"))
+    if kind == "swap":
+        files = [p for p in files if (other / p.relative_to(run_dir)).exists()]
     groups = {}
     for p in files:   # each kind of file as likely as another, whatever their numbers
         groups.setdefault(file_kind(p.relative_to(run_dir).as_posix()), []).append(p)
@@ -117,6 +124,9 @@ def damage(run_dir: Path, rng: random.Random, kind: str):
     if kind == "delete":
         f.unlink()
         return rel, "deleted"
+    if kind == "swap":
+        shutil.copyfile(other / rel, f)
+        return rel, "replaced by the same file of a run of another seed"
     data = bytearray(f.read_bytes())
     if kind == "flip":
         at = rng.randrange(size)
@@ -139,15 +149,16 @@ def file_kind(rel: str) -> str:
     return "run.h5" if rel == "run.h5" else rel.split("/")[0]
 
 
-def damage_cases(ref_dir: Path, n: int, rng: random.Random, work: Path, log=print) -> list:
+def damage_cases(ref_dir: Path, n: int, rng: random.Random, work: Path, log=print, other: Path = None) -> list:
     ref = _flat(io.read_run(ref_dir))
+    kinds = KINDS if other is not None else tuple(k for k in KINDS if k != "swap")
     rows = []
     for k in range(n):
-        kind = rng.choice(KINDS)
+        kind = rng.choice(kinds)
         d = work / f"case{k:04d}"
         shutil.rmtree(d, ignore_errors=True)
         shutil.copytree(ref_dir, d)
-        rel, what = damage(d, rng, kind)
+        rel, what = damage(d, rng, kind, other)
         try:
             got = _flat(io.read_run(d))
             outcome = "unchanged" if _equal(got, ref) else "SILENT"
@@ -318,7 +329,8 @@ def main(argv=None):
     rng = random.Random(a.seed)
     t0 = time.perf_counter()
     ref_dir = make_run(out / "reference")
-    rows = damage_cases(ref_dir, a.cases, rng, out)
+    other = make_run(out / "other_seed", seed=4)
+    rows = damage_cases(ref_dir, a.cases, rng, out, other=other)
     rows += kill_cases(a.kills, rng, out, fsize=a.fsize) if a.kills or a.fsize else []
     bad = [r for r in rows if r["outcome"] in ("SILENT", "CRASH")]
     md = table(rows)
