@@ -251,3 +251,12 @@ def test_turning_drum_without_gravity_is_refused_in_words():
     with pytest.raises(jg.ConfigError, match="without gravity") as e:
         scenes.drum(gravity=(0.0, 0.0, 0.0), omega=0.2)
     assert "e+" not in str(e.value)          # no Froude number of 3e299
+
+
+def test_the_accuracy_report_of_one_part_alone(tmp_path):
+    """`jaxgran accuracy --parts collisions --out NEW` ended in a KeyError: the report read every part."""
+    from jaxgran.harness import accuracy as A
+    A.write_report({"device": "cpu", "jax": "x", "collisions": [
+        dict(k_n=1000.0, dt=0.05, dtype="float64", case="small-small", error="too coarse")]}, tmp_path)
+    text = (tmp_path / "accuracy_tables.md").read_text()
+    assert "refused: too coarse" in text and (tmp_path / "accuracy.png").exists()

@@ -234,7 +234,7 @@ def write_report(res, out: Path):
           "e error: mean over the touch phases measured (on a step, half-way between steps); spread: their "
           "difference; '-' where only the touch-on-a-step phase was measured.", "",
           "| k_n | dt | steps/contact | dtype | case | e error | e spread | t_c error |", "|---|---|---|---|---|---|---|---|"]
-    for r in res["collisions"]:
+    for r in res.get("collisions", []):
         if "error" in r:
             L.append(f"| {r['k_n']:g} | {r['dt']:.3g} | - | {r['dtype']} | {r['case']} | refused: {r['error']} | | |")
         else:
@@ -242,7 +242,7 @@ def write_report(res, out: Path):
                      f"{100 * r['e_err']:+.2f} % | {_spread(r)} | {100 * r['tc_err']:+.2f} % |")
     L += ["", "### Energy drift, undamped frictionless bed (150 particles, 20 time units)", "",
           "| dt | dtype | relative drift | steps | seconds |", "|---|---|---|---|---|"]
-    for r in res["energy"]:
+    for r in res.get("energy", []):
         L.append(f"| {r['dt']:g} | {r['dtype']} | {r['drift']:+.2e} | {r['steps']} | {r['seconds']:.1f} |")
     if res.get("drum"):
         ref = next(r for r in res["drum"] if r["tag"] == "reference")
@@ -270,7 +270,7 @@ def plot_report(res, path):
     ax = axs[0]
     for kn, mk in ((1000.0, "o"), (1e4, "s"), (1e5, "^")):
         for dtype, ls in (("float64", "-"), ("float32", "--")):
-            rows = [r for r in res["collisions"] if "error" not in r and r["k_n"] == kn and r["dtype"] == dtype
+            rows = [r for r in res.get("collisions", []) if "error" not in r and r["k_n"] == kn and r["dtype"] == dtype
                     and r["case"] == "small-small"]
             if rows:
                 ax.loglog([1 / r["dt"] for r in rows], [abs(r["e_err"]) + 1e-9 for r in rows], ls, marker=mk,
@@ -280,7 +280,7 @@ def plot_report(res, path):
     ax.legend(fontsize=7)
     ax = axs[1]
     for dtype, mk in (("float64", "o"), ("float32", "s")):
-        rows = [r for r in res["energy"] if r["dtype"] == dtype]
+        rows = [r for r in res.get("energy", []) if r["dtype"] == dtype]
         ax.loglog([r["seconds"] for r in rows], [abs(r["drift"]) + 1e-12 for r in rows], marker=mk, label=dtype)
         for r in rows:
             ax.annotate(f"dt={r['dt']:g}", (r["seconds"], abs(r["drift"]) + 1e-12), fontsize=6)
