@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from . import initial, native, scenes, submodels
-from .errors import SimulationError
+from .errors import ConfigError, SimulationError
 from .integrate import KERNELS, Engine
 from .neighbours import METHODS, Capacity, PairList
 from .state import ERR_PAIR_OVERFLOW, Pairs, Particles, State, make_particles
@@ -93,7 +93,6 @@ def _threads():
     # the native kernels read their thread count when built: a later setting is another engine
     raw = os.environ.get("JAXGRAN_NATIVE_THREADS", "0")
     if raw.strip() and not raw.strip().isdigit():
-        from .errors import ConfigError
         raise ConfigError(f"JAXGRAN_NATIVE_THREADS = {raw!r} is not allowed: expected an integer >= 0 (0: every core)")
     return raw
 

@@ -332,7 +332,9 @@ def band_history(series, spacetime_axial, L, presegregated=False, periodic=False
                 ends=None if periodic else end_zones(rev, spacetime_axial, end_slices))
 
 
-def _sr_numpy(position, species, diameter):
+def radial_segregation_of(position, species, diameter):
+    """S_r (Eq. 7, :func:`jaxgran.measures.radial_segregation`) in numpy, about the axis through
+    the centre of mass (masses ~ d^3)."""
     xy = np.asarray(position, float)[:, :2]
     m = np.asarray(diameter, float) ** 3
     c = (m[:, None] * xy).sum(0) / m.sum()
@@ -360,7 +362,7 @@ def banded_null(position, species, diameter, L, n_shuffles=16, seed=0, width=2.5
             if len(g) > 1:
                 p = rng.permutation(g)
                 sp2[g], d2[g] = sp[p], d[p]
-        vals.append(_sr_numpy(pos, sp2, d2))
+        vals.append(radial_segregation_of(pos, sp2, d2))
     return float(np.mean(vals)), float(np.std(vals, ddof=1)), int(n_shuffles)
 
 

@@ -21,9 +21,10 @@ from matplotlib.figure import Figure
 
 from . import io
 from . import outcomes as O
-from .config import upgrade_stored
+from .config import differences, upgrade_stored
+from .errors import ConfigError
 from .plots import CMAP, render
-from .table1 import REPEATS, table1
+from .table1 import REPEATS, row_of, table1
 
 CLAIMS = {
     1: "\"The radial component of the segregation may be transient or long lasting\": radial segregation "
@@ -58,7 +59,6 @@ def replaces(old: dict, cfg: dict, revolutions: float):
 
 
 def C_differences(a, b, ignore):
-    from .config import differences
     return differences(a, b, ignore=ignore)
 
 
@@ -127,7 +127,6 @@ def _save(fig, path, dpi=110):
 
 
 def _read_index(path: Path) -> dict:
-    from .errors import ConfigError
     try:
         index = json.loads(path.read_text())
     except FileNotFoundError:
@@ -143,7 +142,6 @@ def _read_index(path: Path) -> dict:
 
 
 def load(data):
-    from .errors import ConfigError
     data = Path(data)
     index = _read_index(data / "index.json")
     runs = {}
@@ -162,7 +160,6 @@ def load(data):
 
 
 def _paper_row(meta, table=None):
-    from .table1 import row_of
     return row_of(meta["run"], meta["seed"], table)
 
 

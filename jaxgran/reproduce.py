@@ -317,6 +317,15 @@ def side_by_side(runs=None, seeds=1, out="runs/reproduce", cap=None, n_proc=2, l
     log(f"jaxgran reproduce: {len(todo)} jobs done in {k} processes")
 
 
+def cluster_job(run_id, seed, out, cap, experiments, sets, twin, until_decided):
+    """One job as a task in a Dask worker (:mod:`jaxgran.cluster`): as a local job runs it, with
+    64-bit types on inside jaxgran's own functions and its messages in the worker's log."""
+    import jax
+    with jax.enable_x64(True):
+        return run_job(run_id, seed, out, cap, progress=False, experiments=experiments, sets=tuple(sets), twin=twin,
+                       until_decided=until_decided, log=lambda m: print(m, flush=True))
+
+
 def _wait_forwarding_interrupts(procs, log=print, poll=0.2):
     """Wait for the job processes; an interrupt noted here (Ctrl-C, or a SIGTERM sent to this
     process alone, which its children do not see) is passed on to each of them as SIGTERM, so that
@@ -358,6 +367,11 @@ def cli(a):
             raise ConfigError(f"--jobs {a.jobs!r} is not allowed: expected an integer >= 1 or 'auto'") from None
         if a.jobs < 1:
             raise ConfigError(f"--jobs {a.jobs} is not allowed: expected an integer >= 1 or 'auto'")
+    if a.scheduler:
+        from .cluster import run_on_cluster
+        run_on_cluster(a.scheduler, jobs(a.runs or None, a.seeds, a.experiments, a.twin), cluster_job, a.out, cap,
+                       experiments=a.experiments, sets=a.set, twin=a.twin, until_decided=a.until_decided)
+        return
     if a.job:
         for spec in a.job:
             rid, _, seed = spec.partition(":")
@@ -383,6 +397,9 @@ def add_parser(sub):
     r.add_argument("--experiments", default=None,
                    help="folder with table1.csv and the <RUN>_small.toml twins (default: ./experiments)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the jobs as tasks of the Dask scheduler at ADDRESS (e.g. tcp://host:8786; its workers "
+                        "must see --out at the same path): docs/cluster.md; needs pip install 'jaxgran[cluster]'")
     r.add_argument("--until-decided", action="store_true",
                    help="go on with each job until its outcome is decided (jaxgran.outcomes.decided) or it reaches "
                         "the paper's revolutions (or --max-revolutions); writes DIR/<RUN>/s<seed>/decided.json")

@@ -99,7 +99,7 @@ class Run:
                               f"use --force to overwrite it, or another --out")
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
-            run._lock = _lock(out)
+            run._lock = lock_run(out)
             tmp = _staging(out)
             if tmp.exists():
                 shutil.rmtree(tmp)
@@ -161,7 +161,7 @@ class Run:
         if not (out / "run.h5").exists() and _staging(out).exists():
             raise FileNotFoundError(f"{out}: the run was stopped before its first checkpoint, so there is nothing "
                                     f"to resume: start it again with the same `jaxgran run ... --out {out}`")
-        lock = _lock(out)
+        lock = lock_run(out)
         data = io.read_run(out / "run.h5", snapshots=False)
         if data["attrs"].get("kind") == "ensemble":
             raise io.RunFileError(f"{out / 'run.h5'}: an ensemble file (jaxgran sweep), which has no checkpoint to "
@@ -451,7 +451,7 @@ def _staging(out: Path) -> Path:
 _LOCKS = {}
 
 
-def _lock(out: Path):
+def lock_run(out: Path):
     """An exclusive lock on the run ``out`` (a hidden file beside it, so that it survives the
     folder's replacement), held until the process ends; a second process writing the same run
     gets a clear error (within one process the lock is shared)."""

@@ -103,5 +103,5 @@ def test_a_truncated_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch,
     err = capsys.readouterr().err
     assert "does not match its digest" in err and "rebuilding" in err and err.count("\n") == 1
     assert B.verified(so)
-    B._digest_path(so).unlink()                                              # a library cached before digests
+    B.digest_path(so).unlink()                                              # a library cached before digests
     assert B.build() == so and log.read_text().count("compile") == 3

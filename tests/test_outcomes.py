@@ -139,13 +139,13 @@ def _bed(n=6000, banded=False, radial=0.0, L=60.0, seed=0):
 
 def test_the_banded_null_keeps_what_the_bands_alone_give():
     pos, sp, d = _bed(banded=True)
-    sr = O._sr_numpy(pos, sp, d)
+    sr = O.radial_segregation_of(pos, sp, d)
     mean, sd, n = O.banded_null(pos, sp, d, 60.0)
     assert sr > 0.05                                    # the bands alone move S_r (here: bigs outward)
     assert mean == pytest.approx(sr, abs=3 * sd / np.sqrt(n) + 0.01)
     pos, sp, d = _bed(banded=False, radial=0.1)
     mean, sd, n = O.banded_null(pos, sp, d, 60.0)
-    assert abs(mean) < 0.02 and O._sr_numpy(pos, sp, d) > 0.1
+    assert abs(mean) < 0.02 and O.radial_segregation_of(pos, sp, d) > 0.1
 
 
 def test_a_run_at_its_banded_null_is_not_inverted():

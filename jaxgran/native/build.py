@@ -91,7 +91,7 @@ def _file_lock(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _digest_path(so: Path) -> Path:
+def digest_path(so: Path) -> Path:
     return so.with_name(so.name + ".sha256")
 
 
@@ -108,7 +108,7 @@ def verified(so: Path) -> bool:
     written beside it (a truncated or overwritten library, loaded, crashes the process with SIGBUS
     and no message; one from before digests has none and is rebuilt)."""
     try:
-        return _digest_path(so).read_text().strip() == _sha256(so)
+        return digest_path(so).read_text().strip() == _sha256(so)
     except OSError:
         return False
 
@@ -154,7 +154,7 @@ def _compile(cxx, so: Path, timeout: float, verbose: bool) -> Path:
             raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
         if r.returncode != 0:
             raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
-        dg = _digest_path(so)
+        dg = digest_path(so)
         dg_tmp = dg.with_name(dg.name + ".tmp")
         dg_tmp.write_text(_sha256(Path(tmp)) + "\n")
         os.replace(dg_tmp, dg)

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import submodels as _sm
+from ..errors import ConfigError
 from .build import build, library_path
 from ..walls import bump_lattice, bump_phase
 
@@ -32,7 +33,6 @@ FLAG_DAMPING, FLAG_FRICTION, FLAG_SPIN, FLAG_PERIODIC, FLAG_ROUGH, FLAG_CAPS = (
 
 def native_threads() -> int:
     """``$JAXGRAN_NATIVE_THREADS``: the native kernels' thread count (0 or unset: every core)."""
-    from ..errors import ConfigError
     raw = os.environ.get("JAXGRAN_NATIVE_THREADS", "0").strip() or "0"
     try:
         n = int(raw)
