@@ -964,9 +964,49 @@ def scaling_section(by, fig) -> list:
                  f"{r['radial']} ({r['peak']:.3f} at {r['peak_rev']:.0f}, {r['end']:+.3f}) | {r['bands']}"
                  + (f" ({r['onset']:.0f})" if r["onset"] is not None else "")
                  + f" | {r['speed']:.2f} | {r['repose']:.1f} |")
+    L += [""] + _scaling_reading(rows)
     if fig:
         L += ["", f"![Fixed Ω against Froude-matched twins]({fig})"]
     return L + [""]
+
+
+def _scaling_reading(rows) -> list:
+    """Per row, what the Froude-matched twin changes, and the twin rule chosen by the claims the
+    rows touch (claim 1: the radial class as the paper's row; claim 4: bands formed) once every
+    row of SCALING_ROWS has run both ways with two seeds."""
+    paper = {t["id"]: t for t in table1()}
+    out, score = [], {"fixed Ω": [0, 0], "Froude-matched (Ω × √2)": [0, 0]}
+    complete = []
+    for rid in SCALING_ROWS:
+        mine = [r for r in rows if r["run"] == rid]
+        if not mine:
+            continue
+        parts = []
+        for kind in ("fixed Ω", "Froude-matched (Ω × √2)"):
+            xs = [r for r in mine if r["kind"] == kind]
+            if not xs:
+                continue
+            want = paper[rid]["radial"] or "none"
+            good = sum(x["radial"] == want for x in xs) + sum(x["bands"] != "none" for x in xs)
+            score[kind][0] += good
+            score[kind][1] += 2 * len(xs)
+            parts.append(f"{kind}: radial {', '.join(x['radial'] for x in xs)} (paper {want}), S_r peak "
+                         f"{np.mean([x['peak'] for x in xs]):.3f}, bands {', '.join(x['bands'] for x in xs)}, surface "
+                         f"speed {np.mean([x['speed'] for x in xs]):.2f}")
+        if len({r["kind"] for r in mine}) == 2 and sum(r["kind"].startswith("Froude") for r in mine) >= 2:
+            complete.append(rid)
+        out.append(f"- **{rid}** (over {mine[0]['horizon']:.0f} revolutions): " + "; ".join(parts) + ".")
+    missing = [r for r in SCALING_ROWS if r not in complete]
+    tally = "; ".join(f"{k}: {v[0]} of {v[1]}" for k, v in score.items() if v[1])
+    if missing:
+        out += ["", f"**The twin rule is not chosen yet**: the rows {', '.join(missing)} have not run both ways with "
+                f"two seeds. So far, the paper's radial class and the bands' forming, counted run by run: {tally}. "
+                "Until every row is in, the study keeps the fixed-Ω twin."]
+    else:
+        best = max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
+        out += ["", f"**The twin rule chosen by the claims these rows touch** (the paper's radial class and the "
+                f"bands' forming, run by run): {tally}, so **{best}** is the twin for the rest of the study."]
+    return out
 
 
 def write_page(data, page, experiments=None):

@@ -22,7 +22,7 @@ ENV = dict(os.environ, JAX_PLATFORMS="cpu", JAXGRAN_NATIVE_THREADS="1")
 
 def _experiments(tmp_path, revolutions):
     d = tmp_path / "experiments"
-    d.mkdir(exist_ok=True)
+    d.mkdir(parents=True, exist_ok=True)
     shutil.copy(R.EXPERIMENTS / "table1.csv", d / "table1.csv")
     for rid, ks in (("E", 500.0), ("M", 0.0)):
         (d / f"{rid}_small.toml").write_text(TWIN.format(id=rid, ks=ks).replace("revolutions = 0.1",
