@@ -56,7 +56,7 @@ n = pos.shape[0]
 print(json.dumps(dict(particles=n, batch=a["batch"], steps=a["steps"], t_start=t0, t_end=t1,
                       particle_steps_per_s=round(n * a["batch"] * a["steps"] / (t1 - t0)),
                       rebuilds_per_1000_steps=round(1000 * (int(np.max(np.asarray(st.n_rebuilds))) - r0) / a["steps"], 1),
-                      kernel=sim.engine.kernel, peak_rss_mb=round(bench.peak_rss_mb(), 1), device=bench.device_name(),
+                      kernel=sim.kernel, peak_rss_mb=round(bench.peak_rss_mb(), 1), device=bench.device_name(),
                       state_bytes_per_particle=round(sum(np.asarray(x).nbytes for x in jax.tree_util.tree_leaves(st))
                                                      / (n * a["batch"]), 1))), flush=True)
 """

@@ -39,7 +39,7 @@ def restitution_fn(dt=0.0005):
 
     def e(theta):
         p = base.replace(gamma_n=jnp.full((2, 2), theta["gamma_n"]))
-        s, _ = sim.engine.rollout(sim.lists, p, st, n, checkpoint=True)
+        s, _ = sim.rollout(p, st, n, checkpoint=True)
         return s.velocity[1, 0] - s.velocity[0, 0]      # v0 = 1
     return e
 

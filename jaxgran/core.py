@@ -121,6 +121,19 @@ def rebuild(model, pair_list: PairList, state: State, neighbours="auto", kernel=
     return engine(model, neighbours, kernel).rebuild(pair_list, state)
 
 
+def rollout(model, params, pair_list: PairList, state: State, n_steps: int, checkpoint: bool = False,
+            batched: bool = False, params_batched: bool = False, block: int = 0, record=None,
+            neighbours="auto", kernel="auto"):
+    """``n_steps`` leapfrog steps of ``model`` in one ``lax.scan`` over a fixed pair array: pure
+    (jit, vmap and grad through it; ``checkpoint``/``block``: rematerialised scans for reverse
+    mode; ``record(state)``: a pytree stacked every step).  Returns (final state, records or None).
+    Unlike :func:`chunk` it neither rebuilds nor checks capacities: the pair array must hold the
+    contacts of the whole window (the sensitivities' and the accuracy harness's short windows)."""
+    return engine(model, neighbours, kernel).rollout(pair_list, params, state, n_steps, checkpoint=checkpoint,
+                                                     batched=batched, params_batched=params_batched, block=block,
+                                                     record=record)
+
+
 def overflowed(state) -> bool:
     """Whether any capacity of the pair array was exceeded since the state was built (host)."""
     return bool(np.any(np.asarray(state.error) != 0))

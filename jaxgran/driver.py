@@ -51,6 +51,12 @@ class Simulation:
     def _core(self):
         return dict(neighbours=self.neighbours, kernel=self.kernel)
 
+    def rollout(self, params, state: State, n_steps: int, lists: PairList = None, **kw):
+        """:func:`jaxgran.core.rollout` of this simulation's model, builder and kernel over its
+        current pair array (or ``lists``)."""
+        return core.rollout(self.model, params, self.lists if lists is None else lists, state, n_steps,
+                            **kw, **self._core())
+
     @property
     def lists(self) -> PairList:
         """The static pair-list structure the compiled steps close over (None before the

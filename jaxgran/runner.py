@@ -171,7 +171,7 @@ class Run:
         run = cls(cfg, out)
         run._lock = lock
         was = (data["attrs"].get("kernel"), data["attrs"].get("builder"))
-        now = (run.sim.engine.kernel, run.sim.engine.nb.method)
+        now = (run.sim.kernel, run.sim.neighbours)
         if all(was) and was != now:
             # another kernel rounds differently: the resumed trajectory is valid, but not the one an
             # uninterrupted run would have followed
@@ -254,8 +254,8 @@ class Run:
                        effects=",".join(self.scene.effects), n_particles=int(self.state.n),
                        steps_per_revolution=self.spr, dt=self.scene.dt,
                        omega=self.cfg["scene"]["omega"], jaxgran=__version__, jax=jax.__version__,
-                       kernel=self.sim.engine.kernel, builder=self.sim.engine.nb.method,
-                       native_library=_native_library() if self.sim.engine.kernel == "native" else "",
+                       kernel=self.sim.kernel, builder=self.sim.neighbours,
+                       native_library=_native_library() if self.sim.kernel == "native" else "",
                        complete=self.step >= self.total_steps, wall_s=self.wall_s,
                        snapshot_files=self._snap_written, record_files=self._segments,
                        record_rows=self._rows_written, **({io.RUN_ID: self.run_id} if self.run_id else {})),

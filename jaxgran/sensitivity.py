@@ -67,7 +67,7 @@ def _objective(sim, state, observable, n_steps, params, block):
     lists = sim.lists
 
     def f(th, start):
-        s, _ = sim.engine.rollout(lists, _with(params, th), start, n_steps, checkpoint=True, block=block)
+        s, _ = sim.rollout(_with(params, th), start, n_steps, lists=lists, checkpoint=True, block=block)
         return observable(s)
     return f
 

@@ -70,7 +70,7 @@ def test_the_time_step_guard_covers_overdamped_pairs():
         st = sim.init_state([[-0.5 * d - 0.05, 0, 0], [0.5 * d + 0.05, 0, 0]], [[0.5, 0, 0], [-0.5, 0, 0]],
                             diameter=[d, d], species=[0, 0])
         n = int(round(0.5 / dt))
-        s, rec = sim.engine.rollout(sim.lists, box.params, st, n, record=lambda s: s.velocity)
+        s, rec = sim.rollout(box.params, st, n, record=lambda s: s.velocity)
         v = np.asarray(rec, np.float64)
         return v[-1, 1, 0] - v[-1, 0, 0], float(np.max(np.abs(v)))
 

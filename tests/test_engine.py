@@ -20,7 +20,7 @@ def test_sphere_sliding_on_rough_plane_ends_rolling_at_5_7():
     v0 = 1.0
     st = sim.init_state([[0.0, h0, 0.0]], [[v0, 0, 0]], diameter=[d], species=[0])
     n = 3000
-    s, rec = sim.engine.rollout(sim.lists, sc.params, st, n,
+    s, rec = sim.rollout(sc.params, st, n,
                                 record=lambda s: (s.position, s.velocity, s.omega))
     pos, vel, om = (np.asarray(a) for a in rec)
     h = pos[:, 0, 1]
@@ -134,7 +134,7 @@ def test_coulomb_limits_hold_every_step_and_history_survives_rebuilds():
         sc, pos, vel, d = _pressed_pair_scene(skin)
         sim = jg.Simulation(sc)
         st = sim.init_state(pos, vel, diameter=d, species=[0, 0, 0])
-        s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: s)
+        s, rec = sim.rollout(sc.params, st, n, record=lambda s: s)
         runs[skin] = (sc, sim, s, rec)
     sc, sim, s, rec = runs[0.2]
     assert int(s.n_rebuilds) >= 20 and int(runs[3.0][2].n_rebuilds) <= 2
@@ -191,7 +191,7 @@ def test_history_forgotten_when_contact_ends():
     # glancing collision: tangential sliding during contact, then separation
     st = sim.init_state([[-0.6, 0.3, 0], [0.6, -0.3, 0]], [[1.0, 0.0, 0.5], [-1.0, 0, -0.5]],
                         diameter=[d, d], species=[0, 0])
-    s, rec = sim.engine.rollout(sim.lists, sc.params, st, 200, record=lambda s: (s.pairs.u, s.position))
+    s, rec = sim.rollout(sc.params, st, 200, record=lambda s: (s.pairs.u, s.position))
     u, pos = np.asarray(rec[0]), np.asarray(rec[1])
     gap = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=1) - d
     contact = gap < 0
@@ -208,7 +208,7 @@ def test_drum_wall_drags_a_sphere_only_when_rough(rough):
     d = jg.D_SMALL
     R = 5.0
     st = sim.init_state([[0.0, -(R - 0.5 * d + 0.005), 5.0]], None, diameter=[d], species=[0])
-    s, rec = sim.engine.rollout(sim.lists, sc.params, st, 100, record=lambda s: (s.velocity, s.omega))
+    s, rec = sim.rollout(sc.params, st, 100, record=lambda s: (s.velocity, s.omega))
     v = np.asarray(rec[0])[:, 0]
     if rough:
         # the wall surface at the bottom moves along +x for Omega > 0 (speed Omega R = 1):
@@ -237,7 +237,7 @@ def _lowered_text(sc, n=2):
     sim = jg.Simulation(sc)
     ini = jg.initial.drum_initial(sc, 30, seed=0)
     st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
-    f = jax.jit(lambda p, s: sim.engine.rollout(sim.lists, p, s, n)[0])
+    f = jax.jit(lambda p, s: sim.rollout(p, s, n)[0])
     return f.lower(sc.params.astype(sc.jdtype), st).as_text(debug_info=True), st
 
 
@@ -375,7 +375,7 @@ def test_frozen_spin_slides_at_the_coulomb_deceleration_while_a_free_sphere_roll
     h0 = 0.5 * d - 5.0 / 1000.0
     parts = jg.make_particles(sc, [d, d], [0, 0], frozen_spin=[1])
     st = sim.init_state([[-10.0, h0, 0.0], [-10.0, h0, 5.0]], [[1.0, 0, 0], [1.0, 0, 0]], particles=parts)
-    s, rec = sim.engine.rollout(sim.lists, sc.params, st, 1000, record=lambda s: (s.velocity, s.omega))
+    s, rec = sim.rollout(sc.params, st, 1000, record=lambda s: (s.velocity, s.omega))
     vel, om = np.asarray(rec[0]), np.asarray(rec[1])
     assert np.all(om[:, 1] == 0.0)                                  # frozen: exactly no spin
     # sliding at the Coulomb limit: v(t) = 1 - mu g t (t = 1: 0.5)

@@ -175,7 +175,7 @@ def test_native_and_jnp_trajectories_agree():
     out = {}
     for kern, nb in (("native", "native"), ("jnp", "sweep")):
         sim = jg.Simulation(sc, chunk=200, neighbours=nb, kernel=kern)
-        assert sim.engine.kernel == kern
+        assert sim.kernel == kern
         st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
         out[kern] = sim.run(st, 400)
         assert int(out[kern].n_rebuilds) > 3

@@ -144,7 +144,7 @@ def test_gradients_match_central_differences():
     def loss(theta):
         p = sc.params.replace(mu=theta[0] * sc.params.mu, gamma_s=theta[1] * sc.params.gamma_s,
                               k_s=theta[2] * sc.params.k_s, gamma_n=theta[3] * sc.params.gamma_n)
-        s, _ = sim.engine.rollout(sim.lists, p, st, 200, checkpoint=True)
+        s, _ = sim.rollout(p, st, 200, checkpoint=True)
         return jnp.sum(w * s.position) + jnp.sum(s.velocity ** 2)
 
     theta = jnp.ones(4)
@@ -166,7 +166,7 @@ def test_gradient_is_finite_at_zero_sliding_and_coincident_centres():
 
     def loss(mu, ks):
         p = sc.params.replace(mu=mu * sc.params.mu, k_s=ks * sc.params.k_s)
-        s, _ = sim.engine.rollout(sim.lists, p, st, 5)
+        s, _ = sim.rollout(p, st, 5)
         return jnp.sum(s.position ** 2) + jnp.sum(s.velocity)
 
     g = jax.grad(loss, argnums=(0, 1))(1.0, 1.0)

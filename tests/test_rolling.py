@@ -27,7 +27,7 @@ def roll(history="spring", rolling="sds", mu_r=0.1, k_r=2000.0, gamma_r=1.0, t_e
     sim = jg.Simulation(sc)
     st = sim.init_state([[-3.0, h, 0.0]], [[V0, 0.0, 0.0]], omega=[[0.0, 0.0, -V0 / h]], diameter=[d], species=[0])
     n = int(round(t_end / dt))
-    _, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity, s.omega))
+    _, rec = sim.rollout(sc.params, st, n, record=lambda s: (s.position, s.velocity, s.omega))
     x, v, w = (np.asarray(a)[:, 0] for a in rec)
     return dict(x=x[:, 0] + 3.0, v=v[:, 0], slip=v[:, 0] + w[:, 2] * h, m=m, r=0.5 * d, h=h, I=m * d ** 2 / 10)
 

@@ -46,7 +46,7 @@ def test_coincident_centres_give_finite_forces_and_gradients():
 
     def loss(mu):
         p = sc.params.astype(jnp.float64).replace(mu=jnp.full((2, 2), mu))
-        s, _ = sim.engine.rollout(sim.lists, p, st, 50, checkpoint=True)
+        s, _ = sim.rollout(p, st, 50, checkpoint=True)
         return jnp.sum(s.position ** 2) + jnp.sum(s.omega ** 2)
     g = jax.grad(loss)(0.2)
     assert np.isfinite(float(g))
@@ -65,7 +65,7 @@ def test_particle_exactly_on_the_drum_axis():
 
     def loss(om):
         p = sc.params.astype(jnp.float64).replace(omega=om)
-        s, _ = sim.engine.rollout(sim.lists, p, st, 30, checkpoint=True)
+        s, _ = sim.rollout(p, st, 30, checkpoint=True)
         return jnp.sum(s.velocity ** 2) + measures.radial_segregation(s.position, s.particles.species)
     assert np.isfinite(float(jax.grad(loss)(0.2)))
 
@@ -78,7 +78,7 @@ def test_touching_contact_with_zero_sliding_velocity():
     def loss(gs, mu, ks):
         p = sc.params.astype(jnp.float64).replace(gamma_s=jnp.full((2, 2), gs), mu=jnp.full((2, 2), mu),
                                                   k_s=jnp.full((2, 2), ks))
-        s, _ = sim.engine.rollout(sim.lists, p, st, 20, checkpoint=True)
+        s, _ = sim.rollout(p, st, 20, checkpoint=True)
         return jnp.sum(s.velocity ** 2) + jnp.sum(s.omega ** 2)
     val, g = jax.value_and_grad(loss, argnums=(0, 1, 2))(2.0, 0.1, 500.0)
     assert np.isfinite(float(val)) and all(np.isfinite(float(x)) for x in g)

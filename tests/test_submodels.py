@@ -206,7 +206,7 @@ def test_a_sub_model_registered_in_a_test_module_runs_and_is_the_one_used(monkey
     # pure Coulomb: |f| = mu |f_n| = 1 at any sliding speed (viscous Coulomb: 0.01 at the slow one)
     np.testing.assert_allclose(np.linalg.norm(np.asarray(f), axis=1), [1.0, 1.0], rtol=1e-9)
     sim = jg.Simulation(sc, chunk=20)
-    assert sim.engine.kernel == "jnp"            # the native kernels do not implement it: not used
+    assert sim.kernel == "jnp"            # the native kernels do not implement it: not used
     ini = jg.initial.drum_initial(sc, 60, seed=0)
     st = sim.run(sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species), 40)
     assert np.all(np.isfinite(np.asarray(st.position)))

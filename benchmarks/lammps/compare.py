@@ -154,7 +154,7 @@ def sliding(dt=0.005, t_end=2.0, v0=1.0):
                             mu=np.array([[0.1, 0.1], [0.1, 0.5]]))
     sim = jg.Simulation(sc)
     st = sim.init_state([[0, y0, 0]], [[v0, 0, 0]], diameter=[d], species=[0])
-    _, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.velocity, s.omega))
+    _, rec = sim.rollout(sc.params, st, n, record=lambda s: (s.velocity, s.omega))
     vj = np.asarray(rec[0])[:, 0, 0]
     wj = np.asarray(rec[1])[:, 0, 2]
     lmp = lammps(dt, box=(-2, 10, -1, 3, -2, 2))
@@ -324,7 +324,7 @@ def rolling(dt=0.005, mu_rs=(0.1, 0.2), t_end=4.0):
                                     k_s=K_S, mu=ROLL["mu"], k_r=ROLL["k_r"], gamma_r=ROLL["gamma_r"], mu_r=mu_r)
             sim = jg.Simulation(sc)
             st = sim.init_state([[-3.0, h, 0.0]], [[v0, 0, 0]], omega=[[0, 0, -v0 / h]], diameter=[d], species=[0])
-            _, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
+            _, rec = sim.rollout(sc.params, st, n, record=lambda s: (s.position, s.velocity))
             x, v = np.asarray(rec[0])[:, 0, 0] + 3.0, np.asarray(rec[1])[:, 0, 0]
             k = int(np.argmax(v <= 0))
             row[name], row[name + "_t"] = float(x[k]), dt * (k + 1)

@@ -91,7 +91,7 @@ def child_jaxgran(bed, steps, warmup):
     jax.block_until_ready(st.position)
     t1 = time.time()
     print(json.dumps(dict(code="jaxgran", particles=len(pos), steps=steps, t_start=t0, t_end=t1, seconds=t1 - t0,
-                          particle_steps_per_s=len(pos) * steps / (t1 - t0), kernel=sim.engine.kernel,
+                          particle_steps_per_s=len(pos) * steps / (t1 - t0), kernel=sim.kernel,
                           jaxgran=jg.__file__)), flush=True)
 
 

@@ -64,7 +64,7 @@ def collide_pair(d1, d2, dt, v0=1.0, dtype="float64", phase=0.0, **params):
                         diameter=[d1, d2], species=[0 if d1 < 1.5 else 1, 0 if d2 < 1.5 else 1])
     tc_est = analytic_collision(0.5, params.get("k_n", 1000.0), params.get("gamma_n", 5.0))[1]
     n = int(round((gap0 / v0 + 3 * max(tc_est, 0.02)) / dt))
-    s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
+    s, rec = sim.rollout(sc.params, st, n, record=lambda s: (s.position, s.velocity))
     pos, vel = (np.asarray(a, np.float64) for a in rec)
     t = dt * np.arange(1, n + 1)
     tcs = crossings(t, (pos[:, 1, 0] - pos[:, 0, 0]) - 0.5 * (d1 + d2))
@@ -81,7 +81,7 @@ def collide_wall(d, dt, v0=1.0, dtype="float64", phase=0.0, **params):
     st = sim.init_state([[0, 0.5 * d + 0.3 - phase * v0 * dt, 0]], [[0, -v0, 0]], diameter=[d], species=[0])
     tc_est = analytic_collision(1.0, params.get("k_n", 1000.0), params.get("gamma_n", 5.0))[1]
     n = int(round((0.3 / v0 + 3 * max(tc_est, 0.02)) / dt))
-    s, rec = sim.engine.rollout(sim.lists, sc.params, st, n, record=lambda s: (s.position, s.velocity))
+    s, rec = sim.rollout(sc.params, st, n, record=lambda s: (s.position, s.velocity))
     pos, vel = (np.asarray(a, np.float64) for a in rec)
     t = dt * np.arange(1, n + 1)
     tcs = crossings(t, pos[:, 0, 1] - 0.5 * d)

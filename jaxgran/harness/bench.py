@@ -97,7 +97,7 @@ def run_case(name="drum", effects="full", dtype="float32", D=30.0, L=60.0, fill=
                 particle_steps_per_s=round(n * batch * steps / sec),
                 runs_particle_steps_per_s=[round(n * batch * steps / t) for t in secs],
                 dtype=dtype, device=device_name(), effects=",".join(sc.effects), skin=skin,
-                kernel=sim.engine.kernel, neighbours=sim.engine.nb.method,
+                kernel=sim.kernel, neighbours=sim.neighbours,
                 peak_rss_mb=round(peak_rss_mb(), 1), compile_s=round(compile_s, 2),
                 state_bytes_per_particle=round(state_bytes / (n * batch), 1),
                 pair_capacity=int(sim.capacity.pairs), rebuilds_per_1000_steps=round(1000 * rebuilds / steps, 1),
