@@ -60,6 +60,26 @@ def run_on_cluster(address, todo, job, out, cap=None, experiments=None, sets=(),
     out = str(Path(out).resolve())
     experiments = str(Path(experiments).resolve()) if experiments else None
     Path(out).mkdir(parents=True, exist_ok=True)
+    # distributed logs a lost connection as a traceback on stderr; here it is one line (below), so
+    # its loggers are quiet while the client waits, and as they were afterwards (after its import,
+    # which sets them up)
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ConfigError("--scheduler needs Dask distributed: pip install 'jaxgran[cluster]'") from None
+    import logging
+    quiet = {name: logging.getLogger(name).level for name in ("distributed", "distributed.client",
+                                                              "distributed.core", "distributed.comm")}
+    for name in quiet:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    try:
+        return _wait(address, todo, job, out, cap, experiments, sets, twin, until_decided, log)
+    finally:
+        for name, level in quiet.items():
+            logging.getLogger(name).setLevel(level)
+
+
+def _wait(address, todo, job, out, cap, experiments, sets, twin, until_decided, log):
     client = _client(address)
     try:
         n_workers = len(client.scheduler_info().get("workers", {}))

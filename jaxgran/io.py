@@ -131,11 +131,61 @@ def write_atomic(path, data: dict):
         pass
 
 
+# The seal: a 512-byte block before the HDF5 image (HDF5 reads it as a user block and skips it)
+# holding the SHA-256 of the image.  It is checked with plain Python before HDF5 parses anything:
+# some damaged headers send libhdf5 into an endless loop at the first attribute read (found by the
+# fault suite), which no digest inside the file can catch.
+SEAL = b"JAXGRAN-SHA256 "
+SEAL_SIZE = 512
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _seal_block(image: bytes) -> bytes:
+    head = SEAL + hashlib.sha256(image).hexdigest().encode() + b"\n"
+    return head + bytes(SEAL_SIZE - len(head))
+
+
+def seal(path):
+    """Recompute the seal of a file edited in place (a tool that knows the format; the files'
+    digests and the run's checks still apply)."""
+    path = Path(path)
+    data = path.read_bytes()
+    image = data[SEAL_SIZE:] if data.startswith(SEAL) else data
+    path.write_bytes(_seal_block(image) + image)
+
+
+def check_seal(path, what="run file", advice=None):
+    """Refuse a sealed file whose bytes do not match its seal, before HDF5 opens it.  A file of
+    the layouts before seals (the HDF5 signature at byte 0) passes to the checks after opening."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(SEAL_SIZE + len(HDF5_SIGNATURE))
+            if head.startswith(SEAL):
+                want = head[len(SEAL):len(SEAL) + 64].decode("ascii", "replace")
+                fh.seek(SEAL_SIZE)
+                h = hashlib.sha256()
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(block)
+                ok = h.hexdigest() == want
+            else:
+                # the HDF5 image where a sealed file has it, but no seal: the seal is what is damaged
+                ok = head[SEAL_SIZE:SEAL_SIZE + len(HDF5_SIGNATURE)] != HDF5_SIGNATURE
+    except OSError:
+        return          # the open below says what is wrong with it
+    if not ok:
+        raise RunFileError(f"{path}: this {what} is damaged (its bytes do not match their checksum, the seal "
+                           f"before its HDF5 image); it was not changed. " + (
+                               advice or "A damaged run file cannot be resumed: start again with --force, or "
+                                         "restore a copy"))
+
+
 def _write(tmp, data):
     # the file is built in memory and written with plain os.write: a full disk or a file-size
     # limit is then one OSError here, never an HDF5 write failing inside h5py's deallocators
     # (which printed a traceback per object and could crash the process)
     image = _image(data)
+    image = _seal_block(image) + image
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     try:
         view = memoryview(image)
@@ -267,6 +317,8 @@ def _counted(run_path: Path, path_of, count: int, what: str, run_id=None):
         if not p.exists():
             raise RunFileError(f"{p}: {what} {k} of {count} that {run_path.name} counts is missing; the run "
                                f"file was not changed")
+        check_seal(p, what, advice=f"{run_path.name} and its checkpoint are not affected, but the run's {what}s "
+                                   f"are incomplete: restore a copy of this file")
         try:
             f = h5py.File(p, "r")
         except (OSError, RuntimeError) as e:
@@ -333,6 +385,7 @@ def read_run(path, checkpoint=True, snapshots=True) -> dict:
 
 def _read_run(path, checkpoint, snapshots=True):
     out = {}
+    check_seal(path)
     with h5py.File(path, "r") as f:
         if f.attrs.get("format") != FORMAT:
             raise RunFileError(f"{path}: not a jaxgran run file (format = {f.attrs.get('format')!r}); it was not changed")

@@ -217,6 +217,7 @@ def test_a_stored_config_that_no_longer_describes_its_checkpoint_is_not_resumed(
         cfg[sec][key] = val
         f.attrs["config"] = C.dumps(cfg)
         f.attrs["digest"] = io.digest(f)
+    io.seal(out / "run.h5")
     before = (out / "run.h5").read_bytes()
     assert main(["resume", str(out), "--revolutions", "0.08"]) == 2
     err = capsys.readouterr().err

@@ -25,6 +25,7 @@ def test_a_flipped_byte_in_the_data_is_caught_by_the_digest(tmp_path):
         a = f["series/S_a"][()]
         a[0] = np.nextafter(a[0], np.inf)
         f["series/S_a"][...] = a
+    io.seal(seg)                             # and its seal redone: only the digest inside can tell
     try:
         io.read_run(ref)
     except io.RunFileError as e:
@@ -44,3 +45,28 @@ def test_files_swapped_in_from_another_run_are_refused(tmp_path):
         rows += [r for r in F.damage_cases(ref, 6, rng, tmp_path, other=other) if r["kind"] == "swap"]
     assert rows and all(r["outcome"] == "refused" for r in rows), rows
     assert {r["file_kind"] for r in rows} == {"run.h5", "records", "snapshots"}
+
+
+def test_a_sealed_file_is_checked_before_hdf5_parses_it(tmp_path, monkeypatch):
+    """Some damaged headers send libhdf5 into an endless loop at the first attribute read (the
+    fault suite found one: `read_run` never returned).  Every file now carries a seal (the SHA-256
+    of its HDF5 image, in a block before it) that is checked with plain Python first: a damaged
+    sealed file is refused without HDF5 ever opening it."""
+    import h5py
+    from jaxgran import io
+    ref = F.make_run(tmp_path / "r", revolutions=0.02)
+    for f in (ref / "run.h5", io.records_path(ref, 0), io.snapshot_path(ref, 0)):
+        assert f.read_bytes().startswith(io.SEAL)
+    data = bytearray((ref / "run.h5").read_bytes())
+    data[3000] ^= 0x10                        # inside the HDF5 image
+    (ref / "run.h5").write_bytes(bytes(data))
+
+    def never(*a, **k):
+        raise AssertionError("HDF5 opened a file whose seal does not match")
+    monkeypatch.setattr(h5py, "File", never)
+    try:
+        io.read_run(ref)
+    except io.RunFileError as e:
+        assert "seal" in str(e) and "\n" not in str(e)
+    else:
+        raise AssertionError("a damaged sealed file was read")
