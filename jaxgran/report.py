@@ -884,15 +884,20 @@ def _late_mean(r, key, frac=0.5):
 def scaling_rows(by):
     rows = []
     for rid in SCALING_ROWS:
+        # runs still under way (short of 150 revolutions and not complete) wait: one run in progress
+        # must not shorten the row's horizon for the others
+        def ready(r):
+            return r["meta"].get("complete", True) or r["meta"]["revolutions"] >= 150.0 - 1e-6
+
         both = [r for key in (rid, f"{rid}_froude") for r in by.get(key, [])
-                if not (key == rid and r["meta"]["seed"] > 1)]
+                if not (key == rid and r["meta"]["seed"] > 1) and ready(r)]
         if not by.get(f"{rid}_froude"):
             continue
         # one horizon for the row: both twins read over the same revolutions
         horizon = min([150.0] + [r["meta"]["revolutions"] for r in both])
         for kind, key in (("fixed Ω", rid), ("Froude-matched (Ω × √2)", f"{rid}_froude")):
             for r in by.get(key, []):
-                if key == rid and r["meta"]["seed"] > 1:
+                if (key == rid and r["meta"]["seed"] > 1) or not ready(r):
                     continue
                 x = outcome(r)
                 sc = r["meta"]["config"]["scene"]
@@ -900,8 +905,9 @@ def scaling_rows(by):
                 cut = dict(r, series={k: np.asarray(v)[keep] for k, v in r["series"].items()},
                            spacetime={k: np.asarray(v)[keep] for k, v in r["spacetime"].items()})
                 cut.pop("_outcome", None)
-                cut.pop("final_position", None)
-                y = outcome(cut) if horizon < r["meta"]["revolutions"] - 1e-6 else x
+                # the banded null stays the last state's (the only positions kept): an approximation
+                # for a run read short of its end, whose bands may have moved since
+                y = outcome(cut) if horizon < r["meta"]["revolutions"] - 0.01 else x
                 rows.append(dict(run=rid, kind=kind, seed=r["meta"]["seed"], Fr=_froude(sc), omega=sc["omega"],
                                  horizon=horizon, radial=y["radial"], peak=y["peak"], peak_rev=y["peak_rev"],
                                  end=y["end"], bands=y["bands"], onset=y["onset"],
@@ -951,8 +957,8 @@ def scaling_section(by, fig) -> list:
          f"({min(fr_paper):.2f}-{max(fr_paper):.2f}). The Froude-matched twins "
          "(`experiments/<RUN>_small_froude.toml`, `jaxgran reproduce RUN --twin froude`) run at Ω × √2, the "
          "paper's Fr. Both twins of a row are read over the same revolutions (150, or as far as every run of the "
-         "row has gone); surface speed and repose are means over the second half of that. A row appears once its "
-         "Froude-matched twin has run.", ""]
+         "row has gone); surface speed and repose are means over the second half of that; the radial class against "
+         "the banded null of each run's last state. A row appears once its Froude-matched twin has run.", ""]
     rows = scaling_rows(by)
     if not any(r["kind"].startswith("Froude") for r in rows):
         return L + ["**Not run yet**: `jaxgran reproduce B C J E --seeds 2 --twin froude --max-revolutions 150` "

@@ -142,7 +142,10 @@ def test_a_worker_killed_mid_job_loses_nothing_and_a_lost_scheduler_is_one_line(
         w.kill()
         w.wait()
     q = _reproduce("E", "--experiments", str(d2), "--out", str(on2), "--jobs", "1")
-    assert q.returncode == 0 and "resuming" in q.stdout, q.stderr[-1500:]
+    # resumed from its checkpoint, or found done (its worker may have finished it after the
+    # scheduler went away: a running task's thread is not stopped)
+    assert q.returncode == 0 and ("resuming" in q.stdout or ": done (" in q.stdout), q.stderr[-1500:]
+    assert _steps(on2 / "E" / "s0")[-1] == round(0.3 * 2 * np.pi / (0.2 * 0.005))
 
 
 def _steps(path):
