@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import shutil
 import math
 import time
@@ -340,7 +339,7 @@ def cli(a):
     grid = parse_grid(a.grid)
     mem = members(cfg, a.seeds, grid)
     out = Path(a.out) if a.out else Path("runs") / (cfg["run"]["name"] + "-sweep")
-    from .runner import check_output_folder
+    from .runner import check_output_folder, replace_folder
     check_output_folder(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
@@ -358,13 +357,5 @@ def cli(a):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if out.exists():
-        old = out.parent / f".{out.name}.sweep-old"
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
+    replace_folder(tmp, out)
     print(f"jaxgran: sweep written to {out}")

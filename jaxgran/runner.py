@@ -139,18 +139,8 @@ class Run:
                                   f"file-size limit set?): nothing was saved" + (f" and {out} is unchanged" if
                                                                                  out.exists() else "")
                                   + "; run the same command again once there is room") from None
-        if out.exists():   # --force: the old results go only now that the new run has its first checkpoint
-            if exchange(tmp, out):      # one atomic step: ``out`` is never missing
-                shutil.rmtree(tmp)
-            else:
-                old = out.parent / f".{out.name}.old"
-                if old.exists():
-                    shutil.rmtree(old)
-                os.replace(out, old)
-                os.replace(tmp, out)
-                shutil.rmtree(old)
-        else:
-            os.replace(tmp, out)
+        # --force: the old results go only now that the new run has its first checkpoint
+        replace_folder(tmp, out)
         run.out = out
         return run
 
@@ -425,6 +415,23 @@ def exchange(a: Path, b: Path) -> bool:
     return rc == 0
 
 
+def replace_folder(new: Path, out: Path):
+    """Put the staged folder ``new`` in the place of ``out`` (which may not exist), whole: one
+    atomic exchange where the system has it (``out`` is never missing), else two renames."""
+    if not out.exists():
+        os.replace(new, out)
+        return
+    if exchange(new, out):
+        shutil.rmtree(new)
+        return
+    old = out.parent / f".{out.name}.old"
+    if old.exists():
+        shutil.rmtree(old)
+    os.replace(out, old)
+    os.replace(new, out)
+    shutil.rmtree(old)
+
+
 def check_output_folder(out: Path):
     """A run's output folder must be a folder of its own: not a symbolic link (``--force`` would
     replace the link, not the run it points to, and the run's lock would be another file), not the
@@ -439,7 +446,9 @@ def check_output_folder(out: Path):
     if res == cwd or res in cwd.parents or out.name in ("", ".", ".."):
         raise ConfigError(f"output {str(out)!r} is the current folder or one above it: a run needs a folder of its "
                           f"own, e.g. --out runs/NAME")
-    parent = next((p for p in [res, *res.parents] if p.exists()), None)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
+    parent = next((p for p in [res, *res.parents] if p.is_dir()), None)
     if parent is not None and not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"output {str(out)!r} cannot be written ({parent} is read-only): choose another --out")
 

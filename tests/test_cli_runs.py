@@ -197,45 +197,60 @@ def test_every_experiment_config_loads_and_fits():
         assert n <= len(sites), f.name
 
 
-@pytest.mark.parametrize("edit, words", [
+EDITS = [
     (("scene", "omega", 0.3), "steps per revolution"),
     (("initial", "N", 120), "N = 120 in the config, 150 particles"),
     (("scene", "dtype", "float64"), "dtype = 'float64' in the config, float32"),
     (("scene", "D", 10.0), "D = 10.0 in the config"),
     (("scene", "L", 10.0), "L = 10.0 in the config"),
-])
-def test_a_stored_config_that_no_longer_describes_its_checkpoint_is_not_resumed(tmp_path, capsys, edit, words):
+]
+
+
+def test_a_stored_config_that_no_longer_describes_its_checkpoint_is_not_resumed(tmp_path, capsys):
     """Edited under a finished run, its digest recomputed (a tool or a hand that knows the
     format), a stored config that no longer matches the checkpoint is refused in one line, and
-    the file is left as it was."""
+    the file is left as it was (one run, each edit on a copy of it)."""
+    import shutil
     import tomllib
-    out = tmp_path / "r"
-    assert main(["run", str(write(tmp_path, TINY.format(rev=0.04))), "--out", str(out), "--quiet"]) == 0
-    with h5py.File(out / "run.h5", "r+") as f:
-        cfg = tomllib.loads(f.attrs["config"])
-        sec, key, val = edit
-        cfg[sec][key] = val
-        f.attrs["config"] = C.dumps(cfg)
-        f.attrs["digest"] = io.digest(f)
-    io.seal(out / "run.h5")
-    before = (out / "run.h5").read_bytes()
-    assert main(["resume", str(out), "--revolutions", "0.08"]) == 2
-    err = capsys.readouterr().err
-    assert "does not describe its checkpoint" in err and words in err and err.count("\n") == 1
-    assert (out / "run.h5").read_bytes() == before
+    run = tmp_path / "r"
+    assert main(["run", str(write(tmp_path, TINY.format(rev=0.04))), "--out", str(run), "--quiet"]) == 0
+    for k, ((sec, key, val), words) in enumerate(EDITS):
+        out = tmp_path / f"edit{k}"
+        shutil.copytree(run, out)
+        with h5py.File(out / "run.h5", "r+") as f:
+            cfg = tomllib.loads(f.attrs["config"])
+            cfg[sec][key] = val
+            f.attrs["config"] = C.dumps(cfg)
+            f.attrs["digest"] = io.digest(f)
+        io.seal(out / "run.h5")
+        before = (out / "run.h5").read_bytes()
+        capsys.readouterr()
+        assert main(["resume", str(out), "--revolutions", "0.08"]) == 2, key
+        err = capsys.readouterr().err
+        assert "does not describe its checkpoint" in err and words in err and err.count("\n") == 1, (key, err)
+        assert (out / "run.h5").read_bytes() == before
+
+
+@pytest.fixture(scope="module")
+def two_seeds(tmp_path_factory):
+    """Two tiny finished runs of one drum, seeds 3 and 4 (made once for the module)."""
+    root = tmp_path_factory.mktemp("two_seeds")
+    for seed in (3, 4):
+        text = TINY.format(rev=0.06).replace("seed = 3", f"seed = {seed}")
+        assert main(["run", str(write(root, text, f"c{seed}.toml")), "--out", str(root / f"s{seed}"),
+                     "--quiet"]) == 0
+    return root / "s3", root / "s4"
 
 
 @pytest.mark.parametrize("swap", ["run.h5", "records/000001.h5", "snapshots/000001.h5"])
-def test_files_of_two_runs_are_never_combined(tmp_path, capsys, swap):
+def test_files_of_two_runs_are_never_combined(tmp_path, capsys, swap, two_seeds):
     """A run.h5, records segment or snapshot copied from a run of another seed into a run's
     folder: plot, export and resume used to exit 0 and mix one run's particles and checkpoint with
     the other's series.  Every file carries the run's identity; the mixed folder is refused in one
     line by every command, and nothing is changed."""
     import shutil
-    a, b = tmp_path / "a", tmp_path / "b"
-    for out, seed in ((a, 3), (b, 4)):
-        text = TINY.format(rev=0.06).replace("seed = 3", f"seed = {seed}")
-        assert main(["run", str(write(tmp_path, text, f"c{seed}.toml")), "--out", str(out), "--quiet"]) == 0
+    a, b = tmp_path / "a", two_seeds[1]
+    shutil.copytree(two_seeds[0], a)
     assert io.read_run(a)["attrs"][io.RUN_ID] != io.read_run(b)["attrs"][io.RUN_ID]
     shutil.copy(b / swap, a / swap)
     capsys.readouterr()

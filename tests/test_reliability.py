@@ -92,10 +92,14 @@ def test_a_flipped_bit_in_the_checkpoint_is_caught_by_its_checksum(tmp_path, goo
     with h5py.File(f, "r") as h:
         ds = h["checkpoint/position"]
         assert ds.fletcher32
-        off = ds.id.get_chunk_info(0).byte_offset
+        # HDF5's addresses start after the user block (the file's seal, io.SEAL_SIZE bytes)
+        off = ds.id.get_chunk_info(0).byte_offset + h.userblock_size
     raw = bytearray(f.read_bytes())
     raw[off + 5] ^= 0x10
     f.write_bytes(bytes(raw))
+    rc = main(["resume", str(d), "--quiet", "--no-plots"])
+    one_line_error(capsys, rc, str(f), "is damaged")           # the seal sees it before HDF5 opens the file
+    io.seal(f)                                                  # a tool that reseals: the array's own checksum
     rc = main(["resume", str(d), "--quiet", "--no-plots"])
     one_line_error(capsys, rc, str(f), "not a readable")
 

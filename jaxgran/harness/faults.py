@@ -247,8 +247,9 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print, fsize: int = 0
             outcome, msg = "CRASH", "the resume: " + bad
         else:
             got = _flat(io.read_run(d))
-            # the wall-clock (and so the digest over it) differs between any two runs; nothing else may
-            skip = ("attrs/wall_s", "series/wall_s", "attrs/digest")
+            # the wall-clock (and so the digest over it) and the run identity (random, one per created
+            # run) differ between any two runs; nothing else may
+            skip = ("attrs/wall_s", "series/wall_s", "attrs/digest", "attrs/run_id")
             g = {a: b for a, b in got.items() if a not in skip}
             r = {a: b for a, b in ref.items() if a not in skip}
             differ = sorted(k for k in set(g) | set(r) if k not in g or k not in r or not _equal({k: g[k]}, {k: r[k]}))
