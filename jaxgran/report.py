@@ -49,17 +49,13 @@ SAME_RUN_IGNORES = ("run.revolutions", "run.snapshot_every", "run.checkpoint_eve
 def replaces(old: dict, cfg: dict, revolutions: float):
     """Why collecting a run (``cfg``, ``revolutions``) over the collected result ``old`` (its index
     entry) would lose or mix something, or None when it only extends it."""
-    diff = C_differences(cfg, old["config"], SAME_RUN_IGNORES) if "config" in old else []
+    diff = differences(cfg, old["config"], ignore=SAME_RUN_IGNORES) if "config" in old else []
     if diff:
         what = "; ".join(f"{k} = {b!r} there, {a!r} in the run" for k, a, b in diff[:3])
         return f"another configuration ({what})"
     if revolutions < float(old.get("revolutions", 0.0)) - 1e-6:
         return f"a shorter run ({revolutions:.1f} revolutions against the {old['revolutions']:.1f} collected)"
     return None
-
-
-def C_differences(a, b, ignore):
-    return differences(a, b, ignore=ignore)
 
 
 def collect(out, data, force=False, log=print) -> list:
