@@ -196,20 +196,26 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
     if (k == 0) sweep(0, cmid, found[0]);
     else sweep(cmid, NCOL, found[1]);
   });
+  // the history carry: each new pair's slot in the old array, looked up independently per pair, so
+  // fixed chunks of the output (two from 2,048 pairs) run on any number of threads with the same result
   int64_t n = 0;
-  for (auto& f : found) {
-    for (const Found& q : f) {
-      if (n < P) {
-        ni[n] = q.i;
-        nj[n] = q.j;
-        int32_t s = -1;
-        for (int32_t k = ostart[q.i]; k < ostart[q.i + 1]; ++k)
-          if (oj[oslot[k]] == q.j) { s = oslot[k]; break; }
-        src[n] = s;
-      }
-      ++n;
+  for (auto& f : found) n += int64_t(f.size());
+  const int64_t nw = std::min(n, P);
+  const int64_t hc = (nw >= 2048 && pool.num_threads() > 1) ? 2 : 1;
+  const int64_t hchunk = (nw + hc - 1) / hc;
+  const size_t n0 = found[0].size();
+  parallel_chunks(pool, int(hc), int(hc - 1), [&](int k) {
+    const int64_t s0 = std::min(nw, k * hchunk), s1 = std::min(nw, (k + 1) * hchunk);
+    for (int64_t t = s0; t < s1; ++t) {
+      const Found& q = size_t(t) < n0 ? found[0][t] : found[1][t - n0];
+      ni[t] = q.i;
+      nj[t] = q.j;
+      int32_t s = -1;
+      for (int32_t m = ostart[q.i]; m < ostart[q.i + 1]; ++m)
+        if (oj[oslot[m]] == q.j) { s = oslot[m]; break; }
+      src[t] = s;
     }
-  }
+  });
   for (int64_t s = std::min(n, P); s < P; ++s) {
     ni[s] = int32_t(N);
     nj[s] = int32_t(N);

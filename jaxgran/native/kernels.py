@@ -169,7 +169,7 @@ def wall_kernel(scene):
     H = scene.history_width if cyl.rough else 0     # the wall's history columns: the pairs' layout
     hist = H > 0
     flags = effect_flags(scene) | (FLAG_ROUGH if cyl.rough else 0) | (FLAG_CAPS if scene.caps else 0)
-    attrs = dict(**model_codes(scene), flags=np.int64(flags))
+    attrs = dict(**model_codes(scene), flags=np.int64(flags), threads=np.int64(native_threads()))
 
     dth, nz, dz = bump_lattice(cyl) if cyl.lined else (1.0, 1, 1.0)
 

@@ -10,6 +10,7 @@
 // jaxgran/integrate.py:Engine.pair_forces (tests/test_native.py compares the two
 // paths on a flowing drum bed, every sub-model combination).  Sub-model choices are
 // template parameters: a sub-model that is off is absent from the compiled loop.
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdint>
@@ -34,6 +35,7 @@ struct Args {
   const int32_t *spec, *pi, *pj;
   T dt, u_reset, eps, L;
   T *unew;
+  const T* p4;   // x, y, z, d of each particle in one 16-byte record: the contact test's and the gather's loads
 };
 
 // The geometry of slot p and whether it is a contact.  Padding slots and non-contacts forget their
@@ -156,7 +158,8 @@ void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
   constexpr bool TANG = FRIC || HIST != NONE;
 #pragma GCC ivdep
   for (int q = 0; q < BLOCK; ++q) {
-    const T r = L.r[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
+    const T r2 = L.r[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
+    const T r = r2 > 0 ? std::sqrt(r2) : T(0);          // the lanes hold r^2: the root in SIMD
     const T nx = r > 0 ? rx / r : T(1), ny = r > 0 ? ry / r : T(0), nz = r > 0 ? rz / r : T(0);
     const T overlap = L.dij[q] - r;
     const T v[3] = {L.vx[q], L.vy[q], L.vz[q]};
@@ -208,6 +211,42 @@ void lanes_scatter(const Lanes<T>& L, int nl, const Args<T>& a, T* acc) {
   }
 }
 
+// Which of the slots [p0, p0 + n) are contacts, without a data-dependent branch: the test of
+// Slot::contact (the same operations, so the same decisions: a padding slot is none, a NaN distance is
+// a contact at r = 0 as on the scalar path), and each slot's r^2, which the lanes reuse.  Nearly half
+// the used slots are the skin's shell: as a branch the test was mispredicted about as often as not.
+// Each side is one 16-byte load (x, y, z, d packed per particle); a vectorised version with gathers
+// measured slower on AVX2 (docs/performance.md, issue 33).
+template <typename T, bool PERIODIC>
+inline void contact_flags(const Args<T>& a, int64_t p0, int n, uint8_t* __restrict flag, T* __restrict r2s) {
+  const int32_t N = int32_t(a.N);
+  const int32_t* __restrict pi = a.pi + p0;
+  const int32_t* __restrict pj = a.pj + p0;
+  const T* __restrict p4 = a.p4;
+  const T L = a.L;
+  for (int q = 0; q < n; ++q) {
+    const int32_t i0 = pi[q], j0 = pj[q];
+    const bool ok = (i0 < N) & (j0 < N);
+    const int32_t i = ok ? i0 : 0, j = ok ? j0 : 0;
+    const T* xi = p4 + 4 * i;
+    const T* xj = p4 + 4 * j;
+    const T rx = xi[0] - xj[0], ry = xi[1] - xj[1];
+    T rz = xi[2] - xj[2];
+    if (PERIODIC) rz = rz - L * std::nearbyint(rz / L);
+    const T dij = T(0.5) * (xi[3] + xj[3]);
+    const T r2 = rx * rx + ry * ry + rz * rz;
+    const T r = r2 > 0 ? std::sqrt(r2) : T(0);
+    flag[q] = uint8_t(ok & (dij - r > 0));
+    r2s[q] = r2;
+  }
+}
+
+// The law in SIMD lanes over the pairs [p0, p1): the contacts of each run of SWEEP slots are found
+// (contact_flags) and listed without branches, every slot's new history is zeroed (a contact's is
+// written by the scatter), and the listed contacts fill blocks of BLOCK lanes in slot order, so the
+// forces are summed in the order of the scalar loop.
+constexpr int SWEEP = 512;
+
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
 void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool HAS_U = HIST != NONE;
@@ -220,30 +259,45 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     L.vx[q] = L.vy[q] = L.vz[q] = L.oix[q] = L.oiy[q] = L.oiz[q] = L.ojx[q] = L.ojy[q] = L.ojz[q] = T(0);
     L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
   }
+  if (HAS_U) std::memset(a.unew + H * p0, 0, sizeof(T) * H * (p1 - p0));
+  alignas(64) uint8_t flag[SWEEP];
+  alignas(64) T r2s[SWEEP];
+  int32_t list[SWEEP];
   int nl = 0;
-  Slot<T, HAS_U, PERIODIC> sl;
-  for (int64_t p = p0; p < p1; ++p) {
-    if (!sl.contact(a, p)) continue;
-    const int32_t i = sl.i, j = sl.j;
-    L.rx[nl] = sl.rx; L.ry[nl] = sl.ry; L.rz[nl] = sl.rz; L.r[nl] = sl.r; L.dij[nl] = sl.dij;
-    L.di[nl] = sl.di; L.dj[nl] = sl.dj;
-    const T* vi = a.vel + 3 * i;
-    const T* vj = a.vel + 3 * j;
-    L.vx[nl] = vi[0] - vj[0]; L.vy[nl] = vi[1] - vj[1]; L.vz[nl] = vi[2] - vj[2];
-    if (SPIN) {
-      const T* oi = a.om + 3 * i;
-      const T* oj = a.om + 3 * j;
-      L.oix[nl] = oi[0]; L.oiy[nl] = oi[1]; L.oiz[nl] = oi[2];
-      L.ojx[nl] = oj[0]; L.ojy[nl] = oj[1]; L.ojz[nl] = oj[2];
-    }
-    const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
-    L.kn[nl] = c[C_K_N]; L.gn[nl] = c[C_GAMMA_N]; L.gs[nl] = c[C_GAMMA_S]; L.mu[nl] = c[C_MU]; L.ks[nl] = c[C_K_S];
-    if (HAS_U) { L.u0[nl] = a.u[H * p]; L.u1[nl] = a.u[H * p + 1]; L.u2[nl] = a.u[H * p + 2]; }
-    L.slot[nl] = int32_t(p); L.i[nl] = i; L.j[nl] = j;
-    if (++nl == BLOCK) {
-      lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
-      lanes_scatter<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, nl, a, acc);
-      nl = 0;
+  for (int64_t b0 = p0; b0 < p1; b0 += SWEEP) {
+    const int nb = int(std::min<int64_t>(SWEEP, p1 - b0));
+    contact_flags<T, PERIODIC>(a, b0, nb, flag, r2s);
+    int nc = 0;
+    for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; }
+    for (int k = 0; k < nc; ++k) {
+      const int64_t p = b0 + list[k];
+      const int32_t i = a.pi[p], j = a.pj[p];
+      const T* xi = a.p4 + 4 * i;
+      const T* xj = a.p4 + 4 * j;
+      const T rx = xi[0] - xj[0], ry = xi[1] - xj[1];
+      T rz = xi[2] - xj[2];
+      if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
+      const T di = xi[3], dj = xj[3];
+      L.rx[nl] = rx; L.ry[nl] = ry; L.rz[nl] = rz; L.r[nl] = r2s[list[k]];   // the test's own r^2
+      L.dij[nl] = T(0.5) * (di + dj); L.di[nl] = di; L.dj[nl] = dj;
+      const T* vi = a.vel + 3 * i;
+      const T* vj = a.vel + 3 * j;
+      L.vx[nl] = vi[0] - vj[0]; L.vy[nl] = vi[1] - vj[1]; L.vz[nl] = vi[2] - vj[2];
+      if (SPIN) {
+        const T* oi = a.om + 3 * i;
+        const T* oj = a.om + 3 * j;
+        L.oix[nl] = oi[0]; L.oiy[nl] = oi[1]; L.oiz[nl] = oi[2];
+        L.ojx[nl] = oj[0]; L.ojy[nl] = oj[1]; L.ojz[nl] = oj[2];
+      }
+      const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
+      L.kn[nl] = c[C_K_N]; L.gn[nl] = c[C_GAMMA_N]; L.gs[nl] = c[C_GAMMA_S]; L.mu[nl] = c[C_MU]; L.ks[nl] = c[C_K_S];
+      if (HAS_U) { L.u0[nl] = a.u[H * p]; L.u1[nl] = a.u[H * p + 1]; L.u2[nl] = a.u[H * p + 2]; }
+      L.slot[nl] = int32_t(p); L.i[nl] = i; L.j[nl] = j;
+      if (++nl == BLOCK) {
+        lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
+        lanes_scatter<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, nl, a, acc);
+        nl = 0;
+      }
     }
   }
   if (nl) {
@@ -336,6 +390,12 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
   const T* s = scal.typed_data();
   a.dt = s[PAIR_DT]; a.u_reset = s[PAIR_U_RESET]; a.eps = s[PAIR_EPSILON]; a.L = s[PAIR_L];
   a.unew = unew->typed_data();
+  std::vector<T> p4(4 * a.N);
+  for (int64_t k = 0; k < a.N; ++k) {
+    for (int c = 0; c < 3; ++c) p4[4 * k + c] = a.pos[3 * k + c];
+    p4[4 * k + 3] = a.diam[k];
+  }
+  a.p4 = p4.data();
   T* out = acc->typed_data();
   const int64_t nt = threads > 0 ? threads : pool.num_threads();
   const bool d = damping, f = friction, sp = spin, per = periodic;

@@ -7,7 +7,10 @@
 #include <cstdint>
 #include <cstring>
 
+#include <algorithm>
+
 #include "law.h"
+#include "parallel.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -24,34 +27,34 @@ struct WallArgs {
   T dt, u_reset, eps, L, R, omega;
   T dw, phi0, dth, nz, dz;   // bumps (walls.bump_forces): diameter (0: none), lattice angle, spacings
   T* unew;
+  int64_t threads;   // 0: the pool's
 };
 
 // Particles [i0, i1): cylinder (rough: the scene's tangential law) and caps (normal only).
-template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
-void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
+// One particle's curved-wall contact (CYL, a particle that touches it) or its bumps and caps (!CYL),
+// added to its row of acc.
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL, bool CYL>
+inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
   constexpr bool TANG = ROUGH && (FRIC || HIST != NONE);
   constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
-  constexpr bool HAS_U = ROUGH && (HIST != NONE || ROLLS);
   constexpr int UR = HIST != NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
   constexpr int W = SPIN ? 6 : 3;
   const int64_t H = a.H;
-  for (int64_t i = i0; i < i1; ++i) {
+  {
     const T* x = a.pos + 3 * i;
     const T* v = a.vel + 3 * i;
     const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * (a.S + 1));
     const T k_n = c[C_K_N], gamma_n = c[C_GAMMA_N], gamma_s = c[C_GAMMA_S], mu = c[C_MU], k_s = c[C_K_S];
     const T reach = T(0.5) * a.diam[i];
     T* out = acc + W * i;
-    T F[3] = {0, 0, 0};
-    T Tq[3] = {0, 0, 0};
+    // the bumps and caps continue the sum from the cylinder's force (the order of the one-pass loop)
+    T F[3] = {CYL ? T(0) : out[0], CYL ? T(0) : out[1], CYL ? T(0) : out[2]};
+    T Tq[3] = {CYL || !SPIN ? T(0) : out[3 % W], CYL || !SPIN ? T(0) : out[4 % W], CYL || !SPIN ? T(0) : out[5 % W]};
     // curved wall (walls.cylinder_geometry): inward normal, (-1, 0, 0) on the axis
     const T rho = snorm(x[0], x[1], T(0));
     const T h = a.R - rho;
     const T overlap = reach - h;
-    bool touching = overlap > 0;
-    if (HAS_U && !touching)
-      for (int64_t k = 0; k < H; ++k) a.unew[H * i + k] = T(0);
-    if (touching) {
+    if (CYL) {
       // the normal only where it is used: most particles are away from the wall
       T n[3] = {T(-1), T(0), T(0)};
       if (rho > 0) { n[0] = -x[0] / rho; n[1] = -x[1] / rho; }
@@ -91,7 +94,7 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
     }
     // bumps: fixed spheres on the wall turning with it, the pair law without history
     // (walls.bump_forces); only particles that can reach the wall surface test them
-    if (a.dw > 0 && rho > a.R - reach - T(0.5) * a.dw) {
+    if (!CYL && a.dw > 0 && rho > a.R - reach - T(0.5) * a.dw) {
       const T breach = T(0.5) * (a.diam[i] + a.dw);
       const T wi = a.diam[i] / (a.diam[i] + a.dw);
       const T kth = std::nearbyint((std::atan2(x[1], x[0]) - a.phi0) / a.dth);
@@ -135,7 +138,7 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
         }
       }
     }
-    if (CAPS) {  // smooth flat caps at z = 0 (normal +z) and z = L (normal -z)
+    if (!CYL && CAPS) {  // smooth flat caps at z = 0 (normal +z) and z = L (normal -z)
       const T hs[2] = {x[2], a.L - x[2]};
       const T nz[2] = {T(1), T(-1)};
       for (int q = 0; q < 2; ++q) {
@@ -148,14 +151,47 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   }
 }
 
+// Particles [i0, i1) in runs of WSWEEP: which touch the curved wall is decided for a run first, without a
+// data-dependent branch (about a quarter of a drum's particles do: as a branch it was mispredicted
+// often), then the listed particles get the wall's law; bumps and caps follow per particle.  Each
+// particle's force sums cylinder, bumps, caps in that order, as before.
+constexpr int WSWEEP = 256;
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
+void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
+  constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
+  constexpr bool HAS_U = ROUGH && (HIST != NONE || ROLLS);
+  const int64_t H = a.H;
+  if (HAS_U) std::memset(a.unew + H * i0, 0, sizeof(T) * H * (i1 - i0));
+  alignas(64) uint8_t flag[WSWEEP];
+  int32_t list[WSWEEP];
+  for (int64_t b0 = i0; b0 < i1; b0 += WSWEEP) {
+    const int nb = int(std::min<int64_t>(WSWEEP, i1 - b0));
+    for (int q = 0; q < nb; ++q) {
+      const T* x = a.pos + 3 * (b0 + q);
+      const T rho = snorm(x[0], x[1], T(0));
+      flag[q] = uint8_t(T(0.5) * a.diam[b0 + q] - (a.R - rho) > 0);
+    }
+    int nc = 0;
+    for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; }
+    for (int k = 0; k < nc; ++k) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc);
+    for (int q = 0; q < nb; ++q) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, false>(a, b0 + q, acc);
+  }
+}
+
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
 void wall_run(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool) {
   constexpr int W = SPIN ? 6 : 3;
   std::memset(out, 0, sizeof(T) * a.N * W);
-  // One thread: ~0.1 ms for 10^4 particles, and the wall kernel usually runs beside the
-  // pair kernel, whose helper should get the pool's other thread.
-  (void)pool;
-  wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL>(a, 0, a.N, out);
+  // Each particle's row is its own, so chunks of particles give the same bits on any number of
+  // threads; two chunks from 1,024 particles.
+  const int64_t nc = a.N >= 1024 ? 2 : 1;
+  const int64_t nt = std::min<int64_t>(nc, std::max<int64_t>(1, a.threads > 0 ? a.threads : pool.num_threads()));
+  const int64_t chunk = (a.N + nc - 1) / nc;
+  jaxgran::parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
+    wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL>(a, std::min(a.N, k * chunk),
+                                                                      std::min(a.N, (k + 1) * chunk), out);
+  });
 }
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, int ROLL>
@@ -197,7 +233,8 @@ template <ffi::DataType DT>
 ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om,
                           ffi::Buffer<DT> diam, ffi::Buffer<ffi::S32> spec, ffi::Buffer<DT> u, ffi::Buffer<DT> tab,
                           ffi::Buffer<DT> scal, ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> unew,
-                          int64_t normal, int64_t flags, int64_t history, int64_t rolling) {
+                          int64_t normal, int64_t flags, int64_t history, int64_t rolling,
+                          int64_t threads) {
   using T = ffi::NativeType<DT>;
   const Flags fl(flags);
   const bool damp = fl.damping, fric = fl.friction, spin = fl.spin, rough = fl.rough, caps = fl.caps;
@@ -220,6 +257,7 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   a.dt = s[WALL_DT]; a.u_reset = s[WALL_U_RESET]; a.eps = s[WALL_EPSILON]; a.L = s[WALL_L]; a.R = s[WALL_R];
   a.omega = s[WALL_OMEGA]; a.dw = s[WALL_BUMPS]; a.phi0 = s[WALL_PHI0]; a.dth = s[WALL_DTH]; a.nz = s[WALL_NZ];
   a.dz = s[WALL_DZ];
+  a.threads = threads;
   T* out = acc->typed_data();
   if (normal == HERTZ) w1<T, HERTZ>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
   else if (normal == LJ) w1<T, LJ>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
@@ -235,7 +273,8 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()                                            \
-      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("hcode").Attr<int64_t>("rcode")
+      .Attr<int64_t>("normal").Attr<int64_t>("flags").Attr<int64_t>("hcode").Attr<int64_t>("rcode")  \
+      .Attr<int64_t>("threads")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f32, CylinderForces<ffi::F32>, JAXGRAN_BIND_WALLS(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_cylinder_forces_f64, CylinderForces<ffi::F64>, JAXGRAN_BIND_WALLS(ffi::F64));
