@@ -159,23 +159,30 @@ def check_fit(cfg, keys, h: dict):
         _apply(cfg, {k: v - h[k]})   # validated up front, in the config's words
 
 
+def _simulate(parts, *args):
+    """:func:`simulate_means` with the parts only where some are set (its callers' fakes in tests
+    take the positional arguments alone)."""
+    return simulate_means(*args, parts=parts) if parts is not None else simulate_means(*args)
+
+
 def _window_means(series, names, window):
     return {m: time_mean(series, m, *window) for m in names}
 
 
 @x64
-def simulate_means(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+def simulate_means(cfg, points, names, seeds, window, seed0, log=print, progress=False, parts=None):
     """Time means over ``window`` of every measure in ``names``, for every point in ``points``
-    (dicts of coefficient values) x seeds seed0 ... seed0 + seeds - 1, as one ensemble.
+    (dicts of coefficient values) x seeds seed0 ... seed0 + seeds - 1, as one ensemble (or in
+    ``parts``, :class:`jaxgran.ensemble.Parts`: split into tasks, on a Dask scheduler where it names one).
     Returns ({name: array (points, seeds)}, particle-steps, wall seconds)."""
     mem = [(_apply(cfg, p, seed0 + s), dict(p, **{"initial.seed": seed0 + s}))
            for p in points for s in range(seeds)]
-    ens = ensemble.Ensemble(cfg, mem, log=lambda *a: None)
-    ens.run(revolutions=window[1], progress=progress)
-    y = _window_means(ens.series, names, window)
+    res, = ensemble.run_parts([mem], window[1], parts or ensemble.Parts(), progress, log=lambda *a: None,
+                              what="calibrate")
+    y = _window_means(res["series"], names, window)
     steps = int(round(window[1] * C.steps_per_revolution(cfg)))
     return ({m: v.reshape(len(points), seeds) for m, v in y.items()},
-            len(mem) * C.n_particles(cfg) * steps, ens.wall_s)
+            len(mem) * C.n_particles(cfg) * steps, res["wall_s"])
 
 
 def split_label(label: str):
@@ -204,33 +211,33 @@ def _by_condition(labels):
 
 
 def measure_targets(cfg, theta: dict, labels, seeds: int = 6, window=(1.0, 4.0), seed0: int = 10_000, log=print,
-                    progress=False) -> dict:
+                    progress=False, parts=None) -> dict:
     """Synthetic measurements: the ensemble mean (and its standard error) of each measure (a
     label, :func:`split_label`) at ``theta``, from independent seeds (seed0 and up: none shared
     with a calibration's)."""
     out = {}
     for cond, items in _by_condition(labels).items():
-        y, cost, wall = simulate_means(conditioned(cfg, cond), [theta], [m for _, m in items], seeds, window, seed0,
-                                       log, progress)
+        y, cost, wall = _simulate(parts, conditioned(cfg, cond), [theta], [m for _, m in items], seeds, window, seed0,
+                                  log, progress)
         for lab, m in items:
             v = y[m]
             out[lab] = (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)))
     return out
 
 
-def evaluate(cfg, theta: dict, keys, h: dict, labels, seeds, window, seed0, log=print, progress=False):
+def evaluate(cfg, theta: dict, keys, h: dict, labels, seeds, window, seed0, log=print, progress=False, parts=None):
     """Value and CRN Jacobian of the ensemble means of every target label at ``theta``, one
     ensemble per condition (drum), rows in the order of ``labels``."""
-    parts = {}
+    rows = {}
     cost, wall = 0, 0.0
     for cond, items in _by_condition(labels).items():
         ev = _evaluate_one(conditioned(cfg, cond), theta, keys, h, [m for _, m in items], seeds, window, seed0, log,
-                           progress)
+                           progress, parts)
         cost += ev["particle_steps"]
         wall += ev["wall_s"]
         for i, (lab, _) in enumerate(items):
-            parts[lab] = {k: ev[k][i] for k in ("y", "y_se", "J", "J_se")}
-    return dict(theta=dict(theta), **{k: np.array([parts[lab][k] for lab in labels]) for k in ("y", "y_se", "J", "J_se")},
+            rows[lab] = {k: ev[k][i] for k in ("y", "y_se", "J", "J_se")}
+    return dict(theta=dict(theta), **{k: np.array([rows[lab][k] for lab in labels]) for k in ("y", "y_se", "J", "J_se")},
                 particle_steps=cost, wall_s=wall)
 
 
@@ -242,14 +249,15 @@ def crn_columns(a, h):
     return per.mean(1), per.std(1, ddof=1) / math.sqrt(a.shape[-1])
 
 
-def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False):
+def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False,
+                  parts=None):
     """Value and CRN Jacobian of the measures' ensemble means at ``theta`` on one drum: member
     pairs at theta_k -/+ h_k from the same seed.  The value is the mean over every member (to O(h^2))."""
     points = []
     for k in keys:
         for sgn in (-1, 1):
             points.append(dict(theta, **{k: theta[k] + sgn * h[k]}))
-    y, cost, wall = simulate_means(cfg, points, names, seeds, window, seed0, log, progress)
+    y, cost, wall = _simulate(parts, cfg, points, names, seeds, window, seed0, log, progress)
     m, p = len(names), len(keys)
     J, J_se = np.zeros((m, p)), np.zeros((m, p))
     val, val_se = np.zeros(m), np.zeros(m)
@@ -355,7 +363,7 @@ class Evaluations:
 @x64
 def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, window=(1.0, 4.0), h: dict = None,
               steps: int = 8, optimizer=None, preconditioned: bool = True, seed0: int = None, log=print,
-              progress=False, checkpoint=None, max_seeds: int = None) -> dict:
+              progress=False, checkpoint=None, max_seeds: int = None, parts=None) -> dict:
     """Fit the coefficients ``keys`` so that the ensemble means of the measures in ``targets``
     ({measure: (value, error or None)}) match them.  Starts at ``start`` (default: the config's
     values).  ``h``: {key: step} of the central differences, absolute (a number) or relative to the
@@ -418,7 +426,8 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
     for it in range(int(steps)):
         t0 = time.perf_counter()
         h = steps_of(theta)
-        ev = memo.get(theta, h, lambda: evaluate(cfg, theta, keys, h, names, seeds, (w0, w1), seed0, log, progress))
+        ev = memo.get(theta, h, lambda: evaluate(cfg, theta, keys, h, names, seeds, (w0, w1), seed0, log, progress,
+                                                 parts))
         cost += ev["particle_steps"]
         wall += ev["wall_s"]
         if scale is None:   # fixed weights, so that losses are comparable between iterations
@@ -486,7 +495,7 @@ def calibrate(cfg, targets: dict, keys, start: dict = None, seeds: int = 6, wind
         return _refine(cfg, targets, keys, best["theta"], int(seeds), int(max_seeds), ident["t"], history, cost, wall,
                        checkpoint, dict(window=(w0, w1), h=h_spec, steps=max(2, int(steps) - len(history)),
                                         optimizer=optimizer, preconditioned=preconditioned, seed0=seed0, log=log,
-                                        progress=progress))
+                                        progress=progress, parts=parts))
     det = np.array(best["entry"].get("determined", [True] * len(keys)), bool)
     if not ident["determined"]:   # the coefficients along the weak direction are not determined
         det &= np.abs(np.array(ident["weak_direction"])) < 0.3
@@ -556,6 +565,7 @@ def cli(a):
     if len(window) != 2:
         raise ConfigError(f"--window {a.window!r}: expected START,END in revolutions, e.g. 1,4")
     out = Path(a.out)
+    parts = ensemble.Parts(a.scheduler, a.members_per_task) if (a.scheduler or a.members_per_task) else None
     if a.synthetic:
         hidden = parse_assignments(a.synthetic, "--synthetic")
         names = [label(c.strip(), measure_name(n.strip())) for c in (a.at or [""])
@@ -564,14 +574,14 @@ def cli(a):
             raise ConfigError("--target and --synthetic both give the targets: use one")
         check_fit(_apply(cfg, hidden), list(hidden), {k: 1e-12 for k in hidden})
         log(f"jaxgran calibrate: measuring the synthetic targets at {hidden} ({a.seeds} independent seeds)")
-        targets = measure_targets(cfg, hidden, names, a.seeds, window, log=log, progress=not a.quiet)
+        targets = measure_targets(cfg, hidden, names, a.seeds, window, log=log, progress=not a.quiet, parts=parts)
     else:
         if not a.target:
             raise ConfigError("--target is required (or --synthetic KEY=VALUE,... to make the targets)")
         targets = parse_targets(a.target)
         hidden = None
     res = calibrate(cfg, targets, keys, start, a.seeds, window, h, a.steps, log=log, progress=not a.quiet,
-                    checkpoint=out / "evaluations.json", max_seeds=a.max_seeds)
+                    checkpoint=out / "evaluations.json", max_seeds=a.max_seeds, parts=parts)
     res["hidden"] = hidden
     res["config"] = a.config
     out.mkdir(parents=True, exist_ok=True)

@@ -18,6 +18,16 @@ def _add_common_run(p):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_parts(p, what):
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help=f"run the {what}'s ensembles as tasks of the Dask scheduler at ADDRESS (e.g. tcp://host:8786), "
+                        f"in parts of --members-per-task members; results come back to this process "
+                        f"(pip install 'jaxgran[cluster]'; docs/cluster.md)")
+    p.add_argument("--members-per-task", type=int, metavar="K",
+                   help="members per vmapped program (default: each group whole); the same K here and on a "
+                        "scheduler gives bit-identical results")
+
+
 def cmd_run(a):
     from . import config as C
     from .runner import Run
@@ -217,6 +227,7 @@ def build_parser():
     r.add_argument("--out", help="output directory (default runs/<run.name>-sweep)")
     r.add_argument("--revolutions", type=float, help="override run.revolutions")
     r.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
+    _add_parts(r, "sweep")
     _add_common_run(r)
     r.set_defaults(fn=cmd_sweep)
 
@@ -246,6 +257,7 @@ def build_parser():
     r.add_argument("--window", help="averaging window in revolutions, START,END (default 1,4)")
     r.add_argument("--steps", type=int, default=8, help="at most this many evaluations (default 8)")
     r.add_argument("--out", default="runs/calibrate", help="folder of calibration.json (default runs/calibrate)")
+    _add_parts(r, "calibration")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config entry")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(fn=cmd_calibrate)

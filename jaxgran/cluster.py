@@ -60,6 +60,23 @@ def run_on_cluster(address, todo, job, out, cap=None, experiments=None, sets=(),
     out = str(Path(out).resolve())
     experiments = str(Path(experiments).resolve()) if experiments else None
     Path(out).mkdir(parents=True, exist_ok=True)
+    calls = [(task_key(out, job_name(r, twin), s), job, (r, s, out, cap, experiments, list(sets), twin, until_decided))
+             for r, s in todo]
+
+    def done(res, k, n):
+        log(f"jaxgran reproduce: {res['run']} seed {res['seed']}: {res['status']} "
+            f"({res['revolutions']:.1f} revolutions) [{k}/{n}]")
+
+    return gather(address, calls, what=f"jaxgran reproduce: {len(todo)} jobs", where=f"results in {out}",
+                  resume=f"the jobs' checkpoints are in {out}: run the same command again (on this or another "
+                         f"scheduler) to resume them", on_done=done, log=log)
+
+
+def gather(address, calls, what, where="", resume="run the same command again", on_done=None, log=print):
+    """Submit ``calls`` (key, function, args) to the Dask scheduler at ``address`` and wait for all;
+    returns their results in ``calls``' order.  ``key`` names the task on the scheduler (the same key:
+    the same task, joined instead of run twice); ``function`` must be importable by the workers.  A
+    scheduler that cannot be reached or goes away is one line (:class:`ConfigError`) saying ``resume``."""
     # distributed logs a lost connection as a traceback on stderr; here it is one line (below), so
     # its loggers are quiet while the client waits, and as they were afterwards (after its import,
     # which sets them up)
@@ -73,20 +90,18 @@ def run_on_cluster(address, todo, job, out, cap=None, experiments=None, sets=(),
     for name in quiet:
         logging.getLogger(name).setLevel(logging.CRITICAL)
     try:
-        return _wait(address, todo, job, out, cap, experiments, sets, twin, until_decided, log)
+        return _wait(address, calls, what, where, resume, on_done, log)
     finally:
         for name, level in quiet.items():
             logging.getLogger(name).setLevel(level)
 
 
-def _wait(address, todo, job, out, cap, experiments, sets, twin, until_decided, log):
+def _wait(address, calls, what, where, resume, on_done, log):
     client = _client(address)
     try:
         n_workers = len(client.scheduler_info().get("workers", {}))
-        log(f"jaxgran reproduce: {len(todo)} jobs to the scheduler at {address} ({n_workers} workers now), "
-            f"results in {out}")
-        futures = [client.submit(job, r, s, out, cap, experiments, list(sets), twin, until_decided,
-                                 key=task_key(out, job_name(r, twin), s), pure=False) for r, s in todo]
+        log(f"{what} to the scheduler at {address} ({n_workers} workers now)" + (f", {where}" if where else ""))
+        futures = [client.submit(fn, *args, key=key, pure=False) for key, fn, args in calls]
         done = {}
         try:
             pending = list(futures)
@@ -97,10 +112,9 @@ def _wait(address, todo, job, out, cap, experiments, sets, twin, until_decided, 
                     raise KeyboardInterrupt
                 for f in [f for f in pending if f.done()]:
                     pending.remove(f)
-                    res = f.result()
-                    done[f.key] = res
-                    log(f"jaxgran reproduce: {res['run']} seed {res['seed']}: {res['status']} "
-                        f"({res['revolutions']:.1f} revolutions) [{len(done)}/{len(todo)}]")
+                    done[f.key] = f.result()
+                    if on_done:
+                        on_done(done[f.key], len(done), len(calls))
                 if pending and client.status in ("closed", "closing"):
                     raise OSError("the client's connection was closed")
                 time.sleep(POLL_S)
@@ -108,18 +122,16 @@ def _wait(address, todo, job, out, cap, experiments, sets, twin, until_decided, 
             raise
         except (OSError, TimeoutError) as e:
             raise ConfigError(f"--scheduler {address}: the scheduler went away ({type(e).__name__}: "
-                              f"{str(e).splitlines()[0] if str(e) else ''}); the jobs' checkpoints are in {out}: run the "
-                              f"same command again (on this or another scheduler) to resume them") from None
+                              f"{str(e).splitlines()[0] if str(e) else ''}); {resume}") from None
         except Exception as e:   # distributed's CancelledError, KilledWorker, CommClosedError, ...
             name = type(e).__name__
             if name in ("CancelledError", "CommClosedError", "FutureCancelledError"):
-                raise ConfigError(f"--scheduler {address}: the scheduler went away ({name}); the jobs' checkpoints "
-                                  f"are in {out}: run the same command again to resume them") from None
+                raise ConfigError(f"--scheduler {address}: the scheduler went away ({name}); {resume}") from None
             if name == "KilledWorker":
-                raise ConfigError(f"--scheduler {address}: a job killed every worker that tried it ({e}); its "
-                                  f"checkpoint is in {out}") from None
+                raise ConfigError(f"--scheduler {address}: a task killed every worker that tried it ({e}); "
+                                  f"{resume}") from None
             raise
-        return [done[task_key(out, job_name(r, twin), s)] for r, s in todo]
+        return [done[key] for key, _, _ in calls]
     finally:
         try:
             client.close(timeout=5)

@@ -20,6 +20,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import shutil
@@ -231,22 +232,111 @@ class Ensemble:
             series[k] = np.stack(self.series[k], 1)
         return series
 
+    def result(self) -> dict:
+        """What the run made, as plain arrays with a leading member axis (what a worker sends back,
+        :func:`merge` joins and :func:`save_result` writes): labels, series (B, T), space-time
+        (B, T, n), the final states, wall seconds."""
+        return dict(labels=list(self.labels), series=self.series_arrays(),
+                    spacetime={k: np.stack(v, 1) for k, v in self.spacetime.items()},
+                    state=jax.tree_util.tree_map(lambda a: np.asarray(a)[: self.B], self.state),
+                    wall_s=self.wall_s, devices=jax.device_count())
+
     def save(self, path):
         """One HDF5 file with a leading member axis (series (B, T), space-time (B, T, n))."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        series = self.series_arrays()
-        spacetime = {k: np.stack(v, 1) for k, v in self.spacetime.items()}
-        keys = sorted({k for lab in self.labels for k in lab})
-        members_tbl = {k.replace(".", "__"): np.asarray([lab.get(k) for lab in self.labels]) for k in keys}
-        st = jax.tree_util.tree_map(lambda a: np.asarray(a)[: self.B], self.state)
-        data = dict(attrs=dict(format=io.FORMAT, version=io.VERSION, kind="ensemble", config=C.dumps(self.cfg),
-                               members=self.B, member_labels=json.dumps(self.labels),
-                               effects=",".join(self.scene.effects), devices=jax.device_count(),
-                               wall_s=self.wall_s, steps_per_revolution=self.spr),
-                    particles={}, series=series, spacetime=spacetime, members=members_tbl, checkpoint=st)
-        io.write_atomic(path, data)
-        return path
+        return save_result(path, self.cfg, self.result())
+
+
+def save_result(path, cfg, res):
+    """The ensemble file of a result (:meth:`Ensemble.result`, or the :func:`merge` of the parts a
+    group was split into)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    labels = res["labels"]
+    keys = sorted({k for lab in labels for k in lab})
+    members_tbl = {k.replace(".", "__"): np.asarray([lab.get(k) for lab in labels]) for k in keys}
+    data = dict(attrs=dict(format=io.FORMAT, version=io.VERSION, kind="ensemble", config=C.dumps(cfg),
+                           members=len(labels), member_labels=json.dumps(labels),
+                           effects=",".join(C.scene_from(cfg).effects), devices=res["devices"],
+                           wall_s=res["wall_s"], steps_per_revolution=C.steps_per_revolution(cfg),
+                           parts=res.get("parts", 1)),
+                particles={}, series=res["series"], spacetime=res["spacetime"], members=members_tbl,
+                checkpoint=res["state"])
+    io.write_atomic(path, data)
+    return path
+
+
+def merge(results) -> dict:
+    """The parts of one group, run apart (:func:`run_parts`), as one result, members in order.  The
+    parts must share their sampling (the same revolutions); wall_s is their sum (CPU-seconds of the
+    parts, not the span)."""
+    results = list(results)
+    if len(results) == 1:
+        return results[0]
+    rev = results[0]["series"]["revolutions"]
+    if any(r["series"]["revolutions"].shape != rev.shape or np.any(r["series"]["revolutions"] != rev)
+           for r in results):
+        raise ValueError("the parts of one ensemble were sampled at different revolutions")
+    cat = lambda *xs: np.concatenate(xs, 0)   # noqa: E731
+    series = {k: (rev if k == "revolutions" else cat(*[r["series"][k] for r in results])) for k in results[0]["series"]}
+    return dict(labels=[lab for r in results for lab in r["labels"]], series=series,
+                spacetime={k: cat(*[r["spacetime"][k] for r in results]) for k in results[0]["spacetime"]},
+                state=jax.tree_util.tree_map(cat, *[r["state"] for r in results]),
+                wall_s=float(sum(r["wall_s"] for r in results)), devices=results[0]["devices"], parts=len(results))
+
+
+@dataclasses.dataclass(frozen=True)
+class Parts:
+    """How an ensemble's members are run: in parts of ``per_task`` members (None: each group whole),
+    on the Dask scheduler at ``scheduler`` (None: here, one part after another).
+
+    A member's trajectory depends on the others of its part through the part's shared rebuild
+    decision (one rebuild for all when any member needs it): a matter of rounding at first, which the
+    bed's chaos grows, so a member run in another part is another trajectory of the same ensemble
+    (statistically the same, not the same numbers).  A sweep in parts of ``per_task`` is therefore
+    bit-identical to the same sweep run here with the same ``per_task``, whichever workers ran it."""
+    scheduler: str = None
+    per_task: int = None
+
+    def __post_init__(self):
+        if self.per_task is not None and int(self.per_task) < 1:
+            raise ConfigError(f"--members-per-task {self.per_task}: expected an integer >= 1")
+
+    def split(self, mem):
+        n = len(mem) if self.per_task is None else int(self.per_task)
+        return [mem[k:k + n] for k in range(0, len(mem), n)]
+
+
+@x64
+def run_part(mem, revolutions=None, progress=False, log=None):
+    """One part (members of one group) run as one vmapped :class:`Ensemble`: its :meth:`~Ensemble.result`.
+    Importable by name, so that a Dask worker runs it as a task."""
+    ens = Ensemble(mem[0][0], mem, log=log or (lambda *a: None))
+    ens.run(revolutions, progress=progress)
+    return ens.result()
+
+
+def run_parts(parts_of_groups, revolutions=None, parts: Parts = Parts(), progress=True, log=print, what="sweep"):
+    """Every group of ``parts_of_groups`` (a list of member lists, one per group) run in ``parts``;
+    returns one merged result per group."""
+    jobs = [(g, part) for g, mem in enumerate(parts_of_groups) for part in parts.split(mem)]
+    if parts.scheduler:
+        from .cluster import gather
+        import hashlib
+        calls = []
+        for k, (_, part) in enumerate(jobs):
+            ident = hashlib.sha256(json.dumps([[C.dumps(c), lab] for c, lab in part] + [revolutions], sort_keys=True,
+                                              default=str).encode()).hexdigest()[:16]
+            calls.append((f"jaxgran-{what}-{ident}", run_part, (part, revolutions)))
+
+        def done(res, k, n):
+            log(f"jaxgran {what}: part of {len(res['labels'])} members done [{k}/{n}]")
+
+        out = gather(parts.scheduler, calls, what=f"jaxgran {what}: {len(calls)} parts of {sum(len(p) for _, p in jobs)} "
+                     f"members", resume=f"nothing of the {what} was kept: run the same command again",
+                     on_done=done, log=log)
+    else:
+        out = [run_part(part, revolutions, progress=progress, log=log) for _, part in jobs]
+    return [merge([r for (g, _), r in zip(jobs, out) if g == gi]) for gi in range(len(parts_of_groups))]
 
 
 def plot(path, out_dir=None):
@@ -314,20 +404,20 @@ def plot(path, out_dir=None):
     return files
 
 
-@x64
-def run_groups(cfg, mem, out_dir, revolutions=None, progress=True, log=print):
+def run_groups(cfg, mem, out_dir, revolutions=None, progress=True, log=print, parts: Parts = Parts()):
+    """Every group of ``mem`` (:func:`groups`) run (in ``parts``) and written to ``out_dir`` with
+    its plots: ``ensemble.h5``, or ``ensemble_<g>.h5`` per group."""
     out_dir = Path(out_dir)
     paths = []
-    for gi, g in enumerate(groups(mem)):
-        ens = Ensemble(cfg, g, log=log)
-        ens.run(revolutions, progress=progress)
-        p = ens.save(out_dir / (f"ensemble_{gi}.h5" if len(groups(mem)) > 1 else "ensemble.h5"))
+    gs = groups(mem)
+    for gi, (g, res) in enumerate(zip(gs, run_parts(gs, revolutions, parts, progress, log))):
+        p = save_result(out_dir / (f"ensemble_{gi}.h5" if len(gs) > 1 else "ensemble.h5"), g[0][0], res)
         plot(p)
         paths.append(p)
-        s = ens.series
-        log(f"jaxgran: group {gi}: {ens.B} members, final S_a = {np.mean(s['S_a'][-1]):.3f} ± "
-            f"{np.std(s['S_a'][-1]):.3f}, S_r = {np.mean(s['S_r'][-1]):.3f} ± {np.std(s['S_r'][-1]):.3f}, "
-            f"{ens.wall_s:.0f} s -> {p}")
+        s = res["series"]
+        log(f"jaxgran: group {gi}: {len(res['labels'])} members, final S_a = {np.mean(s['S_a'][:, -1]):.3f} ± "
+            f"{np.std(s['S_a'][:, -1]):.3f}, S_r = {np.mean(s['S_r'][:, -1]):.3f} ± {np.std(s['S_r'][:, -1]):.3f}, "
+            f"{res['wall_s']:.0f} s -> {p}")
     return paths
 
 
@@ -353,7 +443,8 @@ def cli(a):
     tmp.mkdir(parents=True)
     try:
         (tmp / "config.toml").write_text(C.dumps(cfg))
-        run_groups(cfg, mem, tmp, progress=not a.quiet, log=lambda m: print(m.replace(str(tmp), str(out))))
+        run_groups(cfg, mem, tmp, progress=not a.quiet, log=lambda m: print(m.replace(str(tmp), str(out))),
+                   parts=Parts(a.scheduler, a.members_per_task))
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -1,5 +1,6 @@
 """jaxgran reproduce --scheduler: Table I jobs as tasks of a real Dask scheduler and real workers,
 started as a user starts them (``dask scheduler``, ``dask worker``), on this machine's loopback."""
+import json
 import os
 import shutil
 import signal
@@ -94,6 +95,69 @@ def test_jobs_on_a_dask_scheduler_give_the_local_results(tmp_path, cluster):
     q = _reproduce("E", "M", "--experiments", str(d), "--out", str(on), "--scheduler", cluster.address)
     assert q.returncode == 0 and q.stdout.count(": done (") == 2, q.stdout
     assert task_key(on, "E", 0) == task_key(Path(str(on) + "/"), "E", 0) != task_key(local, "E", 0)
+
+
+def _cli(*args, timeout=900):
+    return subprocess.run([sys.executable, "-c", "import sys; from jaxgran.cli import console; sys.exit(console())",
+                           *args, "--quiet"], env=ENV, capture_output=True, text=True, timeout=timeout)
+
+
+def _ensemble(path):
+    r = io.read_run(path, checkpoint=True, snapshots=False)
+    arrays = {f"series.{k}": np.asarray(v) for k, v in r["series"].items()}
+    arrays.update({f"state.{k}": np.asarray(v) for k, v in io.flat_state(r["checkpoint"]).items()
+                   if v is not None})
+    return arrays, json.loads(r["attrs"]["member_labels"])
+
+
+def test_a_sweep_and_a_calibration_on_a_dask_scheduler_give_the_local_results(tmp_path, cluster):
+    """``sweep --scheduler`` splits the members into tasks of --members-per-task and writes the same
+    ensemble file as the same sweep run here; a calibration's ensemble evaluations likewise."""
+    d = _experiments(tmp_path, 0.04)
+    cfg = d / "E_small.toml"
+    on, local = tmp_path / "sweep_on", tmp_path / "sweep_local"
+    q = _cli("sweep", str(cfg), "--seeds", "3", "--members-per-task", "2", "--scheduler", cluster.address,
+             "--out", str(on))
+    assert q.returncode == 0, q.stderr[-2000:]
+    assert "2 parts of 3 members to the scheduler" in q.stdout and "[2/2]" in q.stdout, q.stdout
+    q = _cli("sweep", str(cfg), "--seeds", "3", "--members-per-task", "2", "--out", str(local))
+    assert q.returncode == 0, q.stderr[-2000:]
+    a, la = _ensemble(on / "ensemble.h5")
+    b, lb = _ensemble(local / "ensemble.h5")
+    assert la == lb == [{"initial.seed": s} for s in (0, 1, 2)]
+    assert a.keys() == b.keys() and all(a[k].tobytes() == b[k].tobytes() for k in a), \
+        [k for k in a if a[k].tobytes() != b[k].tobytes()]                 # bit for bit
+    assert a["series.S_a"].shape[0] == 3
+    # a calibration's evaluation: its members split over the workers, the same means as here
+    from jaxgran import calibration as K, config as C, ensemble
+    c = C.load(cfg)
+    pts = [{"params.mu.bb": 0.4}, {"params.mu.bb": 0.6}]
+    here = K.simulate_means(c, pts, ["S_r", "surface_speed"], 2, (0.0, 0.04), 7, parts=ensemble.Parts(per_task=2))
+    there = K.simulate_means(c, pts, ["S_r", "surface_speed"], 2, (0.0, 0.04), 7,
+                             parts=ensemble.Parts(cluster.address, per_task=2))
+    for m in ("S_r", "surface_speed"):
+        assert here[0][m].shape == (2, 2) and here[0][m].tobytes() == there[0][m].tobytes(), m
+    assert here[1] == there[1]
+
+
+def test_a_group_in_parts_is_merged_member_by_member(tmp_path):
+    """The parts of a split ensemble, merged, hold each member where it belongs: the last member of
+    three in parts of two is the member run alone, bit for bit (a part is its own program: chaos
+    makes it a different trajectory from the whole group's, the same ensemble statistically)."""
+    from jaxgran import config as C, ensemble
+    d = _experiments(tmp_path, 0.04)
+    cfg = C.load(d / "E_small.toml")
+    mem = ensemble.members(cfg, seeds=3)
+    split, = ensemble.run_parts([mem], 0.04, ensemble.Parts(per_task=2), progress=False, log=lambda *a: None)
+    alone = ensemble.run_part(mem[2:], 0.04)
+    assert split["labels"] == [lab for _, lab in mem] and split["parts"] == 2
+    for k in ("S_a", "S_r", "kinetic"):
+        assert split["series"][k].shape[0] == 3
+        assert split["series"][k][2].tobytes() == alone["series"][k][0].tobytes(), k
+        assert split["series"][k][1].tobytes() != alone["series"][k][0].tobytes(), k
+    assert split["state"].position[2].tobytes() == alone["state"].position[0].tobytes()
+    with pytest.raises(Exception, match="members-per-task 0"):
+        ensemble.Parts(per_task=0)
 
 
 def test_no_scheduler_is_one_line(tmp_path):
