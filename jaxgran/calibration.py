@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import config as C, ensemble
+from . import config as C, ensemble, io
 from .errors import ConfigError
 from .measures import SERIES
 from .precision import x64
@@ -337,7 +337,13 @@ class Evaluations:
         self.header = json.loads(json.dumps(header, sort_keys=True, default=str))
         self.done = []
         if self.path is not None and self.path.exists():
-            d = json.loads(self.path.read_text())
+            try:
+                d = json.loads(self.path.read_text())
+                if not isinstance(d, dict) or not isinstance(d.get("evaluations"), list):
+                    raise ValueError("not a calibration's evaluations")
+            except (OSError, ValueError) as e:
+                raise ConfigError(f"{self.path} cannot be read ({type(e).__name__}: {str(e).splitlines()[0][:80]}): "
+                                  f"remove it to start the calibration afresh, or give another --out") from None
             if d.get("header") != self.header:
                 diff = sorted(k for k in set(self.header) | set(d.get("header", {}))
                               if self.header.get(k) != d.get("header", {}).get(k))
@@ -353,10 +359,8 @@ class Evaluations:
         ev = simulate()
         self.done.append(dict({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in ev.items()}, h=dict(h)))
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(dict(header=self.header, evaluations=self.done)))
-            tmp.replace(self.path)
+            io.write_text_atomic(self.path, json.dumps(dict(header=self.header, evaluations=self.done)),
+                                 "the calibration's evaluations")
         return ev
 
 
@@ -565,6 +569,8 @@ def cli(a):
     if len(window) != 2:
         raise ConfigError(f"--window {a.window!r}: expected START,END in revolutions, e.g. 1,4")
     out = Path(a.out)
+    from .runner import check_output_folder
+    check_output_folder(out)     # a read-only or linked folder is one line now, not after the evaluations
     parts = ensemble.Parts(a.scheduler, a.members_per_task) if (a.scheduler or a.members_per_task) else None
     if a.synthetic:
         hidden = parse_assignments(a.synthetic, "--synthetic")
@@ -584,8 +590,7 @@ def cli(a):
                     checkpoint=out / "evaluations.json", max_seeds=a.max_seeds, parts=parts)
     res["hidden"] = hidden
     res["config"] = a.config
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "calibration.json").write_text(json.dumps(res, indent=1))
+    io.write_text_atomic(out / "calibration.json", json.dumps(res, indent=1), "the calibration's result")
     for k in keys:
         print(f"{k} = {res['theta'][k]:.4g} ± {res['stderr'][k]:.2g}"
               + ("" if res["determined"][k] else "  (NOT determined by these targets at this noise: the error "

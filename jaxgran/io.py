@@ -131,6 +131,28 @@ def write_atomic(path, data: dict):
         pass
 
 
+def write_text_atomic(path, text: str, what: str = None):
+    """``text`` into ``path`` atomically (a temporary file beside it, then renamed): a full disk, a
+    file-size limit or a read-only folder leaves the earlier file as it was, no partial file, and is
+    one line (:class:`jaxgran.errors.ConfigError`) naming the file."""
+    from .errors import ConfigError
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        kept = "the earlier one is kept" if path.exists() else "nothing was written"
+        raise ConfigError(f"{path}: could not write {what or path.name} ({e.strerror or type(e).__name__}; a "
+                          f"read-only folder or a full disk?); {kept}") from None
+    return path
+
+
 # The seal: a 512-byte block before the HDF5 image (HDF5 reads it as a user block and skips it)
 # holding the SHA-256 of the image.  It is checked with plain Python before HDF5 parses anything:
 # some damaged headers send libhdf5 into an endless loop at the first attribute read (found by the

@@ -103,9 +103,7 @@ def collect(out, data, force=False, log=print) -> list:
         index[key] = dict(run=run_id, seed=seed, config=cfg, n=int(r["attrs"]["n_particles"]),
                           wall_s=float(r["attrs"].get("wall_s", 0.0)), complete=bool(r["attrs"].get("complete")),
                           revolutions=float(np.asarray(s["revolutions"])[-1]))
-    tmp = index_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(index, indent=1, sort_keys=True))
-    os.replace(tmp, index_path)
+    io.write_text_atomic(index_path, json.dumps(index, indent=1, sort_keys=True), "the results' index")
     return sorted(index)
 
 
@@ -1103,12 +1101,20 @@ def write_page(data, page, experiments=None):
                       "per claim, the paper's initial and final counts as points", f3), ("End states", f4)):
         if f:
             L += [f"### {title}", "", f"![{title}]({f})", ""]
-    page.write_text("\n".join(L) + "\n")
+    io.write_text_atomic(page, "\n".join(L) + "\n", "the results page")
     return page
 
 
 def main(out="runs/reproduce", data="docs/reproduction", page="docs/reproduction.md", collect=True,
          experiments=None, sizes_out="runs/sizes", force=False):
+    # the folders this writes, checked before any work: a read-only one is one line here, not a
+    # traceback after the collection
+    for folder, what in ((Path(data), "--data"), (Path(page).parent, "--page's folder")):
+        res = folder.resolve()
+        parent = next((q for q in [res, *res.parents] if q.is_dir()), None)
+        if parent is not None and not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"{what} {str(folder)!r} cannot be written ({parent} is read-only): choose another "
+                              f"folder")
     if collect:
         keys = collect_(out, data, force=force)
         print(f"jaxgran report: {len(keys)} runs in {data}")

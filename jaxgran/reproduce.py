@@ -131,9 +131,8 @@ def reading(run, run_id, seed, experiments=None) -> dict:
 def _write_reading(d, rd):
     import json
     import os
-    tmp = Path(d) / "decided.json.tmp"
-    tmp.write_text(json.dumps(rd, indent=1, default=float))
-    os.replace(tmp, Path(d) / "decided.json")
+    from . import io
+    io.write_text_atomic(Path(d) / "decided.json", json.dumps(rd, indent=1, default=float), "the job's reading")
 
 
 def run_job(run_id, seed, out, cap=None, progress=True, log=print, experiments=None, sets=(), twin="fixed",

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -444,3 +445,73 @@ def test_a_version_1_run_file_is_read_and_resumed_into_the_new_layout(tmp_path, 
     assert int(r2["attrs"]["snapshot_files"]) == len(r2["snapshots"]["step"]) > len(r["snapshots"]["step"])
     np.testing.assert_array_equal(r2["snapshots"]["position"][: len(r["snapshots"]["step"])], r["snapshots"]["position"])
     np.testing.assert_array_equal(r2["series"]["step"][: len(r["series"]["step"])], r["series"]["step"])
+
+
+def _read_only(path, on=True):
+    """Make a folder read-only for this process: root writes through permission bits, so as root the
+    folder is made immutable (``chattr +i``: no entry may be added or renamed there, root included)."""
+    if os.geteuid() == 0:
+        q = subprocess.run(["chattr", "+i" if on else "-i", str(path)], capture_output=True, text=True)
+        if q.returncode != 0:
+            pytest.fail(f"chattr unavailable for the read-only case as root: {q.stderr.strip()}")
+    else:
+        os.chmod(path, 0o555 if on else 0o755)
+
+
+def test_read_only_folders_are_one_line_before_any_work(tmp_path):
+    """run, sweep, resume, calibrate and the report, each given a folder it cannot write: exit 2 with
+    one line naming it, at once (before settling, simulating or collecting anything)."""
+    c = cfg(tmp_path, rev=0.02)
+    run = tmp_path / "run"
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    # in a process of its own: the run's lock is held until its process ends
+    q = subprocess.run(_cli("run", c, "--out", str(run), "--quiet", "--no-plots"), env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert q.returncode == 0, q.stderr[-500:]
+    ro, data = tmp_path / "ro", tmp_path / "data"
+    ro.mkdir()
+    data.mkdir()
+    cases = {
+        "run": ["run", c, "--out", str(ro / "r"), "--quiet"],
+        "sweep": ["sweep", c, "--seeds", "2", "--out", str(ro / "s"), "--quiet"],
+        "resume": ["resume", str(run), "--revolutions", "0.04", "--quiet"],
+        "calibrate": ["calibrate", c, "--synthetic", "params.mu.bb=0.5", "--fit", "params.mu.bb", "--out",
+                      str(ro / "cal"), "--quiet"],
+        "report": ["reproduce", "--report", "--out", str(tmp_path), "--data", str(data), "--page",
+                   str(tmp_path / "page.md"), "--quiet"],
+    }
+    for d in (run, ro, data):
+        _read_only(d)
+    try:
+        for name, args in cases.items():
+            t0 = time.time()
+            q = subprocess.run(_cli(*args), env=env, capture_output=True, text=True, timeout=300)
+            err = q.stderr.strip()
+            assert q.returncode == 2, (name, q.returncode, err[-800:])
+            assert ("read-only" in err or "cannot be written" in err) and err.count("\n") == 0, (name, err)
+            assert "settled" not in q.stdout + q.stderr and time.time() - t0 < 120, name
+    finally:
+        for d in (run, ro, data):
+            _read_only(d, on=False)
+
+
+def test_a_calibration_under_a_file_size_limit_or_with_a_truncated_file_is_one_line(tmp_path):
+    """A full disk (a file-size limit) when the calibration writes its evaluations: one line, no partial
+    file left; a truncated evaluations.json: one line saying what to do, not a JSON traceback."""
+    c = cfg(tmp_path, rev=0.02)
+    out = tmp_path / "cal"
+    args = ["calibrate", c, "--synthetic", "params.mu.bb=0.5", "--fit", "params.mu.bb", "--seeds", "2",
+            "--window", "0,0.02", "--steps", "1", "--out", str(out), "--quiet"]
+    limit = "import resource; resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100)); "
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    q = subprocess.run([sys.executable, "-c", limit + "import sys; from jaxgran.cli import console; sys.exit(console())",
+                        *args], env=env, capture_output=True, text=True, timeout=600)
+    err = q.stderr.strip().splitlines()
+    assert q.returncode == 2 and "could not write the calibration's evaluations" in err[-1], q.stderr[-800:]
+    assert "Traceback" not in q.stderr
+    assert not any(out.glob(".*.tmp")) and not (out / "calibration.json").exists()
+    (out / "evaluations.json").write_text('{"header": {"config": ')          # cut short
+    q = subprocess.run(_cli(*args), env=env, capture_output=True, text=True, timeout=600)
+    err = q.stderr.strip().splitlines()
+    assert q.returncode == 2 and "cannot be read" in err[-1] and "remove it" in err[-1], q.stderr[-800:]
+    assert "Traceback" not in q.stderr
