@@ -300,8 +300,191 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print, fsize: int = 0
     return rows
 
 
+def _grid_value(field, rng: random.Random):
+    """A second valid value for a configuration entry (the first is its default), drawn at random."""
+    import re
+    d = field.default
+    if isinstance(d, bool):
+        return not d
+    if isinstance(d, str):
+        names = [n for n in re.findall(r"'([^']+)'", field.allowed) if n != d]
+        return rng.choice(names) if names else d + "x"
+    for _ in range(50):
+        v = (d + rng.randint(1, 3)) if isinstance(d, int) else (
+            rng.uniform(0.2, 1.0) if d in (0.0, -1.0) else d * rng.uniform(0.6, 1.5))
+        if field.ok(v):
+            return v
+    return d
+
+
+def _value_of(cfg, key):
+    node = cfg
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def grid_cases(n: int, rng: random.Random, log=print) -> list:
+    """``--grid KEY=A,B`` over random configuration keys (every section, table entries by species or
+    pair): the sweep's members must either run in programs of their own, or share one whose stacked
+    parameters differ, or be refused in one line; one program with equal parameters is a grid that
+    does not vary what it names (SILENT).  Checked on the members and groups, without running."""
+    import jax
+    from jaxgran import ensemble as E
+    from jaxgran.errors import ConfigError
+    base = C.load(None, ["scene.D=8.0", "scene.L=8.0", "scene.ends=periodic", "initial.N=60",
+                         "run.revolutions=0.01", "run.measure_every=0.005", "run.snapshot_every=0.01",
+                         "run.checkpoint_every=0.01", "run.settle_stages=2"])
+    keys = []
+    for sec, fields in C.SCHEMA.items():
+        for k, f in fields.items():
+            if isinstance(f.default, dict):
+                keys += [(f"{sec}.{k}.{sub}", f, sub) for sub in f.default]
+            else:
+                keys.append((f"{sec}.{k}", f, None))
+    rows = []
+    for case in range(n):
+        key, field, sub = rng.choice(keys)
+        f0 = field.default[sub] if sub else field.default
+        fld = C.Field(f0, field.ok, field.allowed, field.doc) if sub else field
+        vals = [_value_of(base, key), _grid_value(fld, rng)]
+        what = f"--grid {key}={vals[0]!r},{vals[1]!r}"
+        try:
+            mem = E.members(base, seeds=1, grid={key: vals})
+            gs = E.groups(mem)
+            if len(gs) == 2:
+                outcome, msg = "honoured", "programs of their own"
+            else:
+                (c0, _), (c1, _) = gs[0]
+                p0, p1 = C.scene_from(c0).params, C.scene_from(c1).params
+                differ = any(not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in
+                             zip(jax.tree_util.tree_leaves(p0), jax.tree_util.tree_leaves(p1)))
+                same_value = vals[0] == vals[1]
+                outcome, msg = (("honoured", "one program, its stacked parameters differ") if differ or same_value
+                                or key == "initial.seed" else ("SILENT", "one program with equal parameters"))
+        except ConfigError as e:
+            outcome, msg = "refused", str(e).splitlines()[0]
+        except Exception as e:   # noqa: BLE001 - a traceback where one line is due
+            outcome, msg = "CRASH", f"{type(e).__name__}: {e}"
+        rows.append(dict(case=case, kind="grid", file="(sweep members)", file_kind="grid key", what=what,
+                         outcome=outcome, message=msg[:300]))
+        log(f"faults: grid {case}: {what}: {outcome} {msg[:160]}")
+    return rows
+
+
+def command_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
+    """Commands given a place or a setting they must refuse in one line, before any work: an output
+    folder that is a symbolic link, the current folder, or read-only (for run, sweep, resume,
+    calibrate and the report); an overdamped contact whose fast relaxation the time step does not
+    resolve; a damaged native library in the cache (rebuilt, or refused in one line: never a crash)."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    cfg = work / "faults_cmd.toml"
+    cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 0.02"))
+    run = work / "cmd_run"
+    if not (run / "run.h5").exists():
+        q = subprocess.run(_cli("run", str(cfg), "--out", str(run), "--quiet", "--no-plots", "--force"), env=env,
+                           capture_output=True, text=True, timeout=900)
+        if q.returncode != 0:
+            raise RuntimeError(f"the command cases' run failed: {q.stderr[-500:]}")
+    target = work / "cmd_target"
+    target.mkdir(exist_ok=True)
+    link = work / "cmd_link"
+    if not link.is_symlink():
+        link.symlink_to(target)
+    ro = work / "cmd_ro"
+    ro.mkdir(exist_ok=True)
+
+    def read_only(path, on):
+        if os.geteuid() == 0:   # root writes through permission bits: an immutable folder stops it too
+            subprocess.run(["chattr", "+i" if on else "-i", str(path)], capture_output=True)
+        else:
+            os.chmod(path, 0o555 if on else 0o755)
+
+    cal = ["--synthetic", "params.mu.bb=0.5", "--fit", "params.mu.bb", "--seeds", "2", "--window", "0,0.01",
+           "--steps", "1"]
+    makers = {
+        "link": lambda: rng.choice([["run", str(cfg), "--out", str(link), "--force"],
+                                    ["sweep", str(cfg), "--seeds", "1", "--out", str(link), "--force"],
+                                    ["calibrate", str(cfg), *cal, "--out", str(link)]]),
+        "current folder": lambda: rng.choice([["run", str(cfg), "--out", ".", "--force"],
+                                              ["sweep", str(cfg), "--seeds", "1", "--out", "..", "--force"]]),
+        "read-only": lambda: rng.choice([["run", str(cfg), "--out", str(ro / "r")],
+                                         ["sweep", str(cfg), "--seeds", "1", "--out", str(ro / "s")],
+                                         ["resume", str(run), "--revolutions", "0.04"],
+                                         ["calibrate", str(cfg), *cal, "--out", str(ro / "c")],
+                                         ["reproduce", "--report", "--out", str(work), "--data", str(ro / "d"),
+                                          "--page", str(work / "cmd_page.md")]]),
+        "overdamped": lambda: ["run", str(cfg), "--out", str(work / "cmd_od"), "--force", "--set",
+                               f"params.gamma_n={rng.uniform(30, 60):.1f}", "--set",
+                               f"scene.dt={rng.uniform(0.012, 0.02):.4f}"],
+    }
+    rows = []
+    kinds = list(makers)
+    read_only(run, True)
+    read_only(ro, True)
+    try:
+        for case in range(n):
+            kind = kinds[case % len(kinds)]
+            args = makers[kind]()
+            q = subprocess.run(_cli(*args, "--quiet"), env=env, capture_output=True, text=True, timeout=900,
+                               cwd=str(target))
+            bad = _one_line_exit(q, (2,))
+            err = q.stderr.strip()
+            if not bad and err.count("\n") != 0:
+                bad = "more than one line: " + " | ".join(err.splitlines()[-2:])
+            outcome = "CRASH" if bad.startswith(("died", "traceback", "more")) else "SILENT" if bad else "refused"
+            msg = bad or (err.splitlines()[-1] if err else "")
+            rows.append(dict(case=case, kind=kind, file="(command)", file_kind=args[0], what=" ".join(args)[:200],
+                             outcome=outcome, message=msg[:300]))
+            log(f"faults: {kind} {case}: {args[0]}: {outcome} {msg[:160]}")
+    finally:
+        read_only(run, False)
+        read_only(ro, False)
+    return rows
+
+
+def native_cache_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
+    """A damaged native library in a copy of the cache (truncated, a flipped byte, zeroed): a run must
+    rebuild it (or refuse in one line), never crash (it used to die of SIGBUS, silently)."""
+    from jaxgran.native.build import library_path
+    so = library_path()
+    rows = []
+    if not so.exists():
+        log("faults: native cache: no library built here; skipped")
+        return rows
+    cfg = work / "faults_native.toml"
+    cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 0.01"))
+    for case in range(n):
+        cache = work / f"native_cache{case}"
+        shutil.rmtree(cache, ignore_errors=True)
+        cache.mkdir()
+        for f in so.parent.glob(so.name + "*"):
+            shutil.copy(f, cache / f.name)
+        lib = cache / so.name
+        blob = bytearray(lib.read_bytes())
+        how = rng.choice(["truncate", "flip", "zero"])
+        if how == "truncate":
+            blob = blob[: rng.randrange(1, len(blob))]
+        elif how == "flip":
+            blob[rng.randrange(len(blob))] ^= 0xFF
+        else:
+            k = rng.randrange(len(blob) - 4096)
+            blob[k:k + 4096] = bytes(4096)
+        lib.write_bytes(bytes(blob))
+        env = dict(os.environ, JAX_PLATFORMS="cpu", JAXGRAN_CACHE=str(cache))
+        q = subprocess.run(_cli("run", str(cfg), "--out", str(work / f"native_run{case}"), "--force", "--quiet",
+                                "--no-plots"), env=env, capture_output=True, text=True, timeout=1800)
+        bad = _one_line_exit(q, (0, 2))
+        outcome = "CRASH" if bad else ("rebuilt" if q.returncode == 0 else "refused")
+        rows.append(dict(case=case, kind="native cache", file=so.name, file_kind="native library",
+                         what=f"{how}, then jaxgran run", outcome=outcome, message=(bad or "")[:300]))
+        log(f"faults: native cache {case}: {how}: {outcome} {bad[:160]}")
+        shutil.rmtree(cache, ignore_errors=True)
+    return rows
+
+
 def table(rows) -> str:
-    outcomes = ("refused", "unchanged", "bit-identical", "SILENT", "CRASH")
+    outcomes = ("refused", "unchanged", "bit-identical", "honoured", "rebuilt", "SILENT", "CRASH")
     keys = sorted({(r["kind"], r["file_kind"]) for r in rows})
     lines = ["| fault | file | cases | " + " | ".join(outcomes) + " |", "|---|---|---|" + "---|" * len(outcomes)]
     for kind, fk in keys:
@@ -319,11 +502,17 @@ def main(argv=None):
     p.add_argument("--kills", type=int, default=4,
                    help="random stop-and-resume cases (SIGKILL, SIGINT, SIGTERM; subprocesses)")
     p.add_argument("--fsize", type=int, default=2, help="runs under a random file-size limit, then continued")
+    p.add_argument("--grids", type=int, default=40, help="--grid cases over random configuration keys")
+    p.add_argument("--commands", type=int, default=8,
+                   help="commands given a linked, current or read-only folder, or an overdamped contact")
+    p.add_argument("--native", type=int, default=1,
+                   help="runs with a damaged native library in a copy of the cache (each rebuilds it: minutes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/faults")
     a = p.parse_args(argv)
-    if a.cases < 0 or a.kills < 0 or a.fsize < 0:
-        print("jaxgran faults: error: --cases, --kills and --fsize must be >= 0", file=sys.stderr)
+    if min(a.cases, a.kills, a.fsize, a.grids, a.commands, a.native) < 0:
+        print("jaxgran faults: error: --cases, --kills, --fsize, --grids, --commands and --native must be >= 0",
+              file=sys.stderr)
         return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -333,6 +522,9 @@ def main(argv=None):
     other = make_run(out / "other_seed", seed=4)
     rows = damage_cases(ref_dir, a.cases, rng, out, other=other)
     rows += kill_cases(a.kills, rng, out, fsize=a.fsize) if a.kills or a.fsize else []
+    rows += grid_cases(a.grids, rng)
+    rows += command_cases(a.commands, rng, out) if a.commands else []
+    rows += native_cache_cases(a.native, rng, out) if a.native else []
     bad = [r for r in rows if r["outcome"] in ("SILENT", "CRASH")]
     md = table(rows)
     (out / "faults.json").write_text(json.dumps(dict(seed=a.seed, seconds=round(time.perf_counter() - t0, 1),
