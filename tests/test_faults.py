@@ -70,3 +70,25 @@ def test_a_sealed_file_is_checked_before_hdf5_parses_it(tmp_path, monkeypatch):
         assert "seal" in str(e) and "\n" not in str(e)
     else:
         raise AssertionError("a damaged sealed file was read")
+
+
+def test_the_grid_generator_finds_no_grid_that_drops_its_values():
+    """The fault suite's grid cases (random keys of every section, random second values), checked on
+    the members and groups: each grid is honoured (programs of their own, or stacked parameters that
+    differ) or refused in one line; and the check itself flags a grid whose members share one program
+    with equal parameters."""
+    import random
+    from jaxgran.harness import faults as F
+    rows = F.grid_cases(25, random.Random(3), log=lambda m: None)
+    assert {r["outcome"] for r in rows} <= {"honoured", "refused"}, [r for r in rows if r["outcome"] not in
+                                                                    ("honoured", "refused")]
+    assert sum(r["outcome"] == "honoured" for r in rows) >= 15
+    # a sweep that grouped members on the scene alone (the old bug) is caught as SILENT
+    from jaxgran import ensemble as E
+    real = E.groups
+    try:
+        E.groups = lambda mem: [list(mem)]
+        rows = F.grid_cases(25, random.Random(3), log=lambda m: None)
+    finally:
+        E.groups = real
+    assert any(r["outcome"] == "SILENT" and r["what"].startswith("--grid run.") for r in rows)
