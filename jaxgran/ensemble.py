@@ -445,6 +445,10 @@ def cli(a):
         (tmp / "config.toml").write_text(C.dumps(cfg))
         run_groups(cfg, mem, tmp, progress=not a.quiet, log=lambda m: print(m.replace(str(tmp), str(out))),
                    parts=Parts(a.scheduler, a.members_per_task))
+    except OSError as e:     # a full disk or a file-size limit while writing the files or the plots
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ConfigError(f"{out}: could not write the sweep ({e.strerror or type(e).__name__}; a full disk?); "
+                          f"nothing was replaced: run it again once there is room") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -515,3 +515,20 @@ def test_a_calibration_under_a_file_size_limit_or_with_a_truncated_file_is_one_l
     err = q.stderr.strip().splitlines()
     assert q.returncode == 2 and "cannot be read" in err[-1] and "remove it" in err[-1], q.stderr[-800:]
     assert "Traceback" not in q.stderr
+
+
+def test_a_sweep_on_a_full_disk_is_one_line_and_replaces_nothing(tmp_path):
+    """Found by the fault suite's command cases: a sweep under a file-size limit died with a traceback
+    writing its staging folder.  Now one line, no staging folder left, the old output kept."""
+    c = cfg(tmp_path, rev=0.02)
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "keep.txt").write_text("the earlier sweep")
+    limit = "import resource; resource.setrlimit(resource.RLIMIT_FSIZE, (64, 64)); "
+    q = subprocess.run([sys.executable, "-c", limit + "import sys; from jaxgran.cli import console; sys.exit(console())",
+                        "sweep", c, "--seeds", "1", "--out", str(out), "--force", "--quiet"],
+                       env=dict(os.environ, JAX_PLATFORMS="cpu"), capture_output=True, text=True, timeout=600)
+    err = q.stderr.strip()
+    assert q.returncode == 2 and "could not write the sweep" in err and err.count("\n") == 0, err[-800:]
+    assert (out / "keep.txt").read_text() == "the earlier sweep"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

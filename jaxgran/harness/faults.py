@@ -373,10 +373,11 @@ def grid_cases(n: int, rng: random.Random, log=print) -> list:
 
 
 def command_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
-    """Commands given a place or a setting they must refuse in one line, before any work: an output
-    folder that is a symbolic link, the current folder, or read-only (for run, sweep, resume,
-    calibrate and the report); an overdamped contact whose fast relaxation the time step does not
-    resolve; a damaged native library in the cache (rebuilt, or refused in one line: never a crash)."""
+    """Commands given a place or a setting they must refuse in one line: an output folder that is a
+    symbolic link, the current folder, or read-only (for run, sweep, resume, calibrate and the
+    report), before any work; a full disk (a file-size limit) for sweep, calibrate and the report,
+    with nothing partial left; an overdamped contact whose fast relaxation the time step does not
+    resolve."""
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     cfg = work / "faults_cmd.toml"
     cfg.write_text(TINY.replace("revolutions = 0.06", "revolutions = 0.02"))
@@ -414,6 +415,10 @@ def command_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
                                          ["calibrate", str(cfg), *cal, "--out", str(ro / "c")],
                                          ["reproduce", "--report", "--out", str(work), "--data", str(ro / "d"),
                                           "--page", str(work / "cmd_page.md")]]),
+        "full disk": lambda: rng.choice([["sweep", str(cfg), "--seeds", "1", "--out", str(work / "cmd_fs_s"), "--force"],
+                                         ["calibrate", str(cfg), *cal, "--out", str(work / "cmd_fs_c")],
+                                         ["reproduce", "--report", "--out", str(work / "cmd_none"), "--data",
+                                          str(work / "cmd_fs_d"), "--page", str(work / "cmd_fs_page.md")]]),
         "overdamped": lambda: ["run", str(cfg), "--out", str(work / "cmd_od"), "--force", "--set",
                                f"params.gamma_n={rng.uniform(30, 60):.1f}", "--set",
                                f"scene.dt={rng.uniform(0.012, 0.02):.4f}"],
@@ -426,12 +431,18 @@ def command_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
         for case in range(n):
             kind = kinds[case % len(kinds)]
             args = makers[kind]()
-            q = subprocess.run(_cli(*args, "--quiet"), env=env, capture_output=True, text=True, timeout=900,
-                               cwd=str(target))
+            # a full disk as one process sees it: a file-size limit below the first file it writes
+            fsize = rng.randint(16, 200) if kind == "full disk" else None
+            q = subprocess.run(_cli(*args, "--quiet", fsize=fsize), env=env, capture_output=True, text=True,
+                               timeout=900, cwd=str(target))
             bad = _one_line_exit(q, (2,))
             err = q.stderr.strip()
             if not bad and err.count("\n") != 0:
                 bad = "more than one line: " + " | ".join(err.splitlines()[-2:])
+            if not bad and fsize:
+                left = [str(x) for x in work.rglob("*") if x.name.endswith((".tmp", ".sweep-new")) or ".tmp." in x.name]
+                if left:
+                    bad = "left behind: " + ", ".join(left[:3])
             outcome = "CRASH" if bad.startswith(("died", "traceback", "more")) else "SILENT" if bad else "refused"
             msg = bad or (err.splitlines()[-1] if err else "")
             rows.append(dict(case=case, kind=kind, file="(command)", file_kind=args[0], what=" ".join(args)[:200],
