@@ -40,6 +40,7 @@ from . import config as C, ensemble, io
 from .errors import ConfigError
 from .measures import SERIES
 from .precision import x64
+from .runner import check_output_folder
 from .sensitivity import config_value, time_mean
 
 # the observables a target may name: short names for the two a drum is calibrated on, and any series
@@ -569,7 +570,6 @@ def cli(a):
     if len(window) != 2:
         raise ConfigError(f"--window {a.window!r}: expected START,END in revolutions, e.g. 1,4")
     out = Path(a.out)
-    from .runner import check_output_folder
     check_output_folder(out)     # a read-only or linked folder is one line now, not after the evaluations
     parts = ensemble.Parts(a.scheduler, a.members_per_task) if (a.scheduler or a.members_per_task) else None
     if a.synthetic:

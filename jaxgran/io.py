@@ -135,7 +135,6 @@ def write_text_atomic(path, text: str, what: str = None):
     """``text`` into ``path`` atomically (a temporary file beside it, then renamed): a full disk, a
     file-size limit or a read-only folder leaves the earlier file as it was, no partial file, and is
     one line (:class:`jaxgran.errors.ConfigError`) naming the file."""
-    from .errors import ConfigError
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     try:

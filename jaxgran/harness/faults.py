@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import os
 import random
 import shutil
@@ -40,9 +41,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import jax
 
 from jaxgran import config as C
+from jaxgran import ensemble as E
 from jaxgran import io
+from jaxgran.errors import ConfigError
+from jaxgran.native.build import library_path
 from jaxgran.runner import Run
 
 TINY = """
@@ -302,7 +307,6 @@ def kill_cases(n: int, rng: random.Random, work: Path, log=print, fsize: int = 0
 
 def _grid_value(field, rng: random.Random):
     """A second valid value for a configuration entry (the first is its default), drawn at random."""
-    import re
     d = field.default
     if isinstance(d, bool):
         return not d
@@ -329,9 +333,6 @@ def grid_cases(n: int, rng: random.Random, log=print) -> list:
     pair): the sweep's members must either run in programs of their own, or share one whose stacked
     parameters differ, or be refused in one line; one program with equal parameters is a grid that
     does not vary what it names (SILENT).  Checked on the members and groups, without running."""
-    import jax
-    from jaxgran import ensemble as E
-    from jaxgran.errors import ConfigError
     base = C.load(None, ["scene.D=8.0", "scene.L=8.0", "scene.ends=periodic", "initial.N=60",
                          "run.revolutions=0.01", "run.measure_every=0.005", "run.snapshot_every=0.01",
                          "run.checkpoint_every=0.01", "run.settle_stages=2"])
@@ -457,7 +458,6 @@ def command_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
 def native_cache_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
     """A damaged native library in a copy of the cache (truncated, a flipped byte, zeroed): a run must
     rebuild it (or refuse in one line), never crash (it used to die of SIGBUS, silently)."""
-    from jaxgran.native.build import library_path
     so = library_path()
     rows = []
     if not so.exists():

@@ -140,7 +140,8 @@ def supports(scene) -> bool:
     return _sm.native_supports(scene.contact)
 
 
-def _tables(params, dt_):
+def coefficient_table(params, dt_):
+    """The pair kernel's coefficient table: (S*S, N_COEFFS) rows of every species pair's coefficients."""
     return jnp.stack([jnp.asarray(getattr(params, k), dt_).reshape(-1)
                       for k in _sm.COEFFS], 1)
 
@@ -220,7 +221,7 @@ def pair_kernel(scene):
         dt_ = pos.dtype
         N, P = pos.shape[0], pairs.i.shape[0]
         W = 6 if spin else 3
-        tab = _tables(params, dt_)
+        tab = coefficient_table(params, dt_)
         vals = dict(dt=scene.dt, u_reset=params.u_reset, epsilon=params.epsilon, L=L)
         scal = jnp.stack([jnp.asarray(vals[k], dt_) for k in _sm.PAIR_SCALARS])
         dummy = jnp.zeros((1, 3), dt_)

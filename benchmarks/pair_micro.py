@@ -1,0 +1,83 @@
+"""The native pair kernel alone, before and after, alternated: ``python benchmarks/pair_micro.py
+[--trees OLD,NEW] [--rounds 8] [--reps 300] [--case twin|paper]``.
+
+Dumps one flowing bed of the profile case (``jaxgran.harness.profile.bed``: the E twin or the paper-size
+drum, float32, the full effect set), compiles ``bench_pairs.cc`` against each tree's ``pairs.cc`` with the
+library's own flags, and runs the binaries in alternation, pinned to core 0; prints per tree the least
+and the median of the per-round best call times, and the checksums (equal: the kernels agree bit for
+bit).  Stop other work on the machine first (the campaign: ``experiments/campaign/campaign.sh pause``)."""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def dump(case, path):
+    from jaxgran import submodels as sm
+    from jaxgran.harness.profile import bed
+    from jaxgran.native import kernels as K
+    sc, sim, st, _ = bed(case, str(HERE.parent / "experiments"))
+    p = sc.params.astype(sc.jdtype)
+    tab = np.asarray(K.coefficient_table(p, st.position.dtype), np.float32)
+    vals = dict(dt=sc.dt, u_reset=float(p.u_reset), epsilon=float(p.epsilon), L=0.0)
+    scal = np.array([vals[k] for k in sm.PAIR_SCALARS], np.float32)
+    N, P = st.position.shape[0], st.pairs.i.shape[0]
+    with open(path, "wb") as f:
+        f.write(np.array([N, P, st.pairs.u.shape[1], tab.size, scal.size], np.int64).tobytes())
+        for a in (st.position, st.velocity, st.omega, st.particles.diameter):
+            f.write(np.asarray(a, np.float32).tobytes())
+        for a in (st.particles.species, st.pairs.i, st.pairs.j):
+            f.write(np.asarray(a, np.int32).tobytes())
+        for a in (st.pairs.u, tab, scal):
+            f.write(np.asarray(a, np.float32).tobytes())
+    ok = np.asarray(st.pairs.i) < N
+    return N, P, int(ok.sum())
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trees", default=str(HERE.parent), help="comma-separated checkouts (default: this one)")
+    ap.add_argument("--case", default="twin", choices=["twin", "paper"])
+    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--reps", type=int, default=300)
+    ap.add_argument("--work", default="runs/pair_micro")
+    a = ap.parse_args(argv)
+    import jaxlib
+    from jaxgran.native.build import _compiler, _flags
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    bedf = work / f"{a.case}.bin"
+    N, P, used = dump(a.case, bedf)
+    print(f"bed: {a.case}, {N} particles, {P} slots ({used} used)")
+    inc = Path(jaxlib.__file__).parent / "include"
+    flags = [f for f in _flags() if f not in ("-shared", "-fPIC")]
+    bins = []
+    for k, tree in enumerate(a.trees.split(",")):
+        src = Path(tree).resolve() / "jaxgran" / "native"
+        exe = work / f"pairs_{k}"
+        subprocess.run([_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DPAIRS_CC="{src / "pairs.cc"}"',
+                        str(HERE / "pair_micro" / "bench_pairs.cc"), "-o", str(exe)], check=True)
+        bins.append((tree, exe))
+    best = {t: [] for t, _ in bins}
+    sums = {t: set() for t, _ in bins}
+    for _ in range(a.rounds):
+        for tree, exe in bins:
+            out = subprocess.run(["taskset", "-c", "0", str(exe), str(bedf), str(a.reps)], capture_output=True,
+                                 text=True, check=True).stdout
+            best[tree].append(float(out.split("best ")[1].split(" us")[0]))
+            sums[tree].add(out.split("checksum ")[1].strip())
+    for tree, _ in bins:
+        b = best[tree]
+        print(f"{tree}: least {min(b):.1f} us, median of the rounds' best {statistics.median(b):.1f} us per call "
+              f"({used / (min(b) * 1e-6) / 1e6:.0f} M used slots/s), checksum {', '.join(sorted(sums[tree]))}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
