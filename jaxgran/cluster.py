@@ -23,13 +23,14 @@ Requires the optional extra: ``pip install 'jaxgran[cluster]'``.
 from __future__ import annotations
 
 import hashlib
+import os
 import time
 from pathlib import Path
 
 from .errors import ConfigError, interrupt_pending
 from .table1 import job_name
 
-CONNECT_TIMEOUT_S = 20.0
+CONNECT_TIMEOUT_S = 20.0     # how long a client waits for the scheduler ($JAXGRAN_SCHEDULER_TIMEOUT)
 POLL_S = 0.5
 
 
@@ -38,8 +39,15 @@ def _client(address: str):
         from distributed import Client
     except ImportError:
         raise ConfigError("--scheduler needs Dask distributed: pip install 'jaxgran[cluster]'") from None
+    raw = os.environ.get("JAXGRAN_SCHEDULER_TIMEOUT", str(CONNECT_TIMEOUT_S))
     try:
-        return Client(address, timeout=CONNECT_TIMEOUT_S)
+        timeout = float(raw)
+        if not timeout > 0:
+            raise ValueError
+    except ValueError:
+        raise ConfigError(f"JAXGRAN_SCHEDULER_TIMEOUT = {raw!r} is not allowed: expected seconds > 0") from None
+    try:
+        return Client(address, timeout=timeout)
     except (OSError, TimeoutError, ValueError) as e:
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise ConfigError(f"--scheduler {address}: no Dask scheduler answered ({why}); start one with "

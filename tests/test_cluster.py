@@ -110,9 +110,9 @@ def _ensemble(path):
     return arrays, json.loads(r["attrs"]["member_labels"])
 
 
-def test_a_sweep_and_a_calibration_on_a_dask_scheduler_give_the_local_results(tmp_path, cluster):
+def test_a_sweep_on_a_dask_scheduler_gives_the_local_results(tmp_path, cluster):
     """``sweep --scheduler`` splits the members into tasks of --members-per-task and writes the same
-    ensemble file as the same sweep run here; a calibration's ensemble evaluations likewise."""
+    ensemble file as the same sweep run here (a calibration's evaluations: the slow test below)."""
     d = _experiments(tmp_path, 0.04)
     cfg = d / "E_small.toml"
     on, local = tmp_path / "sweep_on", tmp_path / "sweep_local"
@@ -128,9 +128,13 @@ def test_a_sweep_and_a_calibration_on_a_dask_scheduler_give_the_local_results(tm
     assert a.keys() == b.keys() and all(a[k].tobytes() == b[k].tobytes() for k in a), \
         [k for k in a if a[k].tobytes() != b[k].tobytes()]                 # bit for bit
     assert a["series.S_a"].shape[0] == 3
-    # a calibration's evaluation: its members split over the workers, the same means as here
+
+
+@pytest.mark.slow
+def test_a_calibration_evaluation_on_a_dask_scheduler_gives_the_local_means(tmp_path, cluster):
+    """A calibration's ensemble evaluation, its members split over the workers: the same means as here."""
     from jaxgran import calibration as K, config as C, ensemble
-    c = C.load(cfg)
+    c = C.load(_experiments(tmp_path, 0.04) / "E_small.toml")
     pts = [{"params.mu.bb": 0.4}, {"params.mu.bb": 0.6}]
     here = K.simulate_means(c, pts, ["S_r", "surface_speed"], 2, (0.0, 0.04), 7, parts=ensemble.Parts(per_task=2))
     there = K.simulate_means(c, pts, ["S_r", "surface_speed"], 2, (0.0, 0.04), 7,
@@ -162,8 +166,10 @@ def test_a_group_in_parts_is_merged_member_by_member(tmp_path):
 
 def test_no_scheduler_is_one_line(tmp_path):
     d = _experiments(tmp_path, 0.04)
-    q = _reproduce("E", "--experiments", str(d), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9",
-                   timeout=120)
+    q = subprocess.run([sys.executable, "-c", "import sys; from jaxgran.cli import console; sys.exit(console())",
+                        "reproduce", "E", "--experiments", str(d), "--out", str(tmp_path / "o"), "--scheduler",
+                        "tcp://127.0.0.1:9", "--quiet"], env=dict(ENV, JAXGRAN_SCHEDULER_TIMEOUT="2"),
+                       capture_output=True, text=True, timeout=120)
     assert q.returncode == 2 and "no Dask scheduler answered" in q.stderr and q.stderr.count("\n") == 1
 
 

@@ -25,6 +25,7 @@ def test_grid_and_seeds_make_members_and_groups():
         E.parse_grid(["gamma_s"])
 
 
+@pytest.mark.slow
 def test_sharded_ensemble_equals_unsharded_and_separate_members():
     cfg = C.load(None, SETS)
     mem = E.members(cfg, seeds=2, grid={"params.mu.bb": [0.3, 0.5]})   # 4 members, padded to none

@@ -8,7 +8,8 @@ from nbclient import NotebookClient
 NB = Path(__file__).resolve().parent.parent / "docs" / "notebooks"
 
 
-@pytest.mark.parametrize("name", ["quickstart", "ensemble", "sensitivity"])
+@pytest.mark.parametrize("name", ["quickstart", "ensemble",
+                                  pytest.param("sensitivity", marks=pytest.mark.slow)])
 def test_notebook_executes(name, tmp_path):
     nb = nbformat.read(NB / f"{name}.ipynb", as_version=4)
     NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()

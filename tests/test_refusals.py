@@ -86,6 +86,7 @@ def _cli(*args, env=None):
                           env=e, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_no_lock_file_is_left_and_resuming_with_another_kernel_says_so(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text(TINY_RUN)
@@ -144,7 +145,7 @@ def test_force_swaps_the_new_run_in_without_a_moment_when_the_folder_is_missing(
     assert not (tmp_path / ".r.new").exists() and not (tmp_path / ".r.old").exists()   # nothing left beside it
 
 
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", ["SIGINT", pytest.param("SIGTERM", marks=pytest.mark.slow)])
 def test_an_interrupted_run_says_so_exits_130_and_resumes(tmp_path, sig):
     import os
     import signal

@@ -500,7 +500,7 @@ def test_a_calibration_under_a_file_size_limit_or_with_a_truncated_file_is_one_l
     file left; a truncated evaluations.json: one line saying what to do, not a JSON traceback."""
     c = cfg(tmp_path, rev=0.02)
     out = tmp_path / "cal"
-    args = ["calibrate", c, "--synthetic", "params.mu.bb=0.5", "--fit", "params.mu.bb", "--seeds", "2",
+    args = ["calibrate", c, "--target", "repose_deg=30+-1", "--fit", "params.mu.bb", "--seeds", "2",
             "--window", "0,0.02", "--steps", "1", "--out", str(out), "--quiet"]
     limit = "import resource; resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100)); "
     env = dict(os.environ, JAX_PLATFORMS="cpu")

@@ -43,6 +43,7 @@ def test_pathwise_gradient_matches_central_differences(small_drum):
         assert g[k] == pytest.approx(fd, rel=0.05, abs=1e-6 * abs(val) / v), k
 
 
+@pytest.mark.slow
 def test_window_pathwise_is_the_mean_of_each_windows_pathwise_gradient(small_drum):
     """One compiled program for all windows gives each window's own pathwise gradient."""
     sc, sim, st = small_drum

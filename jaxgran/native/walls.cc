@@ -151,10 +151,11 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
   }
 }
 
-// Particles [i0, i1) in runs of WSWEEP: which touch the curved wall is decided for a run first, without a
-// data-dependent branch (about a quarter of a drum's particles do: as a branch it was mispredicted
-// often), then the listed particles get the wall's law; bumps and caps follow per particle.  Each
-// particle's force sums cylinder, bumps, caps in that order, as before.
+// Particles [i0, i1) in runs of WSWEEP: which touch the curved wall, and which may touch the bumps or a
+// cap, is decided for a run first, without a data-dependent branch (about a quarter of a drum's
+// particles touch the wall: as a branch it was mispredicted often); then the listed particles get the
+// wall's law, and the second list its bumps and caps.  Each particle's force sums cylinder, bumps, caps
+// in that order, as before.
 constexpr int WSWEEP = 256;
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
@@ -163,19 +164,24 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   constexpr bool HAS_U = ROUGH && (HIST != NONE || ROLLS);
   const int64_t H = a.H;
   if (HAS_U) std::memset(a.unew + H * i0, 0, sizeof(T) * H * (i1 - i0));
-  alignas(64) uint8_t flag[WSWEEP];
-  int32_t list[WSWEEP];
+  alignas(64) uint8_t flag[WSWEEP], near[WSWEEP];
+  int32_t list[WSWEEP], listn[WSWEEP];
   for (int64_t b0 = i0; b0 < i1; b0 += WSWEEP) {
     const int nb = int(std::min<int64_t>(WSWEEP, i1 - b0));
     for (int q = 0; q < nb; ++q) {
       const T* x = a.pos + 3 * (b0 + q);
+      const T reach = T(0.5) * a.diam[b0 + q];
       const T rho = snorm(x[0], x[1], T(0));
-      flag[q] = uint8_t(T(0.5) * a.diam[b0 + q] - (a.R - rho) > 0);
+      flag[q] = uint8_t(reach - (a.R - rho) > 0);
+      // the particles the bumps or the caps may touch (the same tests as wall_one's, so none is missed)
+      const bool bump = a.dw > 0 && rho > a.R - reach - T(0.5) * a.dw;
+      const bool cap = CAPS && (reach - x[2] > 0 || reach - (a.L - x[2]) > 0);
+      near[q] = uint8_t(bump || cap);
     }
-    int nc = 0;
-    for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; }
+    int nc = 0, nn = 0;
+    for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; listn[nn] = q; nn += near[q]; }
     for (int k = 0; k < nc; ++k) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc);
-    for (int q = 0; q < nb; ++q) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, false>(a, b0 + q, acc);
+    for (int k = 0; k < nn; ++k) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, false>(a, b0 + listn[k], acc);
   }
 }
 
