@@ -142,14 +142,19 @@ def write_text_atomic(path, text: str, what: str = None):
         tmp.write_text(text)
         os.replace(tmp, path)
     except OSError as e:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        kept = "the earlier one is kept" if path.exists() else "nothing was written"
-        raise ConfigError(f"{path}: could not write {what or path.name} ({e.strerror or type(e).__name__}; a "
-                          f"read-only folder or a full disk?); {kept}") from None
+        kept = "; the earlier one is kept" if path.exists() else "; nothing was written"
+        raise _write_failed(tmp, path, e, what or path.name, kept) from None
     return path
+
+
+def _write_failed(tmp: Path, path: Path, e: OSError, what: str, then: str) -> ConfigError:
+    """The one line of a failed write of ``path`` (its temporary ``tmp`` removed): what, why, and ``then``."""
+    try:
+        tmp.unlink()
+    except OSError:
+        pass
+    return ConfigError(f"{path}: could not write {what} ({e.strerror or type(e).__name__}; a read-only folder or a "
+                       f"full disk?){then}")
 
 
 # The seal: a 512-byte block before the HDF5 image (HDF5 reads it as a user block and skips it)
@@ -483,10 +488,5 @@ def export_xyz(run: dict, path, every: int = 1):
                     fh.write(name + " " + " ".join(f"{x:.7g}" for x in r) + "\n")
         os.replace(tmp, path)
     except OSError as e:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise ConfigError(f"{path}: could not write the export ({e.strerror or type(e).__name__}; a read-only "
-                          f"folder or a full disk?): choose another place with -o FILE") from None
+        raise _write_failed(tmp, path, e, "the export", ": choose another place with -o FILE") from None
     return path
