@@ -438,8 +438,11 @@ def command_cases(n: int, rng: random.Random, work: Path, log=print) -> list:
                                timeout=900, cwd=str(target))
             bad = _one_line_exit(q, (2,))
             err = q.stderr.strip()
-            if not bad and err.count("\n") != 0:
-                bad = "more than one line: " + " | ".join(err.splitlines()[-2:])
+            lines = err.splitlines()
+            # one error line, the last (calibrate's progress lines on stderr may come before it)
+            if not bad and (sum(ln.startswith("jaxgran: error") for ln in lines) != 1
+                            or not lines[-1].startswith("jaxgran: error")):
+                bad = "more than one line: " + " | ".join(lines[-2:])
             if not bad and fsize:
                 left = [str(x) for x in work.rglob("*") if x.name.endswith((".tmp", ".sweep-new")) or ".tmp." in x.name]
                 if left:
