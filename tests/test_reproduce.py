@@ -69,6 +69,7 @@ def _steps(path):
         return np.zeros(0)
 
 
+@pytest.mark.slow
 def test_two_run_reproduction_resumes_after_a_kill_and_writes_its_page(tmp_path, experiments):
     out, env = tmp_path / "jobs", dict(os.environ, JAX_PLATFORMS="cpu")
     args = ["reproduce", "E", "M", "--experiments", str(experiments), "--out", str(out), "--quiet"]
