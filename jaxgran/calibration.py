@@ -160,12 +160,6 @@ def check_fit(cfg, keys, h: dict):
         _apply(cfg, {k: v - h[k]})   # validated up front, in the config's words
 
 
-def _simulate(parts, *args):
-    """:func:`simulate_means` with the parts only where some are set (its callers' fakes in tests
-    take the positional arguments alone)."""
-    return simulate_means(*args, parts=parts) if parts is not None else simulate_means(*args)
-
-
 def _window_means(series, names, window):
     return {m: time_mean(series, m, *window) for m in names}
 
@@ -218,8 +212,8 @@ def measure_targets(cfg, theta: dict, labels, seeds: int = 6, window=(1.0, 4.0),
     with a calibration's)."""
     out = {}
     for cond, items in _by_condition(labels).items():
-        y, cost, wall = _simulate(parts, conditioned(cfg, cond), [theta], [m for _, m in items], seeds, window, seed0,
-                                  log, progress)
+        y, cost, wall = simulate_means(conditioned(cfg, cond), [theta], [m for _, m in items], seeds, window, seed0,
+                                       log, progress, parts=parts)
         for lab, m in items:
             v = y[m]
             out[lab] = (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)))
@@ -258,7 +252,7 @@ def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, 
     for k in keys:
         for sgn in (-1, 1):
             points.append(dict(theta, **{k: theta[k] + sgn * h[k]}))
-    y, cost, wall = _simulate(parts, cfg, points, names, seeds, window, seed0, log, progress)
+    y, cost, wall = simulate_means(cfg, points, names, seeds, window, seed0, log, progress, parts=parts)
     m, p = len(names), len(keys)
     J, J_se = np.zeros((m, p)), np.zeros((m, p))
     val, val_se = np.zeros(m), np.zeros(m)

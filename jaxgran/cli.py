@@ -62,8 +62,8 @@ def cmd_resume(a):
     out = Path(a.dir)
     t0 = time.perf_counter()
     run = Run.open(out)
-    import os
-    if not os.access(out, os.W_OK | os.X_OK):     # one line now, not after the first chunk of work
+    from .io import unwritable
+    if unwritable(out) is not None:     # one line now, not after the first chunk of work
         raise ConfigError(f"{out} cannot be written (read-only): resume needs to write its checkpoints there; "
                           f"copy the run to a writable folder and resume the copy")
     if a.revolutions is not None:

@@ -21,6 +21,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
 import json
 import shutil
@@ -321,9 +322,8 @@ def run_parts(parts_of_groups, revolutions=None, parts: Parts = Parts(), progres
     jobs = [(g, part) for g, mem in enumerate(parts_of_groups) for part in parts.split(mem)]
     if parts.scheduler:
         from .cluster import gather
-        import hashlib
         calls = []
-        for k, (_, part) in enumerate(jobs):
+        for _, part in jobs:
             ident = hashlib.sha256(json.dumps([[C.dumps(c), lab] for c, lab in part] + [revolutions], sort_keys=True,
                                               default=str).encode()).hexdigest()[:16]
             calls.append((f"jaxgran-{what}-{ident}", run_part, (part, revolutions)))
@@ -431,8 +431,6 @@ def cli(a):
     out = Path(a.out) if a.out else Path("runs") / (cfg["run"]["name"] + "-sweep")
     from .runner import check_output_folder, replace_folder
     check_output_folder(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
     if out.exists() and any(out.iterdir()) and not a.force:
         raise ConfigError(f"output directory {str(out)!r} exists and is not empty: use --force or another --out")
     # the sweep is written into a staging folder that replaces ``out`` whole once it is done:

@@ -131,6 +131,15 @@ def write_atomic(path, data: dict):
         pass
 
 
+def unwritable(folder):
+    """The folder that stops a write into ``folder`` (``folder`` itself, or its nearest existing
+    ancestor when it does not exist yet) if it cannot be written, else None (also when nothing of it
+    exists)."""
+    res = Path(folder).resolve()
+    parent = next((p for p in [res, *res.parents] if p.is_dir()), None)
+    return parent if parent is not None and not os.access(parent, os.W_OK | os.X_OK) else None
+
+
 def write_text_atomic(path, text: str, what: str = None):
     """``text`` into ``path`` atomically (a temporary file beside it, then renamed): a full disk, a
     file-size limit or a read-only folder leaves the earlier file as it was, no partial file, and is

@@ -1110,9 +1110,8 @@ def main(out="runs/reproduce", data="docs/reproduction", page="docs/reproduction
     # the folders this writes, checked before any work: a read-only one is one line here, not a
     # traceback after the collection
     for folder, what in ((Path(data), "--data"), (Path(page).parent, "--page's folder")):
-        res = folder.resolve()
-        parent = next((q for q in [res, *res.parents] if q.is_dir()), None)
-        if parent is not None and not os.access(parent, os.W_OK | os.X_OK):
+        parent = io.unwritable(folder)
+        if parent is not None:
             raise ConfigError(f"{what} {str(folder)!r} cannot be written ({parent} is read-only): choose another "
                               f"folder")
     if collect:

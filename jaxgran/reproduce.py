@@ -130,7 +130,6 @@ def reading(run, run_id, seed, experiments=None) -> dict:
 
 def _write_reading(d, rd):
     import json
-    import os
     from . import io
     io.write_text_atomic(Path(d) / "decided.json", json.dumps(rd, indent=1, default=float), "the job's reading")
 

@@ -448,8 +448,8 @@ def check_output_folder(out: Path):
                           f"own, e.g. --out runs/NAME")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
-    parent = next((p for p in [res, *res.parents] if p.is_dir()), None)
-    if parent is not None and not os.access(parent, os.W_OK | os.X_OK):
+    parent = io.unwritable(out)
+    if parent is not None:
         raise ConfigError(f"output {str(out)!r} cannot be written ({parent} is read-only): choose another --out")
 
 

@@ -26,7 +26,7 @@ def response(mu, g):
 NOISE = np.array([0.5, 0.03])
 
 
-def fake_simulate(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+def fake_simulate(cfg, points, names, seeds, window, seed0, log=print, progress=False, parts=None):
     out = {n: np.zeros((len(points), seeds)) for n in names}
     for s in range(seeds):
         common = np.random.default_rng(seed0 + s).normal(size=2)           # the seed's own noise
@@ -59,7 +59,7 @@ def _speed_dependent(monkeypatch, law):
     """The stand-in drum answers with ``law(mu, g, omega)``, omega read from each drum's config."""
     monkeypatch.setattr(__import__(__name__), "response", None)
 
-    def sim(cfg, points, names, seeds, window, seed0, log=print, progress=False):
+    def sim(cfg, points, names, seeds, window, seed0, log=print, progress=False, parts=None):
         om = cfg["scene"]["omega"]
         globals()["response"] = lambda mu, g: law(mu, g, om)
         return fake_simulate(cfg, points, names, seeds, window, seed0)

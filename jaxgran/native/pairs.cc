@@ -144,7 +144,7 @@ constexpr int BLOCK = 16;
 
 template <typename T>
 struct Lanes {
-  alignas(64) T rx[BLOCK], ry[BLOCK], rz[BLOCK], r[BLOCK], dij[BLOCK], di[BLOCK], dj[BLOCK];
+  alignas(64) T rx[BLOCK], ry[BLOCK], rz[BLOCK], r2[BLOCK], dij[BLOCK], di[BLOCK], dj[BLOCK];
   alignas(64) T vx[BLOCK], vy[BLOCK], vz[BLOCK];
   alignas(64) T oix[BLOCK], oiy[BLOCK], oiz[BLOCK], ojx[BLOCK], ojy[BLOCK], ojz[BLOCK];
   alignas(64) T kn[BLOCK], gn[BLOCK], gs[BLOCK], mu[BLOCK], ks[BLOCK];
@@ -158,7 +158,7 @@ void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
   constexpr bool TANG = FRIC || HIST != NONE;
 #pragma GCC ivdep
   for (int q = 0; q < BLOCK; ++q) {
-    const T r2 = L.r[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
+    const T r2 = L.r2[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
     const T r = r2 > 0 ? std::sqrt(r2) : T(0);          // the lanes hold r^2: the root in SIMD
     const T nx = r > 0 ? rx / r : T(1), ny = r > 0 ? ry / r : T(0), nz = r > 0 ? rz / r : T(0);
     const T overlap = L.dij[q] - r;
@@ -255,7 +255,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   // idle lanes hold a harmless contact (unit distance, zero coefficients): the law runs on
   // every lane, only the first nl are scattered
   for (int q = 0; q < BLOCK; ++q) {
-    L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r[q] = L.dij[q] = L.di[q] = L.dj[q] = T(1);
+    L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.dij[q] = L.di[q] = L.dj[q] = T(1);
     L.vx[q] = L.vy[q] = L.vz[q] = L.oix[q] = L.oiy[q] = L.oiz[q] = L.ojx[q] = L.ojy[q] = L.ojz[q] = T(0);
     L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
   }
@@ -278,7 +278,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       T rz = xi[2] - xj[2];
       if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
       const T di = xi[3], dj = xj[3];
-      L.rx[nl] = rx; L.ry[nl] = ry; L.rz[nl] = rz; L.r[nl] = r2s[list[k]];   // the test's own r^2
+      L.rx[nl] = rx; L.ry[nl] = ry; L.rz[nl] = rz; L.r2[nl] = r2s[list[k]];   // the test's own r^2
       L.dij[nl] = T(0.5) * (di + dj); L.di[nl] = di; L.dj[nl] = dj;
       const T* vi = a.vel + 3 * i;
       const T* vj = a.vel + 3 * j;
