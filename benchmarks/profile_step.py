@@ -10,7 +10,7 @@ import time
 
 import jax
 
-from jaxgran import scenes, walls
+from jaxgran import core, scenes
 from jaxgran.harness import bench
 from jaxgran.driver import Simulation, make_particles
 
@@ -42,21 +42,17 @@ def main():
     r0 = int(st.n_rebuilds)
     st = sim.run(st, 500)
     rate = (int(st.n_rebuilds) - r0) / 500
-    eng, lists, p = sim.engine, sim.lists, sc.params.astype(sc.jdtype)
+    fns = core.parts(sim.model, sc.params, sim.lists, neighbours=sim.neighbours, kernel=sim.kernel)
     parts = {
-        "rebuild (pair search + history carry)": jax.jit(lambda s: eng.rebuild(lists, s)),
-        "pair forces summed onto particles (Eqs. 1-5)": jax.jit(lambda s: eng.pair_accumulate(p, s)),
-        "cylinder wall + caps": jax.jit(
-            (lambda s: eng.native_walls(p, s)) if eng.native_walls is not None else
-            (lambda s: (walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity, s.omega, s.particles,
-                                              s.wall_u, sc.dt),
-                        walls.cap_forces(eng.law, sc, p, s.position, s.velocity, s.particles, sc.dt)))),
-        "all forces (pairs + scatter + walls + gravity)": jax.jit(lambda s: eng.forces(p, s)),
-        "integrate (forces + leapfrog + NaN check)": jax.jit(lambda s: eng.integrate(p, s)),
-        "full step (integrate + rebuild test, no rebuild)": jax.jit(lambda s: eng.advance(lists, p, s)),
+        "rebuild (pair search + history carry)": jax.jit(fns["rebuild"]),
+        "pair forces summed onto particles (Eqs. 1-5)": jax.jit(fns["pairs"]),
+        "cylinder wall + caps": jax.jit(fns["walls"]),
+        "all forces (pairs + scatter + walls + gravity)": jax.jit(fns["forces"]),
+        "integrate (forces + leapfrog + NaN check)": jax.jit(fns["integrate"]),
+        "full step (integrate + rebuild test, no rebuild)": jax.jit(fns["advance"]),
     }
-    out = {"particles": int(st.n), "dtype": a.dtype, "device": bench.device_name(), "kernel": eng.kernel,
-           "neighbours": eng.nb.method, "rebuilds_per_step": rate,
+    out = {"particles": int(st.n), "dtype": a.dtype, "device": bench.device_name(),
+           **core.kernel_of(sim.model, sim.neighbours, sim.kernel), "rebuilds_per_step": rate,
            "pair_capacity": int(sim.capacity.pairs)}
     for name, f in parts.items():
         out[name] = round(best(f, st), 3)

@@ -10,7 +10,7 @@ import time
 
 import jax
 
-from jaxgran import scenes
+from jaxgran import core, scenes
 from jaxgran.harness import bench
 from jaxgran.driver import Simulation, make_particles
 from jaxgran.neighbours import carry_history
@@ -29,19 +29,19 @@ def best(f, *a):
 def main():
     pos, diam, spec = bench.settled_bed(30.0, 60.0, 0.3, 0, "caps")
     sc = scenes.drum(D=30.0, L=60.0, dtype="float32", omega=0.2)
-    sim = Simulation(sc, chunk=250)
+    sim = Simulation(sc, chunk=250, neighbours="sweep")   # the jnp column sweep, stage by stage
     st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, spec)))
     st = sim.run(st, 1000)
-    nb, cap = sim.engine.nb, sim.capacity
-    x, d, pr = st.position, st.particles.diameter, st.pairs
-    (pi, pj), _, _ = jax.jit(lambda x, d: nb.sweep_pairs(x, d, cap))(x, d)
+    cap, pr = sim.capacity, st.pairs
+    fns = core.parts(sim.model, sc.params, sim.lists, neighbours="sweep", kernel=sim.kernel)
+    (pi, pj), _, _ = jax.jit(fns["sweep"])(st)
     out = {"particles": int(st.n), "pair_capacity": cap.pairs, "window": cap.window, "device": bench.device_name(),
-           "windows + overflow test": best(jax.jit(lambda x: nb.sweep_windows(x, cap)[2]), x),
-           "masks (count)": best(jax.jit(lambda x, d: nb.count(x, d, cap)), x, d),
-           "sweep with compaction": best(jax.jit(lambda x, d: nb.sweep_pairs(x, d, cap)), x, d),
+           "windows + overflow test": best(jax.jit(fns["windows"]), st),
+           "masks (count)": best(jax.jit(fns["count"]), st),
+           "sweep with compaction": best(jax.jit(fns["sweep"]), st),
            "history carry": best(jax.jit(lambda a, b, u, c, e: carry_history(a, b, u, c, e, st.n)),
                                  pr.i, pr.j, pr.u, pi, pj),
-           "whole rebuild": best(jax.jit(lambda s: sim.engine.rebuild(sim.lists, s)), st)}
+           "whole rebuild": best(jax.jit(fns["rebuild"]), st)}
     print(json.dumps(out, indent=1))
 
 

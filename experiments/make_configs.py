@@ -63,7 +63,7 @@ def toml(row, small, froude=False):
     if no_spring:
         # the wall keeps its restoring spring (below), so the history sub-model is on; with k_s = 0
         # the pairs' spring exerts nothing
-        lines.append('tangential = "paper"')
+        lines.append('history = "spring"')
     lines += ["",
              "[params]", f"k_n = {k_n}", f"k_s = {float(row['k_s'])}"]
     if row["gamma_s_all"]:

@@ -71,7 +71,7 @@ def reading_sets(reading, run_id, experiments="experiments"):
     if spring == "own" and no_spring(run_id, experiments):
         # the wall keeps a restoring spring the pairs lack: the history sub-model must be on
         # (the pairs' k_s = 0 makes it exert nothing between particles)
-        sets += ['scene.tangential="paper"', "wall.k_s.s=500", "wall.k_s.b=500"]
+        sets += ['scene.history="spring"', "wall.k_s.s=500", "wall.k_s.b=500"]
     elif spring == "own" and coeffs == "own":
         return None   # the pairs have k_s = 500 already: the same run as "smooth"
     return sets

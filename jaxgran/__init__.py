@@ -15,11 +15,11 @@ _NAMES = {
                             "default_params", "make_scene")},
     **{k: "state" for k in ("State", "Particles", "Pairs")},
     **{k: "driver" for k in ("Simulation", "SimulationError", "make_particles", "simulate", "overflowed")},
-    **{k: "integrate" for k in ("BATCH_AXIS", "Engine", "rollout")},
+    **{k: "integrate" for k in ("BATCH_AXIS", "rollout")},
     "PairList": "neighbours",
     "Run": "runner",
 }
-_MODULES = ("initial", "scenes", "neighbours", "measures", "config", "io", "native", "precision", "contact",
+_MODULES = ("core", "calibration", "cluster", "initial", "scenes", "neighbours", "measures", "config", "io", "native", "precision", "contact",
             "driver", "ensemble", "integrate", "outcomes", "plots", "report", "reproduce", "runner", "scene",
             "sensitivity", "state", "submodels", "table1", "walls", "cli", "errors", "harness")
 

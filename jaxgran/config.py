@@ -3,8 +3,8 @@
 A configuration has four tables (every key optional; defaults are the paper's)::
 
     [scene]    D, L, ends ("caps" | "periodic"), b, omega, dt, dtype, skin, and the sub-models
-               by name: normal, damping, friction, tangential ("paper" | "paper_projected" |
-               "lammps" | "none")
+               by the registry's names (jaxgran.submodels): normal, damping, friction,
+               history ("spring" | "spring_projected" | "lammps" | "none"), rolling
     [params]   k_n, gamma_n, k_s, u_reset, gravity_y, and per species pair
                gamma_s.{ss,sb,bb}, mu.{ss,sb,bb} (or a scalar for all pairs)
     [wall]     type ("smooth" | "spheres": the curved wall's kind), bumps (the fixed
@@ -37,11 +37,9 @@ from . import initial, scenes
 from .scene import BUMPS_DEFAULT, ConfigError, ContactModel, D_SMALL, WALL_DEFAULT_TYPE, WALL_TYPES
 
 PAIR_KEYS = ("ss", "sb", "bb")
-# scene.tangential -> the history sub-model ('paper': the restoring spring of Eq. 5 with the
-# pairs' k_s, whatever its value (k_s = 0 keeps the sub-model, at zero stiffness), capped apart
-# from the viscous friction; 'paper_projected': the same with u rotated into the tangent
-# plane; 'lammps': LAMMPS GRANULAR tangential linear_history + damping velocity, one cap)
-TANGENTIAL = {"paper": "spring", "paper_projected": "spring_projected", "lammps": "lammps", "none": "none"}
+# the spelling of scene.history before the registry's names became the config's (read from earlier
+# files only, by upgrade(); the values meant these history sub-models, exactly)
+LEGACY_TANGENTIAL = {"paper": "spring", "paper_projected": "spring_projected", "lammps": "lammps", "none": "none"}
 SPECIES_KEYS = ("s", "b")
 WALL_COEFFS = _sm.COEFFS        # the walls take every pair coefficient, by the registry's names
 # the default reading of the particle-wall coefficients (docs/model.md, "Particle-wall coefficients")
@@ -87,8 +85,9 @@ SCHEMA = {
         "damping": Field("viscous", *_choice(*_sm.DAMPING), "normal damping sub-model (Eq. 2)"),
         "friction": Field("viscous_coulomb", *_choice(*_sm.FRICTION),
                           "tangential viscous friction capped by Coulomb (Eq. 3)"),
-        "tangential": Field("paper", *_choice(*TANGENTIAL), "the restoring spring (Eqs. 4-5): the paper's, "
-                            "projected, LAMMPS's linear_history + damping velocity, or none"),
+        "history": Field("spring", *_choice(*_sm.HISTORY), "the restoring spring (Eqs. 4-5): "
+                         + ", ".join(f"{n!r} {m.equation}" for n, m in _sm.HISTORY.items() if n != "none")
+                         + ", or none"),
         "rolling": Field("none", *_choice(*_sm.ROLLING), "rolling resistance (not in the paper): "
                          + ", ".join(f"{n!r} {m.equation}" for n, m in _sm.ROLLING.items() if n != "none")
                          + (", or " if len(_sm.ROLLING) > 1 else "") + "none"),
@@ -233,7 +232,7 @@ def apply_sets(cfg: dict, sets) -> dict:
             cur[p] = {}
             cur = cur[p]
         cur[parts[-1]] = parse_value(val.strip())
-        cfg = merge(cfg, over)
+        cfg = merge(cfg, upgrade(over))
     return cfg
 
 
@@ -326,21 +325,41 @@ def _check_wall(cfg: dict):
         if set_ks:
             raise ConfigError(f"{', '.join(set_ks)} and wall.spring = \"own\" both set the wall's k_s: "
                               f"use wall.own_k_s, or wall.spring = \"pairs\" with the per-species entries")
-        if cfg["scene"]["tangential"] == "none":
-            raise ConfigError("wall.spring = \"own\" needs a restoring-spring sub-model, but scene.tangential = "
-                              "\"none\": set scene.tangential = \"paper\" (with params.k_s = 0 the pairs' spring "
+        if cfg["scene"]["history"] == "none":
+            raise ConfigError("wall.spring = \"own\" needs a restoring-spring sub-model, but scene.history = "
+                              "\"none\": set scene.history = \"spring\" (with params.k_s = 0 the pairs' spring "
                               "exerts nothing) or wall.spring = \"pairs\"")
     elif w["own_k_s"] != DEFAULTS["wall"]["own_k_s"]:
         raise ConfigError(f"'wall.own_k_s' = {w['own_k_s']!r} has no effect with wall.spring = \"pairs\": "
                           f"set wall.spring = \"own\"")
 
 
+def upgrade(data: dict) -> dict:
+    """A configuration file of an earlier version in today's keys, meaning the same run:
+    ``scene.tangential = "paper" | "paper_projected" | "lammps" | "none"`` is
+    ``scene.history = "spring" | "spring_projected" | "lammps" | "none"`` (the registry's
+    names, one vocabulary since issue 35); both keys at once are refused."""
+    data = copy.deepcopy(data)
+    sc = data.get("scene")
+    if isinstance(sc, dict) and "tangential" in sc:
+        old = sc.pop("tangential")
+        if "history" in sc:
+            raise ConfigError(f"'scene.tangential' = {old!r} and 'scene.history' = {sc['history']!r} both name the "
+                              f"history sub-model: keep scene.history (scene.tangential is its old spelling)")
+        if old not in LEGACY_TANGENTIAL:
+            raise ConfigError(f"'scene.tangential' = {old!r} is not allowed: it is the old spelling of scene.history, "
+                              f"whose values were {tuple(LEGACY_TANGENTIAL)}; write scene.history = one of "
+                              f"{tuple(_sm.HISTORY)}")
+        sc["history"] = LEGACY_TANGENTIAL[old]
+    return data
+
+
 def upgrade_stored(data: dict) -> dict:
     """A configuration stored by an earlier version, in today's keys, meaning the same run:
-    before ``wall.type`` a smooth wall was ``wall.bumps = 0`` (and before ``wall.bumps``
-    existed every wall was smooth).  Without this, such a run would resume under today's
-    default wall."""
-    data = copy.deepcopy(data)
+    :func:`upgrade`'s spellings, and before ``wall.type`` a smooth wall was ``wall.bumps = 0``
+    (and before ``wall.bumps`` existed every wall was smooth).  Without this, such a run would
+    resume under today's default wall."""
+    data = upgrade(data)
     w = data.setdefault("wall", {})
     if "type" not in w:
         bumps = w.pop("bumps", 0.0)
@@ -383,7 +402,7 @@ def load(path=None, sets=(), small_default=True) -> dict:
             raise ConfigError(f"{p}: not a text file (a TOML configuration is UTF-8 text)") from None
         except OSError as e:
             raise ConfigError(f"{p}: cannot be read ({e.strerror or e})") from None
-        cfg = merge(cfg, data)
+        cfg = merge(cfg, upgrade(data))
     cfg = apply_sets(cfg, sets)
     return validate(cfg)
 
@@ -441,7 +460,7 @@ def scene_from(cfg: dict):
     return scenes.drum(D=sc["D"], L=sc["L"], omega=sc["omega"], b=sc["b"], ends=sc["ends"], dtype=sc["dtype"],
                        dt=sc["dt"], skin=sc["skin"],
                        contact=ContactModel(normal=sc["normal"], damping=sc["damping"], friction=sc["friction"],
-                                            history=TANGENTIAL[sc["tangential"]], rolling=sc["rolling"]),
+                                            history=sc["history"], rolling=sc["rolling"]),
                        wall=cfg["wall"]["coefficients"], wall_overrides=wall_overrides(cfg),
                        wall_type=cfg["wall"]["type"], bumps=cfg["wall"]["bumps"],
                        k_n=pa["k_n"], gamma_n=pa["gamma_n"], k_s=pa["k_s"], u_reset=pa["u_reset"],

@@ -18,7 +18,7 @@ from typing import Optional
 import jax
 import jax.numpy as jnp
 
-from .submodels import (COEFFS, CORE_COEFFS, DAMPING, FRICTION, HISTORY, LJ_RC, NORMAL, ROLLING, coulomb_cap,  # noqa: F401
+from .submodels import (COEFFS, CORE_COEFFS, DAMPING, FRICTION, HISTORY, LJ_RC, NORMAL, REGISTRY, ROLLING, coulomb_cap,  # noqa: F401
                         history_layout, safe_norm)
 
 # Per-contact coefficient arrays gathered from the species tables: one field per table of the
@@ -34,24 +34,37 @@ Coeffs.__doc__ = "Per-contact coefficient arrays, gathered from the species tabl
 
 @dataclass(frozen=True)
 class ContactLaw:
-    """normal in {'linear','hertz','lj'}; damping, friction: bool;
-    history in {'spring','spring_projected','lammps','none'} (static, trace-time).
+    """The jnp contact law of a set of sub-models, named as :class:`~jaxgran.scene.ContactModel`
+    names them (one name per sub-model: the registry's, ``jaxgran.submodels``), static at trace
+    time.  The defaults are a frictionless linear spring-dashpot; :meth:`of` gives a scene's.
 
-    ``lammps`` is LAMMPS GRANULAR's ``tangential linear_history`` with ``damping
-    velocity``: one force -k_t xi - gamma_t v_s (k_t = k_s, gamma_t = gamma_s when
-    friction is on), capped as a whole at mu |f_n| with the spring rescaled to the cap,
-    the history rotated into the tangent plane and never reset."""
+    ``history="lammps"`` is LAMMPS GRANULAR's ``tangential linear_history`` with ``damping
+    velocity``: one force -k_t xi - gamma_t v_s (k_t = k_s, gamma_t = gamma_s when friction is
+    on), capped as a whole at mu |f_n| with the spring rescaled to the cap, the history rotated
+    into the tangent plane and never reset."""
     normal: str = "linear"
-    damping: bool = True
-    friction: bool = False
+    damping: str = "viscous"
+    friction: str = "none"
     history: str = "none"
-    damping_model: str = "viscous"     # which damping sub-model when ``damping`` is on
-    friction_model: str = "viscous_coulomb"   # which friction sub-model when ``friction`` is on
-    rolling: str = "none"              # the rolling-resistance sub-model (a torque; jaxgran.submodels)
+    rolling: str = "none"
+
+    @classmethod
+    def of(cls, contact) -> "ContactLaw":
+        """The law of a ContactModel (or anything with its five names)."""
+        return cls(**{slot: getattr(contact, slot) for slot in REGISTRY})
+
+    @property
+    def damps(self) -> bool:
+        return self.damping != "none"
+
+    @property
+    def rubs(self) -> bool:
+        """Whether a friction sub-model is on."""
+        return self.friction != "none"
 
     @property
     def tangential(self) -> bool:
-        return self.friction or self.history != "none"
+        return self.rubs or self.history != "none"
 
     @property
     def rolls(self) -> bool:
@@ -83,16 +96,17 @@ class ContactLaw:
         f_r, u_new = self.rolling_force(c, reff * jnp.cross(w, n), fn_abs, u, in_contact, dt, n)
         return reff * jnp.cross(n, f_r), u_new
 
-    def normal_force(self, c: Coeffs, overlap, dist, reach, v_n, epsilon):
+    def normal_force(self, c: Coeffs, overlap, dist, reach, v_n, epsilon, reff):
         """Signed normal force magnitude along n (positive = repulsive): the normal
-        sub-model (Eq. 1: linear; hertz; lj) plus the damping sub-model (Eq. 2)."""
+        sub-model (Eq. 1: linear; hertz, lj, dmt; jaxgran.submodels.NORMAL) plus the damping
+        sub-model (Eq. 2).  ``reach``: the contact distance; ``reff``: the effective radius."""
         pos = overlap > 0
         ov = jnp.where(pos, overlap, 0.0)
         with jax.named_scope(f"normal_{self.normal}"):
-            f = NORMAL[self.normal].fn(c, ov, dist, reach, epsilon)
-        if self.damping:
+            f = NORMAL[self.normal].fn(c, ov, dist, reach, epsilon, reff)
+        if self.damps:
             with jax.named_scope("damping"):
-                f = DAMPING[self.damping_model].fn(c, f, v_n, ov)
+                f = DAMPING[self.damping].fn(c, f, v_n, ov)
         return jnp.where(pos, f, 0.0)
 
     def tangential_force(self, c: Coeffs, v_s, fn_abs, u, in_contact, dt, u_reset, n):
@@ -104,35 +118,32 @@ class ContactLaw:
         hist = HISTORY[self.history]
         if hist.replaces_friction:      # one tangential force of its own (LAMMPS's)
             with jax.named_scope(hist.effect):
-                f_t, u_new = hist.fn(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, self.friction)
+                f_t, u_new = hist.fn(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, self.rubs)
             return jnp.where(in_contact[..., None], f_t, 0.0), u_new
-        if self.friction:
-            fr = FRICTION[self.friction_model]
+        if self.rubs:
+            fr = FRICTION[self.friction]
             with jax.named_scope(fr.effect):
                 f_t = fr.fn(c, v_s, limit)
         u_new = None
         if self.history != "none":
             with jax.named_scope("history"):
                 f_t, u_new = HISTORY[self.history].fn(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n,
-                                                      self.friction)
+                                                      self.rubs)
         f_t = jnp.where(in_contact[..., None], f_t, 0.0)
         return f_t, u_new
 
     def without_tangential(self) -> "ContactLaw":
         """The law of a smooth contact: normal force and damping only (no friction, spring or rolling)."""
-        return ContactLaw(self.normal, self.damping, False, "none", self.damping_model, self.friction_model)
+        return ContactLaw(self.normal, self.damping)
 
     def without_history(self) -> "ContactLaw":
         """The law of a contact that carries no history (the wall's fixed spheres)."""
-        return ContactLaw(self.normal, self.damping, self.friction, "none", self.damping_model,
-                          self.friction_model)
+        return dataclasses.replace(self, history="none", rolling="none")
 
 
 def law_for(scene) -> ContactLaw:
-    c = scene.contact
-    return ContactLaw(scene.normal, scene.damping, scene.friction, scene.history,
-                      c.damping if scene.damping else "viscous",
-                      c.friction if scene.friction else "viscous_coulomb", c.rolling)
+    """The contact law of a scene (or model): its ContactModel's sub-models, by their names."""
+    return ContactLaw.of(scene.contact)
 
 
 def gather_coeffs(params, code_a, code_b) -> Coeffs:

@@ -81,7 +81,7 @@ def resolve(model, neighbours: str = "auto", kernel: str = "auto"):
 
 
 @x64
-def engine(model, neighbours: str = "auto", kernel: str = "auto") -> Engine:
+def _engine(model, neighbours: str = "auto", kernel: str = "auto") -> Engine:
     """The :class:`~jaxgran.integrate.Engine` of ``model`` (a Model or a Scene), one per equal
     model, builder and kernel."""
     model = as_model(model)
@@ -112,13 +112,13 @@ def clear_cache():
 def step(model, params, pair_list: PairList, state: State, neighbours="auto", kernel="auto") -> State:
     """One leapfrog step and, where a particle moved past half the skin, the rebuild of the
     pair array (batch-wide under ``vmap(axis_name=BATCH_AXIS)``).  Pure."""
-    eng = engine(model, neighbours, kernel)
+    eng = _engine(model, neighbours, kernel)
     return eng.step(pair_list, params.astype(eng.scene.jdtype), state)
 
 
 def rebuild(model, pair_list: PairList, state: State, neighbours="auto", kernel="auto") -> State:
     """The pair array rebuilt at ``state.position``, histories carried by pair identity.  Pure."""
-    return engine(model, neighbours, kernel).rebuild(pair_list, state)
+    return _engine(model, neighbours, kernel).rebuild(pair_list, state)
 
 
 def rollout(model, params, pair_list: PairList, state: State, n_steps: int, checkpoint: bool = False,
@@ -129,9 +129,87 @@ def rollout(model, params, pair_list: PairList, state: State, n_steps: int, chec
     mode; ``record(state)``: a pytree stacked every step).  Returns (final state, records or None).
     Unlike :func:`chunk` it neither rebuilds nor checks capacities: the pair array must hold the
     contacts of the whole window (the sensitivities' and the accuracy harness's short windows)."""
-    return engine(model, neighbours, kernel).rollout(pair_list, params, state, n_steps, checkpoint=checkpoint,
+    return _engine(model, neighbours, kernel).rollout(pair_list, params, state, n_steps, checkpoint=checkpoint,
                                                      batched=batched, params_batched=params_batched, block=block,
                                                      record=record)
+
+
+def forces(model, params, state: State, neighbours="auto", kernel="auto"):
+    """``(F, T or None, new histories)`` of ``state``: pairs, walls and gravity by the kernel the
+    model resolves to (``kernel="jnp"``: the reference law).  Pure."""
+    eng = _engine(model, neighbours, kernel)
+    return eng.forces(params.astype(eng.scene.jdtype), state)
+
+
+def kernel_of(model, neighbours="auto", kernel="auto") -> dict:
+    """``{"kernel": ..., "neighbours": ...}``: what the model's steps actually run on (host)."""
+    eng = _engine(model, neighbours, kernel)
+    return dict(kernel=eng.kernel, neighbours=eng.nb.method)
+
+
+def parts(model, params, pair_list: PairList = None, neighbours="auto", kernel="auto") -> dict:
+    """The step's parts as named pure functions of a state, for profiles, benchmarks and the
+    kernels' cross-checks: ``pairs`` (pair forces summed, by the model's kernel), ``pairs_ref``
+    (the jnp law), ``pair_forces`` (the jnp law per pair: f, fn, contact, torques, u), ``forces``, ``integrate`` (forces + leapfrog + NaN check), ``trigger`` (the
+    rebuild test), ``rebuild`` and ``advance`` (one whole step; both need ``pair_list``),
+    ``walls`` and ``walls_ref`` (a drum: cylinder, bumps and caps, by the kernel and by jnp),
+    and for the jnp column sweep ``windows``, ``count`` and ``sweep`` (its stages).  Each
+    returns arrays (jit them); none is a different physics from :func:`step`'s."""
+    eng = _engine(model, neighbours, kernel)
+    sc = eng.scene
+    p = params.astype(sc.jdtype)
+
+    def t(s):
+        return s.step * jnp.asarray(sc.dt, s.position.dtype)
+
+    out = {
+        "pairs": lambda s: eng.pair_accumulate(p, s),
+        "pairs_ref": lambda s: eng.pair_accumulate_ref(p, s.position, s.velocity, s.omega, s.particles, s.pairs),
+        "pair_forces": lambda s: eng.pair_forces(p, s),
+        "forces": lambda s: eng.forces(p, s),
+        "integrate": lambda s: eng.integrate(p, s),
+        "trigger": lambda s: eng.needs_rebuild(s),
+    }
+    if pair_list is not None:
+        out["rebuild"] = lambda s: eng.rebuild(pair_list, s)
+        out["advance"] = lambda s: eng.advance(pair_list, p, s)
+    if sc.cylinder is not None:
+        def ref(s):
+            return eng.cylinder_accumulate_ref(p, s.position, s.velocity, s.omega, s.particles, s.wall_u, t=t(s))
+        out["walls_ref"] = ref
+        out["walls"] = (lambda s: eng.native_walls(p, s)) if eng.native_walls is not None else ref
+    if pair_list is not None and eng.nb.method == "sweep":
+        nb, cap = eng.nb, pair_list.cap
+        out["windows"] = lambda s: nb.sweep_windows(s.position, cap)[2]
+        out["count"] = lambda s: nb.count(s.position, s.particles.diameter, cap)
+        out["sweep"] = lambda s: nb.sweep_pairs(s.position, s.particles.diameter, cap)
+    return out
+
+
+def capacity(model, position, diameter, grow: float = None, neighbours="auto", kernel="auto") -> Capacity:
+    """Capacities measured from a bed (host): the pair array with the builder's margin
+    (``grow``: another margin)."""
+    nb = _engine(model, neighbours, kernel).nb
+    kw = {} if grow is None else dict(grow=grow)
+    return nb.allocate_capacity(jnp.asarray(position), jnp.asarray(diameter), **kw)
+
+
+def grown(model, cap: Capacity, error: int, neighbours="auto", kernel="auto") -> Capacity:
+    """The capacities after an overflow with error bits ``error`` (the overflowing ones grown)."""
+    return _engine(model, neighbours, kernel).nb.grown(cap, int(error))
+
+
+@x64
+def pairs_needed(model, pair_list: PairList, state: State, batched: bool = False, neighbours="auto",
+                 kernel="auto") -> int:
+    """The most pair slots any member of ``state`` needs now (compiled once per capacity)."""
+    nb = _engine(model, neighbours, kernel).nb
+    cap, tmpl = pair_list.cap, pair_list.template
+
+    def need(s):
+        return nb.count(s.position, s.particles.diameter, cap, tmpl)
+    return int(jnp.max(nb.compiled(("fit",) + _lists_key(pair_list) + (batched,),
+                                   jax.vmap(need) if batched else need)(state)))
 
 
 def overflowed(state) -> bool:
@@ -141,8 +219,16 @@ def overflowed(state) -> bool:
 
 # ------------------------------------------------------------------ compiled, cached
 def _lists_key(pair_list: PairList):
-    # a jax-md template holds arrays: key it by identity, and keep it alive with the entry
-    return (pair_list.cap, None if pair_list.template is None else id(pair_list.template))
+    """A value key of the static pair structure: its capacities and, for the jax-md builder, its
+    template's static capacities and (small, constant) arrays; two equal templates share one
+    program (the one compiled with the first closes over values equal to the second's)."""
+    t = pair_list.template
+    if t is None:
+        return (pair_list.cap, None)
+    leaves = jax.tree_util.tree_leaves(t)
+    return (pair_list.cap, getattr(t, "max_occupancy", None), getattr(t, "cell_list_capacity", None),
+            str(getattr(t, "format", None)),
+            tuple((tuple(np.shape(x)), str(np.asarray(x).dtype), np.asarray(x).tobytes()) for x in leaves))
 
 
 @x64
@@ -152,23 +238,21 @@ def chunk(model, pair_list: PairList, n: int, batched: bool = False, params_batc
     (model, pair list, n, batching): equal models share it."""
     model = as_model(model)
     nb, k = resolve(model, neighbours, kernel)
-    eng = engine(model, nb, k)
+    eng = _engine(model, nb, k)
     key = (model, nb, k, _threads(), _lists_key(pair_list), int(n), bool(batched), bool(params_batched))
 
     def make():
         def f(params, state):
             s, _ = eng.rollout(pair_list, params, state, int(n), batched=batched, params_batched=params_batched)
             return s
-        fn = jax.jit(f)
-        fn.pair_list = pair_list          # keeps an identity-keyed template alive
-        return fn
+        return jax.jit(f)
     return _lru(_CHUNKS, key, make, CHUNK_CACHE)
 
 
 @x64
 def pair_list(model, position, cap: Capacity, neighbours="auto", kernel="auto") -> PairList:
     """The static pair-list structure for capacities ``cap`` around ``position`` (host)."""
-    return engine(model, neighbours, kernel).nb.lists(position, cap)
+    return _engine(model, neighbours, kernel).nb.lists(position, cap)
 
 
 @x64
@@ -176,7 +260,7 @@ def build(model, lists: PairList, state: State, batched: bool = False, neighbour
           kernel="auto") -> State:
     """The pair array of ``state`` rebuilt for ``lists`` (new capacities), histories carried;
     compiled once per (builder, capacity, batching).  Sets ``state.error`` on an overflow."""
-    nbr = engine(model, neighbours, kernel).nb
+    nbr = _engine(model, neighbours, kernel).nb
 
     def one(s):
         pairs, err = nbr.build(lists, s.position, s.particles.diameter, s.pairs)
@@ -192,7 +276,7 @@ def build(model, lists: PairList, state: State, batched: bool = False, neighbour
 def fit(model, state: State, cap: Capacity, batched: bool = False, neighbours="auto", kernel="auto"):
     """``(pair_list, state)`` with capacities grown from ``cap`` until the state's pair array
     fits (host loop; at most 30 growths)."""
-    nbr = engine(model, neighbours, kernel).nb
+    nbr = _engine(model, neighbours, kernel).nb
     for _ in range(30):
         pos0 = state.position[0] if batched else state.position
         lists = nbr.lists(pos0, cap)
@@ -207,7 +291,7 @@ def fit(model, state: State, cap: Capacity, batched: bool = False, neighbours="a
 def regrow(model, pair_list: PairList, state: State, neighbours="auto", kernel="auto"):
     """After an overflow: ``(grown pair_list, state)`` rebuilt from ``state`` (the state
     before the chunk that overflowed), its error bits cleared."""
-    nbr = engine(model, neighbours, kernel).nb
+    nbr = _engine(model, neighbours, kernel).nb
     cap = nbr.grown(pair_list.cap, int(np.max(np.asarray(state.error))) or ERR_PAIR_OVERFLOW)
     return fit(model, state.replace(error=jnp.zeros_like(state.error)), cap, state.position.ndim == 3,
                neighbours, kernel)
@@ -235,7 +319,7 @@ def init(model, position, velocity=None, particles: Particles = None, omega=None
     nr = len(model.rough_planes)
     plane_u = jnp.zeros((nr, N, H), dt) if (hist and nr) else None
     posj = jnp.asarray(pos, dt)
-    eng = engine(model, neighbours, kernel)
+    eng = _engine(model, neighbours, kernel)
     if capacity is None:
         capacity = eng.nb.allocate_capacity(posj, particles.diameter)
     P = capacity.pairs
@@ -282,7 +366,7 @@ def native_self_test() -> str | None:
     p = sc.params.astype(jnp.float64)
     for _ in range(2):
         st = chunk(m, pl, 50, neighbours="sweep", kernel="jnp")(p, st)
-    want = Engine(m, kernel="jnp").forces(p, st)
+    want = Engine(m, kernel="jnp").forces(p, st)      # fresh engines: the cached ones wait on this test
     got = Engine(m, kernel="native").forces(p, st)
     for name, g, w in zip(("force", "torque"), got[:2], want[:2]):
         g, w = np.asarray(g), np.asarray(w)

@@ -33,7 +33,7 @@ from .precision import x64, x64_class
 class Simulation:
     """A host loop over :mod:`jaxgran.core` for one scene: the capacities it currently runs
     with, chunks, growth and replay on an overflow, NaN reports.  The engine and the
-    compiled chunks are the core's, kept by ``scene.model``: simulations of equal models
+    compiled chunks are the core's (this class only calls :mod:`jaxgran.core`), kept by ``scene.model``: simulations of equal models
     (other coefficient values) share them."""
 
     def __init__(self, scene, chunk: int = 500, neighbours: str = "auto", kernel: str = "auto"):
@@ -42,7 +42,6 @@ class Simulation:
         self.scene = scene
         self.model = scene.model
         self.neighbours, self.kernel = core.resolve(self.model, neighbours, kernel)
-        self.engine = core.engine(self.model, self.neighbours, self.kernel)
         self.chunk = int(chunk)
         self.capacity: Optional[Capacity] = None
         self._lists = None
@@ -104,7 +103,7 @@ class Simulation:
         """Take capacities for a state made elsewhere (another Simulation, a checkpoint)."""
         pos = state.position[0] if state.position.ndim == 3 else state.position
         diam = state.particles.diameter[0] if state.position.ndim == 3 else state.particles.diameter
-        cap = self.engine.nb.allocate_capacity(pos, diam)
+        cap = core.capacity(self.model, pos, diam, **self._core())
         self.set_capacity(pos, dataclasses.replace(cap, pairs=state.pairs.i.shape[-1]))
 
     def stack(self, states):
@@ -130,18 +129,12 @@ class Simulation:
         batched = state.position.ndim == 3
         if self.capacity is None:
             self.adopt(state)
-        nb, cap = self.engine.nb, self.capacity
-        tmpl = self._lists.template
-
-        def need(s):
-            return nb.count(s.position, s.particles.diameter, cap, tmpl)
-
-        n = int(jnp.max(nb.compiled(("fit", cap, batched), jax.vmap(need) if batched else need)(state)))
+        n = core.pairs_needed(self.model, self._lists, state, batched, **self._core())
         target = int(math.ceil(n * margin)) + 16
         have = state.pairs.i.shape[-1]
         if n <= have <= 1.05 * target:
             return state
-        return self.refit(state, batched, dataclasses.replace(cap, pairs=target))
+        return self.refit(state, batched, dataclasses.replace(self.capacity, pairs=target))
 
     def refit(self, state, batched, cap=None) -> State:
         """The state's pair array rebuilt with capacities grown from ``cap`` until it fits."""
@@ -186,7 +179,7 @@ class Simulation:
             err = int(jnp.max(new.error))
             if err:
                 names = ", ".join(v for k, v in ERR_NAMES.items() if err & k)
-                cap = self.engine.nb.grown(self.capacity, err)
+                cap = core.grown(self.model, self.capacity, err, **self._core())
                 self.stats["replays"] += 1
                 state = self.refit(state.replace(error=jnp.zeros_like(state.error)), batched, cap)
                 self.stats.setdefault("log", []).append(

@@ -96,10 +96,10 @@ def groups(mem):
     """Split members into groups that can share one compiled program (same scene,
     initial-state shapes and *resolved* sub-models; seeds and coefficients may differ).
 
-    The sub-models are the members' named choices (``scene.tangential``, ``scene.damping``,
+    The sub-models are the members' named choices (``scene.history``, ``scene.damping``,
     ``wall.type``, ...), never inferred from a value: a grid through zero (``params.k_s=0,500``)
     runs both members with the restoring spring, one of them at zero stiffness, in one program;
-    members whose named sub-models differ (``--grid scene.tangential=paper,none``) get programs
+    members whose named sub-models differ (``--grid scene.history=spring,none``) get programs
     of their own."""
     by = {}
     for c, lab in mem:

@@ -113,7 +113,8 @@ class Engine:
             vij = gi[:, 3:6] - gj[:, 3:6]
             v_n = jnp.sum(vij * n, -1)
             c = gather_coeffs(params, parts.species[i], parts.species[j])
-            fn = law.normal_force(c, overlap, r, dij, v_n, params.epsilon)
+            reff = 0.5 * di * dj / (di + dj)         # r_i r_j / (r_i + r_j)
+            fn = law.normal_force(c, overlap, r, dij, v_n, params.epsilon, reff)
             f = fn[:, None] * n
             out = dict(fn=fn, contact=contact, t_i=None, t_j=None, u=None, f_t=None)
             hist = law.split_history(pr.u)
@@ -131,8 +132,7 @@ class Engine:
                 out.update(t_i=-wi * arm, t_j=-wj * arm, f_t=f_t)
             if law.rolls:
                 # LAMMPS's rolling velocity R_eff (omega_i - omega_j) x n, R_eff = r_i r_j / (r_i + r_j)
-                reff = (0.5 * di * dj / (di + dj))[:, None]
-                t_r, hist["rolling"] = law.rolling_torque(c, gi[:, 6:9] - gj[:, 6:9], n, reff, jnp.abs(fn),
+                t_r, hist["rolling"] = law.rolling_torque(c, gi[:, 6:9] - gj[:, 6:9], n, reff[:, None], jnp.abs(fn),
                                                           hist.get("rolling"), contact, scene.dt)
                 zero = jnp.zeros_like(t_r)
                 out.update(t_i=(zero if out["t_i"] is None else out["t_i"]) + t_r,

@@ -60,6 +60,17 @@ def min_image(dz, L):
     return dz - L * jnp.round(dz / L)
 
 
+def column_grid(scene) -> dict:
+    """The column sweep's grid of a scene: domain corner ``lo``, ``hi``, ``box``, the single
+    ``cutoff`` (largest diameter + skin), the x-y column counts ``ncol`` and widths ``colw``."""
+    lo = np.asarray(scene.domain_lo, np.float64)
+    hi = np.asarray(scene.domain_hi, np.float64)
+    box = np.maximum(hi - lo, 1e-3)
+    cut = scene.d_max + scene.skin + 1e-3
+    ncol = np.maximum(np.floor(box[:2] / cut), 1).astype(int)
+    return dict(lo=lo, hi=hi, box=box, cutoff=cut, ncol=ncol, colw=box[:2] / ncol)
+
+
 @dataclass(frozen=True)
 class Capacity:
     """Static capacities; changing one recompiles the step.
@@ -102,14 +113,10 @@ class NeighbourBuilder:
         self.method = method
         self._compiled = {}
         self.disp = make_displacement(scene)
-        lo = np.asarray(scene.domain_lo, np.float64)
-        hi = np.asarray(scene.domain_hi, np.float64)
-        self.lo, self.hi = lo, hi
+        g = column_grid(scene)
+        lo, self.hi, self.box, cut, self.ncol, self.colw = g["lo"], g["hi"], g["box"], g["cutoff"], g["ncol"], g["colw"]
+        self.lo, self.cutoff = lo, cut
         self.offset = -lo
-        self.box = np.maximum(hi - lo, 1e-3)
-        self.cutoff = cut = scene.d_max + scene.skin + 1e-3
-        self.ncol = np.maximum(np.floor(self.box[:2] / cut), 1).astype(int)
-        self.colw = self.box[:2] / self.ncol
         # what the native builder needs, as plain values (it is given no builder object)
         self._geometry = (self.lo, self.box, self.cutoff, scene.skin)
         if scene.periodic_z and scene.cylinder.L < 3 * cut:

@@ -382,29 +382,17 @@ class Scene(_Structure):
 MIN_STEPS_PER_CONTACT = 6.0
 
 
-LJ_RC = 2.0 ** (1.0 / 6.0)
-CHECK_OVERLAP = 0.05   # nonlinear laws: stiffness taken at a 5 % overlap (the paper's base-of-column load)
-
-
 def _stiffness(normal, k_n, reach, epsilon):
-    """Contact stiffness -df/d(overlap) of a normal law at an overlap of CHECK_OVERLAP * reach."""
-    ov = CHECK_OVERLAP * reach
-    if normal == "hertz":
-        return 1.5 * k_n * math.sqrt(ov)
-    # repulsive LJ (contact.ContactLaw.normal_force): f(r) = 48 eps/sigma s^-7 (s^-6 - 1/2), s = r/sigma
-    sigma = reach / LJ_RC
-
-    def f(r):
-        x = max(r / sigma, 0.7)
-        return 48.0 * epsilon / sigma * x ** -7 * (x ** -6 - 0.5)
-    r, h = reach - ov, 1e-6 * reach
-    return (f(r - h) - f(r + h)) / (2 * h)
+    """Contact stiffness -df/d(overlap) of a normal law, as its registry entry gives it (at an
+    overlap of submodels.CHECK_OVERLAP x reach where it depends on the overlap)."""
+    return _sm.NORMAL[normal].stiffness(k_n, reach, epsilon)
 
 
 def _collision_time(species, params, density, normal="linear") -> float:
     """Shortest contact time among species pairs (the lightest particle of each species; a
     wall counts as infinite mass, m_eff = m).  Linear law (Eqs. 1-2): pi / omega of the
-    damped oscillator; Hertz and LJ: pi / omega of the linearised law at a 5 % overlap.
+    damped oscillator; a nonlinear law (Hertz, DMT, LJ): pi / omega of the law linearised at a 5 %
+    overlap (each law's stiffness comes from its registry entry).
 
     An overdamped pair (gamma_n / 2 m_eff > omega_0) has no collision time, but it has a
     response time: the overlap relaxes with rates beta -+ sqrt(beta^2 - omega_0^2), and the
@@ -421,10 +409,7 @@ def _collision_time(species, params, density, normal="linear") -> float:
             ma = density * math.pi * (sa.d - sa.spread) ** 3 / 6
             mb = density * math.pi * (sb.d - sb.spread) ** 3 / 6
             meff = ma * mb / (ma + mb)
-            if normal == "linear":
-                k = kn[a, b]
-            else:
-                k = _stiffness(normal, kn[a, b], 0.5 * ((sa.d - sa.spread) + (sb.d - sb.spread)), eps)
+            k = _stiffness(normal, kn[a, b], 0.5 * ((sa.d - sa.spread) + (sb.d - sb.spread)), eps)
             beta = gn[a, b] / (2 * meff)
             w2 = k / meff - beta ** 2
             if k > 0 and w2 > 0:
@@ -523,9 +508,11 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
                "'none' with a sphere-lined wall (its fixed spheres carry no history, so they would roll "
                "without resistance while the pairs have it): use wall type 'smooth'")
 
-    kn = np.asarray(params.k_n)
-    if contact.normal in ("linear", "hertz"):
-        _check(bool(np.all(kn > 0)), "params.k_n", kn.tolist(), "> 0 for every species pair")
+    normal = _sm.NORMAL[contact.normal]
+    for name in normal.positive:           # what the normal law needs, from its registry entry
+        t = np.asarray(getattr(params, name))
+        _check(bool(np.all(t > 0)), f"params.{name}", t.tolist(),
+               f"> 0 for every species pair (the {contact.normal} normal law)")
 
     if contact.friction != "none" or contact.history != "none":
         _check(bool(np.any(np.asarray(params.mu) > 0)), "params.mu", np.asarray(params.mu).tolist(),
@@ -558,7 +545,7 @@ def make_scene(*, species=None, params=None, dt: float = 0.005, density: Optiona
             _check(fr <= MAX_FROUDE, "Froude number Omega^2 D/(2g)", round(fr, 4),
                    f"<= {MAX_FROUDE} (beyond it the bed centrifuges; the paper keeps Fr < 0.2)")
     tc = _collision_time(species, params, density, contact.normal)
-    law = "" if contact.normal == "linear" else f" (the {contact.normal} law linearised at a 5 % overlap)"
+    law = "" if normal.exact_stiffness else f" (the {contact.normal} law linearised at a 5 % overlap)"
     _check(tc / dt >= MIN_STEPS_PER_CONTACT, "dt", dt,
            f"<= collision time / {MIN_STEPS_PER_CONTACT} = {tc / MIN_STEPS_PER_CONTACT:.4g}: the shortest "
            f"contact{law} lasts {tc:.4g} (for an overdamped pair: pi over its fast relaxation rate), only "

@@ -16,6 +16,7 @@ How to add a sub-model: docs/model.md, "Adding a sub-model".
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -67,26 +68,57 @@ class SubModel:
     effect: str = ""                 # its name in ``Scene.effects`` (and the step's named scopes)
     replaces_friction: bool = False  # a history model that is the whole tangential force (LAMMPS's)
     doc: dict = None                 # {coefficient: what it means}, for the config schema and docs
+    # normal laws: the structural questions the scene asks of its law, answered here
+    stiffness: Optional[Callable] = None   # (k_n, reach, epsilon) -> -df/d(overlap) for the time-step check
+    exact_stiffness: bool = False    # the stiffness does not depend on the overlap (a linear spring)
+    positive: tuple = ()             # coefficient tables that must be > 0 for every species pair
+    lanes: bool = False              # native: the SIMD lanes path implements it (else the scalar loop)
 
 
 # ---------------------------------------------------------------- normal
-def linear(c, ov, dist, reach, epsilon):
+# fn(c, ov, dist, reach, epsilon, reff) -> the signed normal force (positive: repulsive) of a contact
+# with overlap ov > 0 at centre distance dist; reach: the contact distance (d_ij for a pair, the
+# radius for a flat wall); reff: the effective radius r_i r_j / (r_i + r_j) (the radius at a wall).
+CHECK_OVERLAP = 0.05   # nonlinear laws: stiffness taken at a 5 % overlap (the paper's base-of-column load)
+
+
+def linear(c, ov, dist, reach, epsilon, reff):
     """Eq. 1: f_r = k_n (d_ij - r)."""
     return c.k_n * ov
 
 
-def hertz(c, ov, dist, reach, epsilon):
+def hertz(c, ov, dist, reach, epsilon, reff):
     """f_r = k_n (d_ij - r)^{3/2}."""
     return c.k_n * ov * jnp.sqrt(ov)
 
 
-def lj(c, ov, dist, reach, epsilon):
+def lj(c, ov, dist, reach, epsilon, reff):
     """The repulsive LJ part, sigma = reach / 2^{1/6}, cut at reach."""
     sigma = reach / LJ_RC
     # floor r/sigma at 0.7 so coincident centres give a large, finite push
     s = jnp.maximum(dist / sigma, 0.7)
     s6 = s ** -6
     return jnp.where(ov > 0, 48.0 * epsilon / sigma * s6 * (s6 - 0.5) / s, 0.0)
+
+
+def _linear_stiffness(k_n, reach, epsilon):
+    return k_n
+
+
+def _hertz_stiffness(k_n, reach, epsilon):
+    """d/d delta of k_n delta^{3/2} at delta = CHECK_OVERLAP x reach."""
+    return 1.5 * k_n * math.sqrt(CHECK_OVERLAP * reach)
+
+
+def _lj_stiffness(k_n, reach, epsilon):
+    """-df/dr of the repulsive LJ law (:func:`lj`) at r = reach (1 - CHECK_OVERLAP), by central differences."""
+    sigma = reach / LJ_RC
+
+    def f(r):
+        x = max(r / sigma, 0.7)
+        return 48.0 * epsilon / sigma * x ** -7 * (x ** -6 - 0.5)
+    r, h = reach * (1 - CHECK_OVERLAP), 1e-6 * reach
+    return (f(r - h) - f(r + h)) / (2 * h)
 
 
 # ---------------------------------------------------------------- damping, friction
@@ -169,9 +201,12 @@ def lammps(c, f_t, v_s, limit, u, in_contact, dt, u_reset, n, friction):
 
 
 NORMAL = {m.name: m for m in (
-    SubModel("normal", "linear", "Eq. 1", ("k_n",), native=0, fn=linear, effect="normal"),
-    SubModel("normal", "hertz", "Hertz, f = k_n delta^1.5", ("k_n",), native=1, fn=hertz, effect="normal_hertz"),
-    SubModel("normal", "lj", "repulsive Lennard-Jones", ("epsilon",), native=2, fn=lj, effect="normal_lj"),
+    SubModel("normal", "linear", "Eq. 1", ("k_n",), native=0, fn=linear, effect="normal",
+             stiffness=_linear_stiffness, exact_stiffness=True, positive=("k_n",), lanes=True),
+    SubModel("normal", "hertz", "Hertz, f = k_n delta^1.5", ("k_n",), native=1, fn=hertz, effect="normal_hertz",
+             stiffness=_hertz_stiffness, positive=("k_n",), lanes=True),
+    SubModel("normal", "lj", "repulsive Lennard-Jones", ("epsilon",), native=2, fn=lj, effect="normal_lj",
+             stiffness=_lj_stiffness),
 )}
 DAMPING = {m.name: m for m in (
     SubModel("damping", "viscous", "Eq. 2", ("gamma_n",), native=1, fn=viscous, effect="damping"),
@@ -312,9 +347,15 @@ def header() -> str:
              "// Python side passes to the native kernels.",
              "#pragma once", "#include <cstdint>", "#include <type_traits>", "", "namespace jaxgran {", "",
              enum("Normal", NORMAL), enum("History", HISTORY), enum("Rolling", ROLLING, "ROLLING_"), "",
-             "// the rolling and history codes the kernels are compiled for (their dispatch is generated from these)",
+             "// the normal, rolling and history codes the kernels are compiled for (their dispatch is generated from these)",
+             codes("JAXGRAN_NORMAL_CODES", NORMAL, ""),
              codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), codes("JAXGRAN_HISTORY_CODES", HISTORY, ""), "",
+             *dispatch("with_normal", "JAXGRAN_NORMAL_CODES"),
              *dispatch("with_rolling", "JAXGRAN_ROLLING_CODES"), *dispatch("with_history", "JAXGRAN_HISTORY_CODES"), "",
+             "// the normal laws that the pair kernel's SIMD lanes implement (the others take its scalar loop)",
+             "constexpr bool normal_in_lanes(int code) {",
+             "  return " + " || ".join(f"code == {cname('', m)}" for m in NORMAL.values()
+                                       if m.native is not None and m.lanes) + ";", "}", "",
              "// floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model",
              f"constexpr int HISTORY_FLOATS = {widths['history']};",
              f"constexpr int ROLLING_FLOATS = {widths['rolling']};", ""]

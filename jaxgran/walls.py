@@ -31,7 +31,7 @@ def wall_contact(law: ContactLaw, params, species, diameter, h, n, v_rel, omega,
     overlap = reach - h
     contact = overlap > 0
     v_n = jnp.sum(v_rel * n, -1)
-    fn = law.normal_force(c, overlap, h, reach, v_n, params.epsilon)
+    fn = law.normal_force(c, overlap, h, reach, v_n, params.epsilon, reach)   # R_eff: the radius (a flat wall)
     force = fn[:, None] * n
     torque = None
     hist = law.split_history(u)
@@ -130,7 +130,8 @@ def bump_forces(law, scene, params, pos, vel, omega, parts, t):
                 v_w = om * jnp.cross(jnp.broadcast_to(zhat, rb.shape), rb)
                 vij = vel - v_w
                 v_n = jnp.sum(vij * n, -1)
-                fn = blaw.normal_force(c, overlap, r, reach, v_n, params.epsilon)
+                reff = 0.5 * parts.diameter * dw / (parts.diameter + dw)
+                fn = blaw.normal_force(c, overlap, r, reach, v_n, params.epsilon, reff)
                 f = fn[:, None] * n
                 if blaw.tangential:
                     wi = (parts.diameter / (parts.diameter + dw))[:, None]

@@ -27,7 +27,6 @@ def test_equal_models_share_one_engine_and_one_compiled_chunk():
     sa, ra = _run(a, ini)
     before = core.cache_info()
     sb, rb = _run(b, ini)
-    assert sa.engine is sb.engine
     assert sa.lists == sb.lists
     assert core.chunk(a.model, sa.lists, 100) is core.chunk(b.model, sb.lists, 100)
     assert core.cache_info() == before                    # b compiled nothing of its own
@@ -42,9 +41,11 @@ def test_equal_models_share_one_engine_and_one_compiled_chunk():
 def test_another_model_gets_another_program():
     a, ini = _bed()
     c, _ = _bed(contact=jg.ContactModel(history="none"))
+    core.clear_cache()
     sa, _ = _run(a, ini, 100)
+    one = core.cache_info()["engines"]
     sc_, rc = _run(c, ini, 100)
-    assert sa.engine is not sc_.engine and rc.pairs.u is None
+    assert core.cache_info()["engines"] == one + 1 and rc.pairs.u is None
 
 
 def test_the_pure_step_is_jit_vmap_and_grad_able_on_a_model():

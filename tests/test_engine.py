@@ -1,5 +1,6 @@
 """Engine physics: rolling, conservation laws, Coulomb limits, history, drum wall, effects."""
 
+import dataclasses
 import re
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 import jaxgran as jg
-from jaxgran import scenes
+from jaxgran import core, scenes
 from jaxgran.contact import ContactLaw, Coeffs
 
 
@@ -87,8 +88,8 @@ def test_coulomb_caps_and_reset_unit():
     fn = jnp.asarray(np.abs(r.normal(0, 5, k)))
     n = jnp.asarray(np.tile([1.0, 0, 0], (k, 1)))
     contact = jnp.asarray(r.random(k) < 0.8)
-    f_fric, _ = ContactLaw("linear", True, True, "none").tangential_force(c, v_s, fn, None, contact, 0.005, 0.1, n)
-    f_hist, u_new = ContactLaw("linear", True, False, "spring").tangential_force(c, v_s, fn, u, contact, 0.005, 0.1, n)
+    f_fric, _ = ContactLaw(friction="viscous_coulomb").tangential_force(c, v_s, fn, None, contact, 0.005, 0.1, n)
+    f_hist, u_new = ContactLaw(history="spring").tangential_force(c, v_s, fn, u, contact, 0.005, 0.1, n)
     lim = 0.3 * np.asarray(fn)
     assert np.all(np.linalg.norm(np.asarray(f_fric), axis=1) <= lim * (1 + 1e-12))
     assert np.all(np.linalg.norm(np.asarray(f_hist), axis=1) <= lim * (1 + 1e-12))
@@ -139,15 +140,18 @@ def test_coulomb_limits_hold_every_step_and_history_survives_rebuilds():
     sc, sim, s, rec = runs[0.2]
     assert int(s.n_rebuilds) >= 20 and int(runs[3.0][2].n_rebuilds) <= 2
     # the same contacts seen by two other laws: friction without history, history without friction
-    fric = jg.Engine(sc.replace(contact=jg.ContactModel(friction="viscous_coulomb", history="none")))
-    hist = jg.Engine(sc.replace(contact=jg.ContactModel(friction="none", history="spring")))
-    assert fric.law == ContactLaw("linear", True, True, "none") and hist.law == ContactLaw("linear", True, False, "spring")
+    fric_sc = sc.replace(contact=jg.ContactModel(friction="viscous_coulomb", history="none"))
+    hist_sc = sc.replace(contact=jg.ContactModel(friction="none", history="spring"))
+    assert jg.contact.law_for(fric_sc) == ContactLaw(friction="viscous_coulomb")
+    assert jg.contact.law_for(hist_sc) == ContactLaw(history="spring")
+    fric = core.parts(fric_sc.model, sc.params)["pair_forces"]
+    hist = core.parts(hist_sc.model, sc.params)["pair_forces"]
     mu = np.asarray(sc.params.mu)[0, 0]
     capped = 0
     for k in range(0, n - 1):
         sk = jax.tree_util.tree_map(lambda a: a[k], rec)
-        pf = fric.pair_forces(sc.params, sk)
-        ph = hist.pair_forces(sc.params, sk)
+        pf = fric(sk)
+        ph = hist(sk)
         lim = mu * np.abs(np.asarray(pf["fn"]))
         nf = np.linalg.norm(np.asarray(pf["f_t"]), axis=1)
         assert np.all(nf <= lim * (1 + 1e-12))
@@ -284,12 +288,15 @@ def test_effects_absent_from_traced_step():
     assert len(jax.tree_util.tree_leaves(st_nf)) < len(jax.tree_util.tree_leaves(st_full))
 
 
-def test_the_contact_law_of_a_built_engine_cannot_be_swapped():
-    """The native kernels read the scene's sub-model flags; a swapped Python law would
-    silently disagree with them."""
-    eng = jg.Engine(scenes.drum(D=8, L=8))
-    with pytest.raises(AttributeError):
-        eng.law = ContactLaw("linear", True, True, "none")
+def test_the_contact_law_of_a_model_cannot_be_swapped():
+    """The native kernels read the model's sub-model codes and the jnp law is made from the same
+    model; neither a Model nor its ContactModel can be changed in place (a changed law is another
+    model, so another engine and another program)."""
+    m = scenes.drum(D=8, L=8).model
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.contact = jg.ContactModel(history="none")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.contact.history = "none"
 
 
 def test_float32_scene_stays_float32():
@@ -336,7 +343,7 @@ def test_lammps_tangential_law_against_a_hand_computed_sliding_contact():
     the spring rescaled to the cap, no reset (contact.ContactLaw._lammps_tangential).
     A contact sliding at v = 0.4 along x with |f_n| = 10, k = 500, gamma = 2, mu = 0.5, dt = 0.01."""
     from jaxgran.contact import ContactLaw, Coeffs
-    law = ContactLaw("linear", True, True, "lammps")
+    law = ContactLaw(friction="viscous_coulomb", history="lammps")
     c = Coeffs(*(jnp.asarray(x) for x in (1000.0, 5.0, 2.0, 0.5, 500.0)))
     n = jnp.array([0.0, 0.0, 1.0])
     v = jnp.array([0.4, 0.0, 0.0])
@@ -351,7 +358,7 @@ def test_lammps_tangential_law_against_a_hand_computed_sliding_contact():
     np.testing.assert_allclose(forces, [-2.8, -4.8, -5.0, -5.0], rtol=1e-12)
     np.testing.assert_allclose(hist, [0.004, 0.008, 0.0084, 0.0084], rtol=1e-12)
     # the paper's law on the same contact caps f_v and f_h apart: |f_t| reaches 2 mu |f_n| = 10 ... here 0.8 + 5
-    paper = ContactLaw("linear", True, True, "spring")
+    paper = ContactLaw(friction="viscous_coulomb", history="spring")
     u = jnp.zeros(3)
     for _ in range(4):
         f, u = paper.tangential_force(c, v, jnp.asarray(10.0), u, jnp.asarray(True), 0.01, 0.1, n)

@@ -89,7 +89,7 @@ GRID_VALUES = {
     "scene.D": (8.0, 9.0), "scene.L": (8.0, 9.0), "scene.ends": ("periodic", "caps"), "scene.b": (1.8, 1.5),
     "scene.omega": (0.2, 0.3), "scene.dt": (0.005, 0.004), "scene.dtype": ("float32", "float64"),
     "scene.skin": (0.3, 0.4), "scene.normal": ("linear", "hertz"), "scene.damping": ("viscous", "none"),
-    "scene.friction": ("viscous_coulomb", "none"), "scene.tangential": ("paper", "lammps"),
+    "scene.friction": ("viscous_coulomb", "none"), "scene.history": ("spring", "lammps"),
     "scene.rolling": ("none", "sds"), "params.k_n": (1000.0, 1200.0), "params.gamma_n": (5.0, 4.0),
     "params.k_s": (500.0, 400.0), "params.u_reset": (0.1, 0.2), "params.gravity_y": (-5.0, -4.0),
     "params.gamma_s.bb": (10.0, 8.0), "params.mu.bb": (0.5, 0.4), "params.k_r.bb": (0.0, 1.0),

@@ -51,7 +51,7 @@ def test_wall_force_uses_the_wall_table_not_the_pair_table():
 def _slab(ks, wall, spring="pairs", revolutions=4.0):
     own = spring == "own"
     sets = ["scene.D=15.0", "scene.L=10.0", "scene.ends='periodic'", f"params.k_s={ks}", f"wall.type='{wall}'",
-            f"wall.spring='{spring}'", "scene.tangential=" + ("'none'" if ks == 0 and not own else "'paper'"),
+            f"wall.spring='{spring}'", "scene.history=" + ("'none'" if ks == 0 and not own else "'spring'"),
             f"run.revolutions={revolutions}", "run.measure_every=0.25", "run.snapshot_every=10",
             "run.checkpoint_every=10", "initial.fill=0.3", "run.settle_stages=4"]
     return C.load(None, sets, small_default=False)
@@ -109,13 +109,13 @@ def test_a_coefficient_at_zero_keeps_its_sub_model_and_named_choices_get_their_p
     cfg = C.load(None, ["scene.D=8.0", "scene.L=8.0", "initial.N=100", "scene.ends='periodic'"])
     same = E.groups(E.members(cfg, seeds=1, grid={"params.k_s": [0.0, 500.0]}))
     assert len(same) == 1 and "history" in C.scene_from(same[0][0][0]).effects
-    named = E.groups(E.members(cfg, seeds=1, grid={"scene.tangential": ["paper", "none"]}))
+    named = E.groups(E.members(cfg, seeds=1, grid={"scene.history": ["spring", "none"]}))
     assert len(named) == 2
     assert sorted("history" in C.scene_from(g[0][0]).effects for g in named) == [False, True]
     # the k_s = 0 spring gives the same forces as no spring: the same 200 steps from one state
     out = {}
-    for tang in ("paper", "none"):
-        c = C.apply_sets(cfg, ["params.k_s=0.0", f"scene.tangential='{tang}'", "scene.dtype='float64'"])
+    for tang in ("spring", "none"):
+        c = C.apply_sets(cfg, ["params.k_s=0.0", f"scene.history='{tang}'", "scene.dtype='float64'"])
         sc = C.scene_from(c)
         ini = initial.drum_initial(sc, 100, seed=4)
         sim = jg.Simulation(sc, chunk=100)

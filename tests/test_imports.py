@@ -134,3 +134,46 @@ def test_the_coefficients_are_named_once_and_bound_by_name():
     src = (ROOT / "contact.py").read_text()
     import re
     assert not re.search(r"Coeffs\(\*(?!\*)", src)   # positional binding is what could swap them
+
+
+# the modules that hold the engine and the neighbour builder: the core builds and keeps them, the
+# engine's module defines the engine (which builds its builder), the builder's module the builder
+ENGINE_HOMES = ("jaxgran/core.py", "jaxgran/integrate.py", "jaxgran/neighbours.py")
+
+
+def _engine_uses(path: Path) -> list:
+    """Where ``path`` constructs Engine / NeighbourBuilder (beyond ``allowed``), imports them, or
+    reaches through an ``.engine`` or ``.nb`` attribute."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        name = None
+        if isinstance(node, ast.Call):
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+            if name in ("Engine", "NeighbourBuilder"):
+                out.append(f"{path.name}:{node.lineno} constructs {name}")
+        elif isinstance(node, ast.ImportFrom) and any(a.name in ("Engine", "NeighbourBuilder") for a in node.names):
+            out.append(f"{path.name}:{node.lineno} imports the engine or the builder")
+        elif isinstance(node, ast.Attribute) and node.attr in ("engine", "nb") and isinstance(node.ctx, ast.Load):
+            out.append(f"{path.name}:{node.lineno} reaches through .{node.attr}")
+    return out
+
+
+def test_the_core_is_the_only_way_into_the_engine():
+    """Outside jaxgran/core.py (and the modules that define the engine and the builder) nothing
+    constructs the engine or the neighbour builder or reaches through ``.engine`` / ``.nb``: the
+    library, its harnesses, benchmarks, experiments and tests all compute through jaxgran.core."""
+    top = ROOT.parent
+    files = [p for d in ("jaxgran", "benchmarks", "experiments", "tests") for p in (top / d).rglob("*.py")]
+    bad = []
+    for p in files:
+        rel = str(p.relative_to(top))
+        if rel not in ENGINE_HOMES + ("tests/test_imports.py",):
+            bad += _engine_uses(p)
+    assert not bad, bad
+
+
+def test_the_engine_rule_sees_a_reach_through(tmp_path):
+    p = tmp_path / "x.py"
+    p.write_text("from jaxgran.integrate import Engine\ne = Engine(sc)\nsim.engine.nb.grown(c, 1)\n")
+    assert len(_engine_uses(p)) == 4

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 import jaxgran as jg
 from jaxgran import scenes
-from jaxgran.integrate import Engine
+from jaxgran import core
 from jaxgran.scene import ContactModel
 
 pytestmark = pytest.mark.skipif(not jg.native.available(),
@@ -64,11 +64,9 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
     st = _dense_state(sc, 1500, 12.0,
                       seed=zlib.crc32(f"{normal}{damping}{friction}{history}".encode()) % 1000)
     assert int(jnp.sum(st.pairs.i < st.n)) > 4096                # the threaded split is used
-    nat, ref = Engine(sc, kernel="native"), Engine(sc, kernel="jnp")
-    assert (nat.kernel, ref.kernel) == ("native", "jnp")
-    p = sc.params.astype(sc.jdtype)
-    got = jax.jit(lambda s: nat.pair_accumulate(p, s))(st)
-    want = jax.jit(lambda s: ref.pair_accumulate(p, s))(st)
+    assert core.kernel_of(sc.model, kernel="native")["kernel"] == "native"
+    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["pairs"])(st)
+    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["pairs"])(st)
     assert (got[1] is None) == (want[1] is None) == (not sc.spin)
     assert (got[2] is None) == (want[2] is None) == (history == "none" and rolling == "none")
     for g, w in zip(got, want):
@@ -90,22 +88,12 @@ WALL_CASES = [(ends, rough, fric, hist, "none") for ends in ("caps", "periodic")
 
 @pytest.mark.parametrize("ends,rough,friction,history,rolling", WALL_CASES)
 def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history, rolling):
-    from jaxgran import walls
     cm = ContactModel(friction=friction, history=history, rolling=rolling)
     sc0 = scenes.drum(D=12, L=10, ends=ends, dtype="float64", contact=cm, **_extra())
     sc = dataclasses.replace(sc0, cylinder=jg.Cylinder(12.0, 10.0, ends=ends, rough=rough))
     st = _dense_state(sc, 900, None, seed=11)
-    p = sc.params.astype(sc.jdtype)
-    eng = Engine(sc, kernel="native")
-    got = jax.jit(lambda s: eng.native_walls(p, s))(st)
-
-    def ref(s):
-        F, T, u = walls.cylinder_forces(eng.law, sc, p, s.position, s.velocity, s.omega, s.particles, s.wall_u,
-                                        sc.dt)
-        if sc.caps:
-            F = F + walls.cap_forces(eng.law, sc, p, s.position, s.velocity, s.particles, sc.dt)
-        return F, T, u
-    want = jax.jit(ref)(st)
+    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["walls"])(st)
+    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["walls_ref"])(st)   # cylinder + caps, jnp
     touching = np.asarray(jnp.linalg.norm(want[0], axis=-1) > 0)
     assert touching.sum() > 50                                # the wall acts
     assert np.all(np.isfinite(np.asarray(got[0])))            # also for the particle on the axis
@@ -129,14 +117,10 @@ def test_native_bump_wall_matches_the_jnp_bumps(ends, friction):
     st = _dense_state(sc, 900, None, seed=12)
     st = st.replace(step=jnp.asarray(12345, st.step.dtype))
     p = sc.params.astype(sc.jdtype).replace(omega=jnp.asarray(0.2))
-    eng = Engine(sc, kernel="native")
-    got = jax.jit(lambda s: eng.native_walls(p, s))(st)
-    t = 12345 * sc.dt
-    want = jax.jit(lambda s: eng.cylinder_accumulate_ref(p, s.position, s.velocity, s.omega, s.particles,
-                                                         s.wall_u, t))(st)
+    got = jax.jit(core.parts(sc.model, p, kernel="native")["walls"])(st)
+    want = jax.jit(core.parts(sc.model, p, kernel="jnp")["walls_ref"])(st)      # at t = step dt
     smooth = dataclasses.replace(sc, cylinder=jg.Cylinder(12.0, 10.0, ends=ends))
-    plain = jax.jit(lambda s: Engine(smooth, kernel="jnp").cylinder_accumulate_ref(
-        p, s.position, s.velocity, s.omega, s.particles, s.wall_u, t))(st)
+    plain = jax.jit(core.parts(smooth.model, p, kernel="jnp")["walls_ref"])(st)
     bumps_only = np.linalg.norm(np.asarray(want[0]) - np.asarray(plain[0]), axis=-1)
     assert (bumps_only > 0).sum() > 50                        # the bumps act
     for g, w in zip(got, want):
@@ -151,12 +135,11 @@ def test_native_kernel_periodic_float32_and_thread_count(monkeypatch):
     st = _dense_state(sc, 1500, None, seed=5)
     assert float(jnp.max(st.position[:, 2])) > 11.0 and int(jnp.sum(st.pairs.i < st.n)) > 4096
     p = sc.params.astype(sc.jdtype)
-    want = jax.jit(lambda s: Engine(sc, kernel="jnp").forces(p, s))(st)
+    want = jax.jit(lambda s: core.forces(sc.model, p, s, kernel="jnp"))(st)
     outs = []
     for threads in ("1", "2"):
         monkeypatch.setenv("JAXGRAN_NATIVE_THREADS", threads)
-        eng = Engine(sc, kernel="native")
-        outs.append(jax.jit(lambda s: eng.forces(p, s))(st))
+        outs.append(jax.jit(lambda s: core.forces(sc.model, p, s, kernel="native"))(st))
     # the work is split into fixed chunks whatever the thread count: bit-identical results
     for a, b in zip(outs[0][:3], outs[1][:3]):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -188,17 +171,18 @@ def test_native_and_jnp_trajectories_agree():
 def test_native_builder_counts_beyond_capacity_and_carries_history_exactly():
     sc = scenes.box_scene(half=9.0, dtype="float64")
     st = _dense_state(sc, 600, 9.0, seed=2)
-    nb = jg.neighbours.NeighbourBuilder(sc, "native")
-    n_need = int(nb.count(st.position, st.particles.diameter, None))
+    m, Capacity = sc.model, jg.neighbours.Capacity
+
+    def build(pairs):
+        pl = core.pair_list(m, st.position, Capacity(pairs=pairs), neighbours="native")
+        return pl, core.build(m, pl, st, neighbours="native")
+    n_need = core.pairs_needed(m, build(64)[0], st, neighbours="native")
     assert n_need == int(jnp.sum(st.pairs.i < st.n))
-    small = jg.neighbours.Capacity(pairs=n_need - 7)
-    pairs, err = jax.jit(lambda s: nb.build(jg.neighbours.Lists(small), s.position, s.particles.diameter,
-                                            s.pairs))(st)
-    assert int(err) & jg.state.ERR_PAIR_OVERFLOW
-    full = jg.neighbours.Capacity(pairs=n_need + 9)
-    pairs, err = jax.jit(lambda s: nb.build(jg.neighbours.Lists(full), s.position, s.particles.diameter,
-                                            s.pairs))(st)
-    assert int(err) == 0
+    _, over = build(n_need - 7)
+    assert int(over.error) & jg.state.ERR_PAIR_OVERFLOW
+    _, fits = build(n_need + 9)
+    assert int(fits.error) == 0
+    pairs = fits.pairs
     old = {(int(a), int(b)): tuple(u) for a, b, u in zip(st.pairs.i, st.pairs.j, np.asarray(st.pairs.u))
            if a < st.n}
     new = {(int(a), int(b)): tuple(u) for a, b, u in zip(pairs.i, pairs.j, np.asarray(pairs.u)) if a < st.n}
@@ -209,11 +193,11 @@ def test_native_builder_counts_beyond_capacity_and_carries_history_exactly():
 def test_kernel_choice_is_validated_and_jnp_can_be_forced():
     sc = scenes.box_scene(dtype="float64")
     with pytest.raises(ValueError, match="kernel"):
-        Engine(sc, kernel="fortran")
+        core.kernel_of(sc.model, kernel="fortran")
     with pytest.raises(ValueError, match="neighbour method"):
-        jg.neighbours.NeighbourBuilder(sc, "octree")
-    assert Engine(sc, kernel="jnp").kernel == "jnp"
-    assert Engine(sc).kernel == "native"
+        core.kernel_of(sc.model, neighbours="octree")
+    assert core.kernel_of(sc.model, kernel="jnp")["kernel"] == "jnp"
+    assert core.kernel_of(sc.model)["kernel"] == "native"
 
 
 def test_unbuildable_native_kernels_fall_back_with_a_warning_or_fail_when_required(monkeypatch, tmp_path):
@@ -231,4 +215,5 @@ def test_unbuildable_native_kernels_fall_back_with_a_warning_or_fail_when_requir
     monkeypatch.setattr(jg.native.kernels, "load_state", {"loaded": None, "why": None})
     monkeypatch.setenv("JAXGRAN_NATIVE", "0")
     assert not jg.native.available() and jg.native.reason() == "JAXGRAN_NATIVE=0"
-    assert Engine(scenes.box_scene(dtype="float64")).kernel == "jnp"
+    assert core.kernel_of(scenes.box_scene(dtype="float64").model)["kernel"] == "jnp"
+

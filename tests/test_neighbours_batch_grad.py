@@ -56,14 +56,14 @@ def test_pairs_at_the_reach_across_column_boundaries_in_every_column(ends):
     with the column stride of the sort keys (a rounded stride once shifted the starts
     of high-numbered columns by up to 1.7e-3 and lost such pairs)."""
     sc = scenes.drum(D=40, L=37.3, ends=ends, dtype="float64")
-    nb = jg.neighbours.NeighbourBuilder(sc)
+    nb = jg.neighbours.column_grid(sc)
     reach = sc.d_max + sc.skin
-    lo = nb.lo
+    lo = nb["lo"]
     pos = []
-    for cx in range(int(nb.ncol[0]) - 1):
-        for cy in range(int(nb.ncol[1])):
-            x = lo[0] + (cx + 1) * nb.colw[0]
-            y = lo[1] + (cy + 0.5) * nb.colw[1]
+    for cx in range(int(nb["ncol"][0]) - 1):
+        for cy in range(int(nb["ncol"][1])):
+            x = lo[0] + (cx + 1) * nb["colw"][0]
+            y = lo[1] + (cy + 0.5) * nb["colw"][1]
             if np.hypot(x, y) > sc.cylinder.R - 2.5:
                 continue
             z = 5.0 + 0.37 * ((cx * 7 + cy * 3) % 11)

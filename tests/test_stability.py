@@ -165,7 +165,7 @@ def test_compaction_overflows_capacities_and_replays_to_the_ample_result():
     d = np.full(n, DS)
     sp = np.zeros(n, int)
     tight = jg.Simulation(sc, chunk=200)
-    snug = tight.engine.nb.allocate_capacity(jnp.asarray(pos), jnp.asarray(d), grow=1.0)
+    snug = jg.core.capacity(sc.model, pos, d, grow=1.0)
     need = int(np.sum(np.asarray(jg.Simulation(sc).init_state(pos, diameter=d, species=sp).pairs.i) < n))
     st = tight.init_state(pos, diameter=d, species=sp, capacity=Capacity(pairs=need, window=snug.window))
     st = tight.run(st, 1200)
@@ -226,12 +226,11 @@ def test_failed_run_keeps_the_last_good_checkpoint(tmp_path):
 def test_two_level_checkpointing_with_a_remainder_equals_the_plain_scan():
     """rollout(block=...) when block does not divide n_steps: same trajectory, same record length."""
     sc, sim, st = pair_sim([[-0.6, 0, 0], [0.6, 0, 0]], [[0.3, 0, 0], [-0.3, 0, 0]], [DS, DS])
-    eng = sim.engine
     if sim.lists is None:
         sim.adopt(st)
     rec = lambda s: s.position[0, 0]   # noqa: E731
-    a, ya = eng.rollout(sim.lists, sc.params, st, 47, checkpoint=True, block=10, record=rec)
-    b, yb = eng.rollout(sim.lists, sc.params, st, 47, record=rec)
+    a, ya = sim.rollout(sc.params, st, 47, checkpoint=True, block=10, record=rec)
+    b, yb = sim.rollout(sc.params, st, 47, record=rec)
     assert ya.shape == yb.shape == (47,)
     np.testing.assert_array_equal(np.asarray(a.position), np.asarray(b.position))
     np.testing.assert_array_equal(np.asarray(ya), np.asarray(yb))

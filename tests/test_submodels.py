@@ -17,13 +17,13 @@ DT, U_RESET = 0.005, 0.1
 
 
 def _normal(name, damping=False, ov=0.01, dist=1.0, reach=1.01, v_n=0.0, damping_model="viscous"):
-    law = ContactLaw(name, damping, False, "none", damping_model)
+    law = ContactLaw(normal=name, damping=damping_model if damping else "none")
     return float(law.normal_force(C, jnp.asarray([ov]), jnp.asarray([dist]), jnp.asarray([reach]),
-                                  jnp.asarray([v_n]), 1.0)[0])
+                                  jnp.asarray([v_n]), 1.0, jnp.asarray([0.25]))[0])
 
 
 def _tangential(friction, history, v_s, u=(0.0, 0.0, 0.0), fn=10.0):
-    law = ContactLaw("linear", True, friction, history)
+    law = ContactLaw(friction="viscous_coulomb" if friction else "none", history=history)
     f, u_new = law.tangential_force(C, jnp.asarray([v_s]), jnp.asarray([fn]), jnp.asarray([u]),
                                     jnp.asarray([True]), DT, U_RESET, N)
     return np.asarray(f[0]), (None if u_new is None else np.asarray(u_new[0]))
@@ -100,7 +100,7 @@ def _row_sds():
     k, g, mu_r, fn = 300.0, 0.5, 0.05, 10.0
     c = Coeffs(**{**{f: C.__dict__[f] for f in SM.COEFFS}, "k_r": jnp.asarray([k]), "gamma_r": jnp.asarray([g]),
                   "mu_r": jnp.asarray([mu_r])})
-    law = ContactLaw("linear", True, True, "spring", rolling="sds")
+    law = ContactLaw(friction="viscous_coulomb", history="spring", rolling="sds")
 
     def roll(v, u):
         f, un = law.rolling_force(c, jnp.asarray([v]), jnp.asarray([fn]), jnp.asarray([u]), jnp.asarray([True]), DT, N)
@@ -149,9 +149,38 @@ def test_native_codes_and_flags_come_from_the_registry():
             native.FLAG_CAPS]
     assert bits == [1 << i for i in range(6)]
     header = SM.header()
-    for slot, macro in (("history", "JAXGRAN_HISTORY_CODES"), ("rolling", "JAXGRAN_ROLLING_CODES")):
+    for slot, macro in (("normal", "JAXGRAN_NORMAL_CODES"), ("history", "JAXGRAN_HISTORY_CODES"),
+                        ("rolling", "JAXGRAN_ROLLING_CODES")):
         line = next(x for x in header.splitlines() if x.startswith(f"#define {macro}"))
         assert line.count("X(") == sum(m.native is not None for m in SM.REGISTRY[slot].values())
+
+
+def test_no_code_compares_normal_law_names_by_hand():
+    """Every structural question about a normal law (its stiffness for the time-step check, what
+    it needs > 0, whether the SIMD lanes implement it, its native code) is its registry entry's;
+    outside the registry (and law.h's one branch per law) no Python compares a normal law's name
+    and no C++ names a law's code."""
+    import re
+    root = Path(SM.__file__).parent
+    names = [n for n in SM.NORMAL]
+    bad = []
+    for p in root.rglob("*.py"):
+        if p.name == "submodels.py":
+            continue
+        text = p.read_text()
+        for n in names:
+            for m in re.finditer(rf"""(==|!=|\bin\s*\(?)\s*["']{n}["']|["']{n}["']\s*(==|!=)""", text):
+                bad.append(f"{p.name}: {m.group(0)}")
+    codes = [n.upper() for n in names]
+    for p in list(root.rglob("*.cc")) + list(root.rglob("*.h")):
+        if p.name == "registry.h":
+            continue
+        text = p.read_text()
+        if p.name == "law.h":      # normal_force: each law's own branch
+            text = re.sub(r"inline T normal_force\(.*?\n}\n", "", text, flags=re.S)
+        for c in codes:
+            bad += [f"{p.name}: {c}" for _ in re.finditer(rf"\b{c}\b", text)]
+    assert not bad, bad
 
 
 def test_gravity_is_a_named_switch_not_a_value():
@@ -198,7 +227,7 @@ def test_a_sub_model_registered_in_a_test_module_runs_and_is_the_one_used(monkey
     assert "friction_coulomb" in sc.effects and "friction" not in sc.effects
     assert sc.model.contact.friction == "coulomb_only"
     law = contact.law_for(sc)
-    assert law.friction_model == "coulomb_only"
+    assert law.friction == "coulomb_only"
     c = contact.Coeffs(k_n=jnp.ones(2), gamma_n=jnp.ones(2), gamma_s=jnp.full(2, 10.0), mu=jnp.full(2, 0.5),
                        k_s=jnp.zeros(2))
     v_s = jnp.array([[1e-3, 0.0, 0.0], [0.0, 2.0, 0.0]])

@@ -55,7 +55,7 @@ def test_wall_spring_is_named_and_refuses_what_it_cannot_do():
     pairs = C.scene_from(C.load(None, ["params.k_s=0"]))
     np.testing.assert_allclose(np.asarray(pairs.params.wall_table("k_s")), [0.0, 0.0])
     with pytest.raises(ConfigError, match=r"wall.spring = \"own\" needs a restoring-spring sub-model"):
-        C.load(None, ["params.k_s=0", "scene.tangential='none'", "wall.spring='own'"])
+        C.load(None, ["params.k_s=0", "scene.history='none'", "wall.spring='own'"])
     with pytest.raises(ConfigError, match=r"wall.k_s.s and wall.spring"):
         C.load(None, ["wall.spring='own'", "wall.k_s.s=100"])
     with pytest.raises(ConfigError, match=r"wall.own_k_s.*no effect"):
@@ -95,7 +95,7 @@ def test_behind_a_lining_of_spheres_no_particle_reaches_the_curved_wall():
     curved wall, and bump contacts carry no history, so the wall's restoring spring cannot act
     on the sphere-lined wall: its two spring readings are one reading.  On the smooth wall
     the particles touch it (so the check can fail)."""
-    base = ["params.k_s=0", "scene.tangential='paper'", "wall.spring='own'"]
+    base = ["params.k_s=0", "scene.history='spring'", "wall.spring='own'"]
     assert _deepest_reach(base + ["wall.type='spheres'"]) < -0.05
     assert _deepest_reach(base + ["wall.type='smooth'"]) > 0.0
 

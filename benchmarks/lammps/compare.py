@@ -5,7 +5,7 @@ Install (once, into the project's venv; LAMMPS's PyPI wheel needs an MPICH runti
     .venv/bin/pip install 'lammps==2025.7.22.4.0' 'mpich>=4,<6'
     .venv/bin/python benchmarks/lammps/compare.py [--quick] [--json out.json]
 
-The law jaxgran runs here is ``scene.tangential = "lammps"`` (LAMMPS ``tangential
+The law jaxgran runs here is ``scene.history = "lammps"`` (LAMMPS ``tangential
 linear_history`` with ``damping velocity``: one cap on -k_t xi - gamma_t v_t, the spring
 rescaled to the cap, history rotated, no reset), normal ``hooke`` with velocity damping
 (Eqs. 1-2 of the paper); gamma_t = x_gamma_t * gamma_n, so x_gamma_t = gamma_s / gamma_n.

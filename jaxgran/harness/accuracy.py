@@ -187,7 +187,7 @@ def drum_case(dt=0.005, dtype="float32", skin=0.3, effects="full", seeds=4, wind
             f"scene.dt={dt}", f"scene.dtype='{dtype}'", f"scene.skin={skin}", "run.measure_every=0.05",
             "run.settle_stages=4"]
     if effects == "no_history":
-        sets += ["params.k_s=0.0", "scene.tangential='none'"]
+        sets += ["params.k_s=0.0", "scene.history='none'"]
     cfg = C.load(None, sets)
     mem = members(cfg, seeds=seeds)
     ens = Ensemble(cfg, mem, sharded=sharded, log=lambda *a: None)

@@ -100,21 +100,16 @@ def bed(case: str, experiments="experiments"):
 @x64
 def profile(case="twin", steps=400, repeat=3, experiments="experiments"):
     sc, sim, st, every = bed(case, experiments)
-    eng, lists = sim.engine, sim.lists
+    lists = sim.lists
     p = sc.params.astype(sc.jdtype)
     N = int(st.position.shape[0])
     n = int(steps)
-    parts = {
-        "pairs": lambda s: eng.pair_accumulate(p, s),
-        "forces": lambda s: eng.forces(p, s),
-        "integrate": lambda s: eng.integrate(p, s).position,
-        "trigger": lambda s: eng.needs_rebuild(s),
-        "rebuild": lambda s: eng.rebuild(lists, s).pairs.i,
-    }
-    if sc.cylinder is not None:
-        parts["walls"] = ((lambda s: eng.native_walls(p, s)) if eng.native_walls is not None else
-                          (lambda s: eng.cylinder_accumulate_ref(p, s.position, s.velocity, s.omega, s.particles,
-                                                                 s.wall_u, t=s.step * jnp.asarray(sc.dt, s.position.dtype))))
+    fns = core.parts(sim.model, p, lists, neighbours=sim.neighbours, kernel=sim.kernel)
+    parts = {k: fns[k] for k in ("pairs", "forces", "trigger", "rebuild")}
+    parts["integrate"] = lambda s: fns["integrate"](s).position
+    parts["rebuild"] = lambda s: fns["rebuild"](s).pairs.i
+    if "walls" in fns:
+        parts["walls"] = fns["walls"]
     per = {k: _time(_looped(f, n), st, repeat=repeat) / n for k, f in parts.items()}
     meas = jax.jit(make_measure(sc))
     t_meas = _time(lambda s: jax.tree_util.tree_leaves(meas(s))[0], st, repeat=repeat)
@@ -135,8 +130,7 @@ def profile(case="twin", steps=400, repeat=3, experiments="experiments"):
     rows["glue"] = t_step - sum(rows.values())
     rows["measure"] = t_meas / every
     total = t_step + rows["measure"]
-    return dict(case=case, particles=N, pairs=int(st.pairs.i.shape[0]), kernel=eng.kernel,
-                neighbours=eng.nb.method, device=device_name(), step_ms=round(1e3 * t_step, 4),
+    return dict(case=case, particles=N, pairs=int(st.pairs.i.shape[0]), **core.kernel_of(sim.model, sim.neighbours, sim.kernel), device=device_name(), step_ms=round(1e3 * t_step, 4),
                 particle_steps_per_s=round(N / t_step), rebuilds_per_1000_steps=round(1e3 * rate, 2),
                 rebuild_ms_per_call=round(1e3 * per["rebuild"], 3), measure_every_steps=every,
                 parts_ms={k: round(1e3 * v, 4) for k, v in rows.items()},

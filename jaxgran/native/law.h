@@ -38,13 +38,19 @@ inline T snorm(T x, T y, T z) {
   return s > 0 ? std::sqrt(s) : T(0);
 }
 
-// Signed normal force (positive = repulsive) of a contact with overlap > 0 (ContactLaw.normal_force).
+// Signed normal force (positive = repulsive) of a contact with overlap > 0 (ContactLaw.normal_force):
+// each normal sub-model's C++ branch (submodels.NORMAL; the kernels dispatch on it with the generated
+// with_normal).  c: the contact's coefficient row (a law reads its own tables there; nullptr on the
+// SIMD lanes, whose laws read none, registry normal_in_lanes); reff: r_i r_j / (r_i + r_j) (the
+// radius at a flat wall).
 template <typename T, int NORMAL, bool DAMP>
-inline T normal_force(T k_n, T gamma_n, T overlap, T dist, T reach, T v_n, T eps) {
+inline T normal_force(T k_n, T gamma_n, T overlap, T dist, T reach, T v_n, T eps, const T* c, T reff) {
+  static_assert(NORMAL == LINEAR || NORMAL == HERTZ || NORMAL == LJ,
+                "a normal sub-model with a native code needs its branch here");
   T fn;
-  if (NORMAL == LINEAR) {
+  if constexpr (NORMAL == LINEAR) {
     fn = k_n * overlap;                                      // Eq. 1
-  } else if (NORMAL == HERTZ) {
+  } else if constexpr (NORMAL == HERTZ) {
     fn = k_n * overlap * std::sqrt(overlap);
   } else {                                                   // repulsive LJ, cut at reach
     const T sigma = reach / std::pow(T(2), T(1) / T(6));

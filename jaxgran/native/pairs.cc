@@ -91,7 +91,8 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     const T v[3] = {vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]};
     const T n[3] = {nx, ny, nz};
     const T v_n = v[0] * nx + v[1] * ny + v[2] * nz;
-    const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, r, dij, v_n, a.eps);
+    const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, r, dij, v_n, a.eps, c,
+                                               T(0.5) * di * dj / (di + dj));
     T fx = fn * nx, fy = fn * ny, fz = fn * nz;
     T* ai = acc + W * int64_t(i);
     T* aj = acc + W * int64_t(j);
@@ -138,7 +139,8 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
 // a block of BLOCK lanes (structure of arrays); a branch-free loop over the lanes evaluates the law
 // (the compiler vectorises it: no calls, selects for every branch, -fno-math-errno for the square
 // roots); the forces and torques are then scattered in slot order, so every particle sums its
-// contributions in the order of the scalar loop.  Rolling resistance and the LJ normal law keep the
+// contributions in the order of the scalar loop.  Rolling resistance and the normal laws outside the
+// registry's normal_in_lanes (they read R_eff, cohesion or the distance itself) keep the
 // scalar loop (pair_range).
 constexpr int BLOCK = 16;
 
@@ -165,7 +167,8 @@ void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
     const T v[3] = {L.vx[q], L.vy[q], L.vz[q]};
     const T n[3] = {nx, ny, nz};
     const T v_n = v[0] * nx + v[1] * ny + v[2] * nz;
-    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, r, L.dij[q], v_n, eps);
+    // the lanes hold only what the lanes' laws read (normal_in_lanes): no coefficient row, no R_eff
+    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, r, L.dij[q], v_n, eps, nullptr, T(0));
     T fx = fn * nx, fy = fn * ny, fz = fn * nz;
     if (TANG) {
       T sv[3] = {v[0] - v_n * nx, v[1] - v_n * ny, v[2] - v_n * nz};
@@ -322,7 +325,7 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
     const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
     T* dst = k == 0 ? out : bufs[k - 1].data();
-    if constexpr (ROLL == ROLLING_NONE && NORMAL != LJ)
+    if constexpr (ROLL == ROLLING_NONE && normal_in_lanes(NORMAL))
       pair_range_blocked<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC>(a, p0, p1, dst);
     else
       pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC, ROLL>(a, p0, p1, dst);
@@ -399,9 +402,7 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
   T* out = acc->typed_data();
   const int64_t nt = threads > 0 ? threads : pool.num_threads();
   const bool d = damping, f = friction, sp = spin, per = periodic;
-  if (normal == HERTZ) d2<T, HERTZ>(a, out, pool, nt, d, f, history, sp, per, rolling);
-  else if (normal == LJ) d2<T, LJ>(a, out, pool, nt, d, f, history, sp, per, rolling);
-  else d2<T, LINEAR>(a, out, pool, nt, d, f, history, sp, per, rolling);
+  with_normal(normal, [&](auto N) { d2<T, decltype(N)::value>(a, out, pool, nt, d, f, history, sp, per, rolling); });
   return ffi::Error::Success();
 }
 

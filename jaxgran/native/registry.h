@@ -11,10 +11,17 @@ enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
 enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
 enum Rolling { ROLLING_SDS = 1, ROLLING_NONE = 0 };
 
-// the rolling and history codes the kernels are compiled for (their dispatch is generated from these)
+// the normal, rolling and history codes the kernels are compiled for (their dispatch is generated from these)
+#define JAXGRAN_NORMAL_CODES(X) X(LINEAR) X(HERTZ) X(LJ)
 #define JAXGRAN_ROLLING_CODES(X) X(ROLLING_SDS) X(ROLLING_NONE)
 #define JAXGRAN_HISTORY_CODES(X) X(SPRING) X(PROJECTED) X(NONE)
 
+template <typename F>
+inline void with_normal(int64_t code, F&& f) {
+#define JAXGRAN_WITH(C) if (code == C) return f(std::integral_constant<int, C>{});
+  JAXGRAN_NORMAL_CODES(JAXGRAN_WITH)
+#undef JAXGRAN_WITH
+}
 template <typename F>
 inline void with_rolling(int64_t code, F&& f) {
 #define JAXGRAN_WITH(C) if (code == C) return f(std::integral_constant<int, C>{});
@@ -26,6 +33,11 @@ inline void with_history(int64_t code, F&& f) {
 #define JAXGRAN_WITH(C) if (code == C) return f(std::integral_constant<int, C>{});
   JAXGRAN_HISTORY_CODES(JAXGRAN_WITH)
 #undef JAXGRAN_WITH
+}
+
+// the normal laws that the pair kernel's SIMD lanes implement (the others take its scalar loop)
+constexpr bool normal_in_lanes(int code) {
+  return code == LINEAR || code == HERTZ;
 }
 
 // floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model

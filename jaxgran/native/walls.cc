@@ -62,7 +62,7 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
       const T cx = -a.R * n[0], cy = -a.R * n[1];
       const T vr[3] = {v[0] - a.omega * (-cy), v[1] - a.omega * cx, v[2]};
       const T v_n = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
-      const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, h, reach, v_n, a.eps);
+      const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, h, reach, v_n, a.eps, c, reach);
       for (int k = 0; k < 3; ++k) F[k] = fn * n[k];
       if (TANG) {
         T s[3] = {vr[0] - v_n * n[0], vr[1] - v_n * n[1], vr[2] - v_n * n[2]};
@@ -118,7 +118,8 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
           const T nb[3] = {rij[0] / r, rij[1] / r, rij[2] / r};
           const T vr[3] = {v[0] + a.omega * by, v[1] - a.omega * bx, v[2]};
           const T v_n = vr[0] * nb[0] + vr[1] * nb[1] + vr[2] * nb[2];
-          const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, ov, r, breach, v_n, a.eps);
+          const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, ov, r, breach, v_n, a.eps, c,
+                                                     T(0.5) * a.diam[i] * a.dw / (a.diam[i] + a.dw));
           for (int k = 0; k < 3; ++k) F[k] += fn * nb[k];
           if (FRIC) {
             T w[3] = {T(0), T(0), a.omega * (T(1) - wi)};
@@ -143,7 +144,8 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
       const T nz[2] = {T(1), T(-1)};
       for (int q = 0; q < 2; ++q) {
         const T ov = reach - hs[q];
-        if (ov > 0) F[2] += nz[q] * normal_force<T, NORMAL, DAMP>(k_n, gamma_n, ov, hs[q], reach, v[2] * nz[q], a.eps);
+        if (ov > 0) F[2] += nz[q] * normal_force<T, NORMAL, DAMP>(k_n, gamma_n, ov, hs[q], reach, v[2] * nz[q], a.eps,
+                                                                  c, reach);
       }
     }
     out[0] = F[0]; out[1] = F[1]; out[2] = F[2];
@@ -265,9 +267,7 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   a.dz = s[WALL_DZ];
   a.threads = threads;
   T* out = acc->typed_data();
-  if (normal == HERTZ) w1<T, HERTZ>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
-  else if (normal == LJ) w1<T, LJ>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
-  else w1<T, LINEAR>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling);
+  with_normal(normal, [&](auto N) { w1<T, decltype(N)::value>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling); });
   return ffi::Error::Success();
 }
 
