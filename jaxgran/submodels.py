@@ -101,12 +101,25 @@ def lj(c, ov, dist, reach, epsilon, reff):
     return jnp.where(ov > 0, 48.0 * epsilon / sigma * s6 * (s6 - 0.5) / s, 0.0)
 
 
+def dmt(c, ov, dist, reach, epsilon, reff):
+    """DMT (Derjaguin-Muller-Toporov) cohesion, LAMMPS GRANULAR's ``normal dmt``
+    (gran_sub_mod_normal.cpp): the Hertz force minus the constant pull-off force,
+
+        f = k_n delta^{3/2} - 4 pi w R_eff,     w = ``cohesion`` (surface energy per area),
+
+    acting while the spheres overlap (DMT is not "beyond contact"), so a resting pair sits at
+    delta_0 = (4 pi w R_eff / k_n)^{2/3} and is pulled apart by a force of 4 pi w R_eff.  LAMMPS
+    writes the elastic part k a delta with a = sqrt(delta R_eff), k = 4/3 E_eff: its k is
+    k_n / sqrt(R_eff) here (docs/model.md, "Cohesion")."""
+    return c.k_n * ov * jnp.sqrt(ov) - 4.0 * jnp.pi * c.cohesion * reff
+
+
 def _linear_stiffness(k_n, reach, epsilon):
     return k_n
 
 
 def _hertz_stiffness(k_n, reach, epsilon):
-    """d/d delta of k_n delta^{3/2} at delta = CHECK_OVERLAP x reach."""
+    """d/d delta of k_n delta^{3/2} at delta = CHECK_OVERLAP x reach (DMT's constant pull-off adds none)."""
     return 1.5 * k_n * math.sqrt(CHECK_OVERLAP * reach)
 
 
@@ -207,6 +220,10 @@ NORMAL = {m.name: m for m in (
              stiffness=_hertz_stiffness, positive=("k_n",), lanes=True),
     SubModel("normal", "lj", "repulsive Lennard-Jones", ("epsilon",), native=2, fn=lj, effect="normal_lj",
              stiffness=_lj_stiffness),
+    SubModel("normal", "dmt", "DMT cohesion (LAMMPS normal dmt), f = k_n delta^1.5 - 4 pi w R_eff",
+             ("k_n", "cohesion"), native=3, fn=dmt, effect="normal_dmt", stiffness=_hertz_stiffness,
+             positive=("k_n",),
+             doc=dict(cohesion="surface energy w of the DMT normal law: pull-off force 4 pi w R_eff (normal dmt)")),
 )}
 DAMPING = {m.name: m for m in (
     SubModel("damping", "viscous", "Eq. 2", ("gamma_n",), native=1, fn=viscous, effect="damping"),

@@ -47,10 +47,11 @@ CASES = [(nm, d, f, h, "none") for nm in ("linear",) for d in ("viscous", "none"
          for h in ("spring", "spring_projected", "none")] + [
     ("hertz", "viscous", "viscous_coulomb", "spring", "none"),
     ("lj", "viscous", "viscous_coulomb", "spring", "none"),
+    ("dmt", "viscous", "viscous_coulomb", "spring", "none"),
     ("linear", "viscous", "viscous_coulomb", "spring", "sds"),
 ]
 # coefficients of the sub-models beyond the paper's, so that each row's sub-models act
-EXTRA = dict(k_r=300.0, gamma_r=0.5, mu_r=0.05)
+EXTRA = dict(k_r=300.0, gamma_r=0.5, mu_r=0.05, cohesion=0.3)
 
 
 def _extra():
@@ -217,3 +218,22 @@ def test_unbuildable_native_kernels_fall_back_with_a_warning_or_fail_when_requir
     assert not jg.native.available() and jg.native.reason() == "JAXGRAN_NATIVE=0"
     assert core.kernel_of(scenes.box_scene(dtype="float64").model)["kernel"] == "jnp"
 
+
+@pytest.mark.parametrize("wall_type", ["smooth", "spheres"])
+def test_native_walls_match_the_jnp_walls_with_the_cohesive_law(wall_type):
+    """The DMT normal law at the cylinder, the caps and the wall's fixed spheres (their R_eff: the
+    particle's radius at the flat surfaces, r r_b / (r + r_b) at a sphere), native against jnp."""
+    cm = ContactModel(normal="dmt")
+    sc = scenes.drum(D=12, L=10, ends="caps", dtype="float64", contact=cm, wall_type=wall_type, **_extra())
+    st = _dense_state(sc, 900, None, seed=13).replace(step=jnp.asarray(777, jnp.int32))
+    p = sc.params.replace(omega=jnp.asarray(0.2))
+    got = jax.jit(core.parts(sc.model, p, kernel="native")["walls"])(st)
+    want = jax.jit(core.parts(sc.model, p, kernel="jnp")["walls_ref"])(st)
+    hertz = sc.replace(contact=ContactModel(normal="hertz"))
+    plain = jax.jit(core.parts(hertz.model, p, kernel="jnp")["walls_ref"])(st)
+    pulled = np.linalg.norm(np.asarray(want[0]) - np.asarray(plain[0]), axis=-1) > 0
+    assert pulled.sum() > 50                                          # the cohesion acts at the walls
+    for g, w in zip(got, want):
+        if w is not None:
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10,
+                                       atol=1e-12 * float(jnp.max(jnp.abs(w))))

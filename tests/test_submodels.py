@@ -48,6 +48,15 @@ def _row_lj():
     assert _normal("lj") == pytest.approx(_lj_expected(), rel=1e-12)
 
 
+def _row_dmt():
+    # Hertz minus the pull-off 4 pi w R_eff (R_eff = 0.25 in _normal), w from the cohesion table
+    c = Coeffs(**{**{f: C.__dict__[f] for f in SM.COEFFS}, "cohesion": jnp.asarray([0.3])})
+    law = ContactLaw(normal="dmt", damping="none")
+    f = float(law.normal_force(c, jnp.asarray([0.01]), jnp.asarray([1.0]), jnp.asarray([1.01]), jnp.asarray([0.0]),
+                               1.0, jnp.asarray([0.25]))[0])
+    assert f == pytest.approx(K_N * 0.01 ** 1.5 - 4 * np.pi * 0.3 * 0.25, rel=1e-12)
+
+
 def _row_viscous():
     assert _normal("linear", True, v_n=-0.3) - _normal("linear") == pytest.approx(G_N * 0.3, rel=1e-12)   # Eq. 2
 
@@ -117,6 +126,7 @@ def _row_sds():
 
 
 ROWS = {("normal", "linear"): _row_linear, ("normal", "hertz"): _row_hertz, ("normal", "lj"): _row_lj,
+        ("normal", "dmt"): _row_dmt,
         ("damping", "viscous"): _row_viscous, ("damping", "tsuji"): _row_tsuji,
         ("friction", "viscous_coulomb"): _row_viscous_coulomb,
         ("history", "spring"): _row_spring, ("history", "spring_projected"): _row_spring_projected,
@@ -143,7 +153,7 @@ def test_generated_header_is_current():
 
 def test_native_codes_and_flags_come_from_the_registry():
     from jaxgran import native
-    assert native.NORMAL_CODES == {"linear": 0, "hertz": 1, "lj": 2}
+    assert native.NORMAL_CODES == {"linear": 0, "hertz": 1, "lj": 2, "dmt": 3}
     assert set(native.HISTORY_CODES) == {n for n, m in SM.HISTORY.items() if m.native is not None}
     bits = [native.FLAG_DAMPING, native.FLAG_FRICTION, native.FLAG_SPIN, native.FLAG_PERIODIC, native.FLAG_ROUGH,
             native.FLAG_CAPS]

@@ -45,13 +45,15 @@ inline T snorm(T x, T y, T z) {
 // radius at a flat wall).
 template <typename T, int NORMAL, bool DAMP>
 inline T normal_force(T k_n, T gamma_n, T overlap, T dist, T reach, T v_n, T eps, const T* c, T reff) {
-  static_assert(NORMAL == LINEAR || NORMAL == HERTZ || NORMAL == LJ,
+  static_assert(NORMAL == LINEAR || NORMAL == HERTZ || NORMAL == LJ || NORMAL == DMT,
                 "a normal sub-model with a native code needs its branch here");
   T fn;
   if constexpr (NORMAL == LINEAR) {
     fn = k_n * overlap;                                      // Eq. 1
   } else if constexpr (NORMAL == HERTZ) {
     fn = k_n * overlap * std::sqrt(overlap);
+  } else if constexpr (NORMAL == DMT) {                      // Hertz minus the DMT pull-off 4 pi w R_eff
+    fn = k_n * overlap * std::sqrt(overlap) - T(4) * T(3.14159265358979323846) * c[C_COHESION] * reff;
   } else {                                                   // repulsive LJ, cut at reach
     const T sigma = reach / std::pow(T(2), T(1) / T(6));
     T s = dist / sigma;

@@ -7,12 +7,12 @@
 
 namespace jaxgran {
 
-enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2 };
+enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2, DMT = 3 };
 enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
 enum Rolling { ROLLING_SDS = 1, ROLLING_NONE = 0 };
 
 // the normal, rolling and history codes the kernels are compiled for (their dispatch is generated from these)
-#define JAXGRAN_NORMAL_CODES(X) X(LINEAR) X(HERTZ) X(LJ)
+#define JAXGRAN_NORMAL_CODES(X) X(LINEAR) X(HERTZ) X(LJ) X(DMT)
 #define JAXGRAN_ROLLING_CODES(X) X(ROLLING_SDS) X(ROLLING_NONE)
 #define JAXGRAN_HISTORY_CODES(X) X(SPRING) X(PROJECTED) X(NONE)
 
@@ -56,10 +56,11 @@ constexpr int C_GAMMA_N = 1;
 constexpr int C_GAMMA_S = 2;
 constexpr int C_MU = 3;
 constexpr int C_K_S = 4;
-constexpr int C_K_R = 5;
-constexpr int C_GAMMA_R = 6;
-constexpr int C_MU_R = 7;
-constexpr int N_COEFFS = 8;
+constexpr int C_COHESION = 5;
+constexpr int C_K_R = 6;
+constexpr int C_GAMMA_R = 7;
+constexpr int C_MU_R = 8;
+constexpr int N_COEFFS = 9;
 
 constexpr int PAIR_DT = 0;
 constexpr int PAIR_U_RESET = 1;
