@@ -25,6 +25,9 @@ Cases (each printed as one line per code, then a JSON summary):
 5. rolling resistance (``rolling sds``, the deck ``rolling_sds.in`` beside this script): a small
    sphere launched rolling without slipping on a rough floor stops where a constant rolling torque
    mu_r |f_n| R says it must (``--case rolling``)
+6. cohesion (``normal dmt``, the deck ``cohesion_dmt.in``): two spheres leaving the DMT rest overlap
+   just below and just above the analytic escape speed stay bound or separate, in jaxgran (jnp and
+   native) and in LAMMPS alike, their separations step by step side by side (``--case cohesion``)
 """
 from __future__ import annotations
 
@@ -349,7 +352,63 @@ def rolling(dt=0.005, mu_rs=(0.1, 0.2), t_end=4.0):
     return rows
 
 
-CASES = ("collisions", "sliding", "hold", "drum", "rolling")
+# ----------------------------------------------------------------------------- 6. cohesion (DMT)
+COHESION_DECK = Path(__file__).with_name("cohesion_dmt.in")
+
+
+def cohesion(dt=0.005, w=0.3, nu=0.3, t_end=20.0, fractions=(0.9, 0.97, 1.03, 1.1)):
+    """Two equal spheres under the DMT law (``normal dmt``) leaving the rest overlap delta_0 at a
+    fraction of the analytic escape speed sqrt(2 (3/5) F_po delta_0 / m_eff): jaxgran (jnp and
+    native) and LAMMPS (the committed deck) side by side, their separations every step."""
+    import tempfile
+    d = D_SMALL
+    reff = d / 4
+    f_po = 4 * math.pi * w * reff
+    delta0 = (f_po / K_N) ** (2 / 3)
+    m = RHO * math.pi * d ** 3 / 6
+    v_star = math.sqrt(2 * 0.6 * f_po * delta0 / (m / 2))
+    E = K_N / math.sqrt(reff) * 0.75 * 2 * (1 - nu ** 2)      # LAMMPS's k sqrt(R_eff) = jaxgran's k_n
+    n = int(round(t_end / dt))
+    sc = scenes.box_scene(half=6.0, dtype="float64", dt=dt, k_n=K_N, cohesion=w,
+                          contact=ContactModel(normal="dmt", damping="none", friction="none", history="none"))
+    r0 = d - delta0
+    rows = []
+    from lammps import lammps as L
+    for f in fractions:
+        v = f * v_star
+        row = dict(fraction_of_escape_speed=f, v_rel=v, delta0=delta0, pull_off=f_po)
+        seps = {}
+        for kernel in ("jnp", "native"):
+            sim = jg.Simulation(sc, kernel=kernel)
+            st = sim.init_state([[-r0 / 2, 0, 0], [r0 / 2, 0, 0]], [[-v / 2, 0, 0], [v / 2, 0, 0]],
+                                diameter=[d, d], species=[0, 0])
+            _, rec = sim.rollout(sc.params, st, n, record=lambda s: s.position[1, 0] - s.position[0, 0])
+            seps[kernel] = np.asarray(rec)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "dmt.txt"
+            var = dict(dt=dt, n=n, E=E, nu=nu, w=w, d=d, rho=RHO, x0=r0 / 2, v_rel=v, out=out)
+            args = ["-log", "none", "-screen", "none", "-nocite"]
+            for k_, v_ in var.items():
+                args += ["-var", k_, f"{v_:.17g}" if isinstance(v_, float) else str(v_)]
+            lmp = L(cmdargs=args)
+            lmp.file(str(COHESION_DECK))
+            lmp.close()
+            step, sep = np.loadtxt(out, comments="#").T
+        seps["lammps"] = sep[1:n + 1] if len(sep) > n else sep
+        k = min(len(seps["lammps"]), n)
+        for name, s_ in seps.items():
+            row[name + "_escaped"] = bool(s_[-1] > d + 0.01)
+            row[name + "_max_overlap"] = float(d - s_.min())
+        row["jnp_vs_native_max_diff"] = float(np.max(np.abs(seps["jnp"] - seps["native"])))
+        row["jaxgran_vs_lammps_max_diff"] = float(np.max(np.abs(seps["jnp"][:k] - seps["lammps"][:k])))
+        rows.append(row)
+        print(f"cohesion v = {f:.2f} v*: escaped jaxgran {row['jnp_escaped']} (native {row['native_escaped']}), "
+              f"LAMMPS {row['lammps_escaped']}; max |r_jaxgran - r_LAMMPS| = {row['jaxgran_vs_lammps_max_diff']:.3g} "
+              f"(delta_0 = {delta0:.4g}); jnp vs native {row['jnp_vs_native_max_diff']:.3g}", flush=True)
+    return rows
+
+
+CASES = ("collisions", "sliding", "hold", "drum", "rolling", "cohesion")
 
 
 def main(argv=None):
@@ -372,6 +431,8 @@ def main(argv=None):
         res["drum"] = drum(N=2000, D=20.0, L=30.0, t_end=20.0, window=(10.0, 20.0)) if a.quick else drum()
     if "rolling" in todo:
         res["rolling"] = rolling()
+    if "cohesion" in todo:
+        res["cohesion"] = cohesion()
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     print(json.dumps(res))
