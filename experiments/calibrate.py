@@ -50,7 +50,7 @@ def fit_restitution(target=0.5, out=Path("."), steps=150):
     def loss(theta):
         return (e(theta) - target) ** 2
     vg = jax.jit(jax.value_and_grad(loss))
-    theta, hist = S.calibrate(vg, {"gamma_n": 5.0}, optax.adam(0.5), steps=steps, tol=1e-12)
+    theta, hist = S.descend(vg, {"gamma_n": 5.0}, optax.adam(0.5), steps=steps, tol=1e-12)
     # analytic inverse: e = exp(-pi b / sqrt(w0^2 - b^2)), b = gamma/(2 m_eff), m_eff = 1/2
     lnE = -math.log(target)
     w0 = math.sqrt(1000.0 / 0.5)
@@ -78,7 +78,7 @@ def fit_repose(target_deg=30.0, out=Path("."), steps=6, seeds=6):
         loss = (angle - target_deg) ** 2
         return jnp.asarray(loss), {"mu": jnp.asarray(2 * (angle - target_deg) * d["derivative"])}
 
-    theta, hist = S.calibrate(vg, {"mu": 0.3}, optax.sgd(2e-4), steps=steps,
+    theta, hist = S.descend(vg, {"mu": 0.3}, optax.sgd(2e-4), steps=steps,
                               callback=lambda i, th, l: print(f"  repose iteration {i}: mu = {float(th['mu']):.3f}, "
                                                               f"loss = {l:.2f}", flush=True))
     plot(hist, out / "calibrate_repose.png", f"mu -> repose {target_deg} deg: mu = {theta['mu']:.3f}")

@@ -236,9 +236,9 @@ def _label(n):
 def _columns(d, m):
     """The design record ``d``'s CRN Jacobian row of measure ``m`` (per unit of each coefficient),
     its standard errors, and the single-member scatter of ``m``."""
-    from jaxgran import calibration as K
+    from jaxgran.sensitivity import crn_estimate
     a = np.array(d["y"][m]).reshape(len(KEYS), 2, d["seeds"])
-    J, J_se = K.crn_columns(a, [d["h"][k] for k in KEYS])
+    J, J_se, _ = crn_estimate(a[:, 0], a[:, 1], [d["h"][k] for k in KEYS])
     return J, J_se, math.sqrt(a.var(axis=2, ddof=1).mean())
 
 

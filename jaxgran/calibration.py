@@ -40,8 +40,8 @@ from . import config as C, ensemble, io
 from .errors import ConfigError
 from .measures import SERIES
 from .precision import x64
-from .runner import check_output_folder
-from .sensitivity import config_value, time_mean
+from .io import check_output_folder
+from .sensitivity import config_value, crn_estimate, time_mean
 
 # the observables a target may name: short names for the two a drum is calibrated on, and any series
 ALIASES = {"repose": "repose_deg", "speed": "surface_speed"}
@@ -236,14 +236,6 @@ def evaluate(cfg, theta: dict, keys, h: dict, labels, seeds, window, seed0, log=
                 particle_steps=cost, wall_s=wall)
 
 
-def crn_columns(a, h):
-    """One row of the CRN Jacobian and its standard errors from the members ``a`` (coefficient,
-    sign -/+, seed) run at theta_k -/+ h_k: the mean over seeds of each pair's central difference."""
-    a = np.asarray(a, float)
-    per = (a[:, 1] - a[:, 0]) / (2 * np.asarray(h, float))[:, None]
-    return per.mean(1), per.std(1, ddof=1) / math.sqrt(a.shape[-1])
-
-
 def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, log=print, progress=False,
                   parts=None):
     """Value and CRN Jacobian of the measures' ensemble means at ``theta`` on one drum: member
@@ -258,7 +250,7 @@ def _evaluate_one(cfg, theta: dict, keys, h: dict, names, seeds, window, seed0, 
     val, val_se = np.zeros(m), np.zeros(m)
     for i, n in enumerate(names):
         a = y[n].reshape(p, 2, seeds)
-        J[i], J_se[i] = crn_columns(a, [h[k] for k in keys])
+        J[i], J_se[i], _ = crn_estimate(a[:, 0], a[:, 1], [h[k] for k in keys])   # (p, seeds) pairs
         # the seeds are the independent units: one mean per seed over its 2p members
         per_seed = a.mean(axis=(0, 1))
         val[i], val_se[i] = per_seed.mean(), per_seed.std(ddof=1) / math.sqrt(seeds)

@@ -429,7 +429,7 @@ def cli(a):
     grid = parse_grid(a.grid)
     mem = members(cfg, a.seeds, grid)
     out = Path(a.out) if a.out else Path("runs") / (cfg["run"]["name"] + "-sweep")
-    from .runner import check_output_folder, replace_folder
+    from .io import check_output_folder, replace_folder
     check_output_folder(out)
     if out.exists() and any(out.iterdir()) and not a.force:
         raise ConfigError(f"output directory {str(out)!r} exists and is not empty: use --force or another --out")

@@ -1,4 +1,7 @@
-"""Run files (HDF5) and exports.
+"""Run files (HDF5), exports, and the file-system primitives every writer shares: atomic text
+files (:func:`write_text_atomic`), the writability probe (:func:`unwritable`), the output-folder
+check, the staged folder and its atomic swap (:func:`staging`, :func:`replace_folder`,
+:func:`exchange`) and the run locks (:func:`lock_run`).
 
 A run folder (format ``jaxgran-run``, version 3)::
 
@@ -48,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -499,3 +503,114 @@ def export_xyz(run: dict, path, every: int = 1):
     except OSError as e:
         raise _write_failed(tmp, path, e, "the export", ": choose another place with -o FILE") from None
     return path
+
+
+# ------------------------------------------------ the file-system primitives (one module: here)
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where the system
+    cannot (then the caller falls back on two renames)."""
+    import ctypes
+    import ctypes.util
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    rc = fn(AT_FDCWD, os.fsencode(str(a)), AT_FDCWD, os.fsencode(str(b)), RENAME_EXCHANGE)
+    return rc == 0
+
+
+def replace_folder(new: Path, out: Path):
+    """Put the staged folder ``new`` in the place of ``out`` (which may not exist), whole: one
+    atomic exchange where the system has it (``out`` is never missing), else two renames."""
+    if not out.exists():
+        os.replace(new, out)
+        return
+    if exchange(new, out):
+        shutil.rmtree(new)
+        return
+    old = out.parent / f".{out.name}.old"
+    if old.exists():
+        shutil.rmtree(old)
+    os.replace(out, old)
+    os.replace(new, out)
+    shutil.rmtree(old)
+
+
+def check_output_folder(out: Path):
+    """A run's output folder must be a folder of its own: not a symbolic link (``--force`` would
+    replace the link, not the run it points to, and the run's lock would be another file), not the
+    current folder or one above it (``--out .`` with ``--force`` would replace the working folder),
+    and writable.  One line, before any work."""
+    out = Path(out)
+    if out.is_symlink():
+        raise ConfigError(f"output {str(out)!r} is a symbolic link (to {os.readlink(out)!r}): give the folder itself "
+                          f"as --out")
+    res = out.resolve()
+    cwd = Path.cwd().resolve()
+    if res == cwd or res in cwd.parents or out.name in ("", ".", ".."):
+        raise ConfigError(f"output {str(out)!r} is the current folder or one above it: a run needs a folder of its "
+                          f"own, e.g. --out runs/NAME")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"output {str(out)!r} is a file: expected a directory (use another --out)")
+    parent = unwritable(out)
+    if parent is not None:
+        raise ConfigError(f"output {str(out)!r} cannot be written ({parent} is read-only): choose another --out")
+
+
+def staging(out: Path) -> Path:
+    """The hidden folder beside ``out`` where a new run is built before it replaces ``out``."""
+    return out.parent / f".{out.name}.new"
+
+
+_LOCKS = {}
+
+
+def lock_run(out: Path):
+    """An exclusive lock on the run ``out`` (a hidden file beside it, so that it survives the
+    folder's replacement), held until the process ends; a second process writing the same run
+    gets a clear error (within one process the lock is shared)."""
+    import atexit
+    import fcntl
+    # on the folder the path resolves to: a symbolic link to a run folder must not be a way around it
+    res = Path(out).resolve()
+    path = res.parent / f".{res.name}.lock"
+    if str(path) in _LOCKS:
+        return _LOCKS[str(path)]
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise ConfigError(f"{out}: another jaxgran process is writing this run (lock {path}); "
+                              f"wait for it to finish or stop it first") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        # the holder removed the file between our open and our lock: lock the new one instead
+        os.close(fd)
+    if not _LOCKS:
+        atexit.register(_release_locks)
+    _LOCKS[str(path)] = fd
+    return fd
+
+
+def _release_locks():
+    """At exit: remove the lock files this process holds (while still holding them, so that
+    no other process can lock the removed file; see the inode check in :func:`lock_run`)."""
+    for path, fd in list(_LOCKS.items()):
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _LOCKS.clear()

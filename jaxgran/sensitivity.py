@@ -199,6 +199,20 @@ def time_mean(series, key, r0, r1):
     return y[:, sel].mean(1)
 
 
+def crn_estimate(lo, hi, h):
+    """The common-random-numbers central difference, written once for the sensitivities and the
+    calibration: ``lo`` and ``hi`` (..., seeds) are the measure of each seed's member pair run at
+    theta - h and theta + h (``h``: a scalar or one per leading row).  Returns (derivative,
+    stderr, per_seed): the mean over seeds of (hi - lo) / 2h, its standard error from the
+    scatter over seeds (NaN for one seed; the seeds are the independent units), and each seed's."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    h = np.asarray(h, float)
+    per = (hi - lo) / (2 * (h[..., None] if h.ndim else h))
+    n = per.shape[-1]
+    se = per.std(-1, ddof=1) / math.sqrt(n) if n > 1 else np.full(per.shape[:-1], math.nan)
+    return per.mean(-1), se, per
+
+
 @x64
 def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r", window=(0.5, 1.0),
                    sharded: bool = True, log=print, progress=False, seed0: int = None, callback=None):
@@ -225,9 +239,9 @@ def crn_derivative(cfg, key: str, h: float, seeds: int = 8, measure: str = "S_r"
     ens.run(revolutions=window[1], progress=progress, callback=callback)
     y = time_mean(ens.series, measure, *window)
     lo, hi = y[:seeds], y[seeds:]
-    per = (hi - lo) / (2 * h)
-    return dict(value=float(np.r_[lo, hi].mean()), derivative=float(per.mean()), stderr=float(per.std(ddof=1) / math.sqrt(seeds)) if seeds > 1
-                else math.nan, per_seed=per, lo=lo, hi=hi, theta=base, h=h, wall_s=ens.wall_s,
+    der, se, per = crn_estimate(lo, hi, h)
+    return dict(value=float(np.r_[lo, hi].mean()), derivative=float(der), stderr=float(se),
+                per_seed=per, lo=lo, hi=hi, theta=base, h=h, wall_s=ens.wall_s,
                 seeds=[lab["initial.seed"] for _, lab in mem[:seeds]], series=ens.series_arrays())
 
 
@@ -300,9 +314,11 @@ def config_value(cfg, key):
 
 
 @x64
-def calibrate(value_and_grad, theta0: dict, optimizer=None, steps: int = 50, tol: float = 0.0, callback=None):
-    """Minimise a loss with optax.  ``value_and_grad(theta) -> (loss, grads)`` with dict
-    pytrees; returns (theta, history of losses)."""
+def descend(value_and_grad, theta0: dict, optimizer=None, steps: int = 50, tol: float = 0.0, callback=None):
+    """Minimise a loss by gradient descent with optax.  ``value_and_grad(theta) -> (loss, grads)``
+    with dict pytrees; returns (theta, history of losses).  (The study's calibration against
+    measured targets is :func:`jaxgran.calibration.calibrate`; this is the plain optimiser loop
+    that the pathwise-gradient fits of experiments/calibrate.py use.)"""
     import optax
     opt = optimizer or optax.adam(0.05)
     theta = {k: jnp.asarray(v, jnp.float64) for k, v in theta0.items()}

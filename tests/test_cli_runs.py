@@ -300,8 +300,8 @@ def test_a_link_to_a_run_folder_shares_its_lock(tmp_path):
     real.mkdir()
     link = tmp_path / "link"
     link.symlink_to(real)
-    fd = runner.lock_run(real)
-    assert runner.lock_run(link) == fd          # one lock file for the folder and every link to it
+    fd = io.lock_run(real)
+    assert io.lock_run(link) == fd          # one lock file for the folder and every link to it
 
 
 def test_sweep_force_replaces_a_run_folder_whole(tmp_path, capsys):

@@ -110,6 +110,7 @@ def _ensemble(path):
     return arrays, json.loads(r["attrs"]["member_labels"])
 
 
+@pytest.mark.slow     # 75 s; the default suite keeps the jobs on the scheduler and the merge of parts
 def test_a_sweep_on_a_dask_scheduler_gives_the_local_results(tmp_path, cluster):
     """``sweep --scheduler`` splits the members into tasks of --members-per-task and writes the same
     ensemble file as the same sweep run here (a calibration's evaluations: the slow test below)."""

@@ -177,3 +177,42 @@ def test_the_engine_rule_sees_a_reach_through(tmp_path):
     p = tmp_path / "x.py"
     p.write_text("from jaxgran.integrate import Engine\ne = Engine(sc)\nsim.engine.nb.grown(c, 1)\n")
     assert len(_engine_uses(p)) == 4
+
+
+def layers() -> dict:
+    """{module: layer}: 0 for a module importing no other jaxgran module, else one above the
+    highest layer it imports (in-function imports included; a subpackage counts as a module)."""
+    mods, top, inner = _graph()
+    g = {m: top[m] | inner[m] for m in mods}
+    memo = {}
+
+    def depth(m):
+        if m not in memo:
+            memo[m] = 1 + max((depth(t) for t in g[m] if t in mods), default=-1)
+        return memo[m]
+    return {m.removeprefix("jaxgran."): depth(m) for m in mods if m != "jaxgran"}
+
+
+def test_the_layer_table_of_the_docs_is_the_import_graph():
+    """docs/api.md's "Module layers" table lists every module at the layer the import graph puts it."""
+    text = (ROOT.parent / "docs" / "api.md").read_text()
+    table = text[text.index("## Module layers"):]
+    table = table[:table.index("\n\n", table.index("|---"))]
+    listed = {}
+    for row in table.splitlines():
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        if len(cells) >= 2 and cells[0].isdigit():
+            for name in cells[1].split(","):
+                listed[name.strip().strip("`")] = int(cells[0])
+    want = layers()
+    assert listed == want, {m: (listed.get(m), want.get(m)) for m in set(listed) | set(want)
+                            if listed.get(m) != want.get(m)}
+
+
+if __name__ == "__main__":
+    # print the table's rows: python tests/test_imports.py
+    by = {}
+    for m, k in sorted(layers().items()):
+        by.setdefault(k, []).append(f"`{m}`")
+    for k in sorted(by):
+        print(f"| {k} | {', '.join(by[k])} |")

@@ -43,7 +43,12 @@ def _dense_state(sc, n, side, seed, ends=None):
 
 
 # the cross-check table: (normal, damping, friction, history, rolling)
-CASES = [(nm, d, f, h, "none") for nm in ("linear",) for d in ("viscous", "none") for f in ("viscous_coulomb", "none")
+# the default suite runs every template parameter at least once (each slot's every choice, both
+# damping switches); the rest of the 2 x 2 x 3 linear grid is `slow` (about 14 s a row on CI)
+_FAST = {("viscous", "viscous_coulomb", "spring"), ("viscous", "none", "none"), ("none", "viscous_coulomb", "spring_projected"),
+         ("viscous", "viscous_coulomb", "none"), ("none", "none", "spring")}
+CASES = [pytest.param(nm, d, f, h, "none", marks=() if (d, f, h) in _FAST else pytest.mark.slow)
+         for nm in ("linear",) for d in ("viscous", "none") for f in ("viscous_coulomb", "none")
          for h in ("spring", "spring_projected", "none")] + [
     ("hertz", "viscous", "viscous_coulomb", "spring", "none"),
     ("lj", "viscous", "viscous_coulomb", "spring", "none"),
@@ -80,7 +85,13 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
 
 
 # (ends, rough, friction, history, rolling)
-WALL_CASES = [(ends, rough, fric, hist, "none") for ends in ("caps", "periodic") for rough in (True, False)
+# default: both ends, rough and smooth, each tangential choice once; the rest of the grid is `slow`
+_WALL_FAST = {("caps", True, "viscous_coulomb", "spring"), ("periodic", True, "viscous_coulomb", "spring_projected"),
+              ("caps", True, "none", "spring"), ("periodic", True, "viscous_coulomb", "none"),
+              ("caps", False, "viscous_coulomb", "spring"), ("periodic", False, "none", "none")}
+WALL_CASES = [pytest.param(ends, rough, fric, hist, "none",
+                           marks=() if (ends, rough, fric, hist) in _WALL_FAST else pytest.mark.slow)
+              for ends in ("caps", "periodic") for rough in (True, False)
               for fric, hist in (("viscous_coulomb", "spring"), ("viscous_coulomb", "none"), ("none", "spring"),
                                  ("viscous_coulomb", "spring_projected"), ("none", "none"))] + [
     ("caps", True, "viscous_coulomb", "spring", "sds"),

@@ -8,7 +8,7 @@ from nbclient import NotebookClient
 NB = Path(__file__).resolve().parent.parent / "docs" / "notebooks"
 
 
-@pytest.mark.parametrize("name", ["quickstart", "ensemble",
+@pytest.mark.parametrize("name", ["quickstart", pytest.param("ensemble", marks=pytest.mark.slow),
                                   pytest.param("sensitivity", marks=pytest.mark.slow)])
 def test_notebook_executes(name, tmp_path):
     nb = nbformat.read(NB / f"{name}.ipynb", as_version=4)

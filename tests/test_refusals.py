@@ -129,7 +129,7 @@ def test_export_refuses_a_directory_and_an_unwritable_place_in_one_line(tmp_path
 
 
 def test_force_swaps_the_new_run_in_without_a_moment_when_the_folder_is_missing(tmp_path):
-    from jaxgran.runner import exchange
+    from jaxgran.io import exchange
     a, b = tmp_path / "a", tmp_path / "b"
     a.mkdir()
     b.mkdir()
@@ -169,3 +169,26 @@ def test_an_interrupted_run_says_so_exits_130_and_resumes(tmp_path, sig):
     assert "interrupted; the last checkpoint is kept" in err and "Traceback" not in err
     q = _cli("resume", str(out), "--quiet", "--no-plots")
     assert q.returncode == 0, q.stderr
+
+
+def test_the_old_spelling_of_the_history_key_is_read_as_the_same_run(tmp_path):
+    """scene.tangential = "paper" | "paper_projected" | "lammps" | "none" (before the registry's names
+    became the config's) is scene.history = "spring" | "spring_projected" | "lammps" | "none": files,
+    --set and stored run configurations are read as the same runs; both keys, or an unknown old
+    value, are one line naming the new key."""
+    from jaxgran import config as C
+    for old, new in (("paper", "spring"), ("paper_projected", "spring_projected"), ("lammps", "lammps"),
+                     ("none", "none")):
+        f = tmp_path / f"{old}.toml"
+        f.write_text(f'[scene]\ntangential = "{old}"\n')
+        assert C.load(f)["scene"]["history"] == new
+        assert C.load(None, [f"scene.tangential='{old}'"])["scene"]["history"] == new
+        stored = C.dumps(C.load(None)).replace('history = "spring"', f'tangential = "{old}"')
+        assert C.from_stored(stored)["scene"]["history"] == new
+    both = tmp_path / "both.toml"
+    both.write_text('[scene]\ntangential = "paper"\nhistory = "spring"\n')
+    with pytest.raises(C.ConfigError, match="both name the history sub-model"):
+        C.load(both)
+    with pytest.raises(C.ConfigError, match="scene.history"):
+        C.load(None, ["scene.tangential='spring'"])
+    assert "tangential" not in C.dumps(C.load(None))         # what is written is the new spelling

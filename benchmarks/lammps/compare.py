@@ -302,6 +302,22 @@ def drum(N=8000, D=30.0, L=60.0, omega=0.2, dt=0.005, t_end=50.0, window=(30.0, 
     return out
 
 
+def run_deck(deck: Path, var: dict):
+    """Run a committed LAMMPS deck with ``-var`` values (floats to 17 digits) and its ``out`` file
+    in a temporary folder; returns the columns of that file."""
+    import tempfile
+    from lammps import lammps as L
+    with tempfile.TemporaryDirectory() as tmp:
+        var = dict(var, out=Path(tmp) / "out.txt")
+        args = ["-log", "none", "-screen", "none", "-nocite"]
+        for k, v in var.items():
+            args += ["-var", k, f"{v:.17g}" if isinstance(v, float) else str(v)]
+        lmp = L(cmdargs=args)
+        lmp.file(str(deck))
+        lmp.close()
+        return np.loadtxt(var["out"], comments="#").T
+
+
 # ----------------------------------------------------------------------------- 5. rolling to rest
 DECK = Path(__file__).with_name("rolling_sds.in")
 ROLL = dict(k_r=2000.0, gamma_r=1.0, mu=0.5, g=5.0, v0=1.0)
@@ -311,7 +327,6 @@ def rolling(dt=0.005, mu_rs=(0.1, 0.2), t_end=4.0):
     """Stopping distance of a sphere rolling on a rough floor under ``rolling sds``: analytic
     (a constant torque mu_r m g R, rolling about the arm h of jaxgran's wall contact), jaxgran
     (the paper's tangential law and LAMMPS's) and LAMMPS (the committed deck)."""
-    import tempfile
     d, g, v0 = D_SMALL, ROLL["g"], ROLL["v0"]
     m = RHO * math.pi * d ** 3 / 6
     h = 0.5 * d - m * g / K_N
@@ -331,18 +346,9 @@ def rolling(dt=0.005, mu_rs=(0.1, 0.2), t_end=4.0):
             x, v = np.asarray(rec[0])[:, 0, 0] + 3.0, np.asarray(rec[1])[:, 0, 0]
             k = int(np.argmax(v <= 0))
             row[name], row[name + "_t"] = float(x[k]), dt * (k + 1)
-        from lammps import lammps as L
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "roll.txt"
-            var = dict(dt=dt, n=n, k_n=K_N, gamma_n=G_N, k_s=K_S, x_gt=GS["ss"] / G_N, mu=ROLL["mu"], k_r=ROLL["k_r"],
-                       gamma_r=ROLL["gamma_r"], mu_r=mu_r, g=g, d=d, rho=RHO, y0=h, v0=v0, w0=-v0 / h, out=out)
-            args = ["-log", "none", "-screen", "none", "-nocite"]
-            for k_, v_ in var.items():
-                args += ["-var", k_, f"{v_:.17g}" if isinstance(v_, float) else str(v_)]
-            lmp = L(cmdargs=args)
-            lmp.file(str(DECK))
-            lmp.close()
-            step, x, v = np.loadtxt(out, comments="#").T
+        step, x, v = run_deck(DECK, dict(dt=dt, n=n, k_n=K_N, gamma_n=G_N, k_s=K_S, x_gt=GS["ss"] / G_N, mu=ROLL["mu"],
+                                         k_r=ROLL["k_r"], gamma_r=ROLL["gamma_r"], mu_r=mu_r, g=g, d=d, rho=RHO, y0=h,
+                                         v0=v0, w0=-v0 / h))
         k = int(np.argmax(v <= 0))
         row["lammps"], row["lammps_t"] = float(x[k]), float(step[k] * dt)
         rows.append(row)
@@ -360,7 +366,6 @@ def cohesion(dt=0.005, w=0.3, nu=0.3, t_end=20.0, fractions=(0.9, 0.97, 1.03, 1.
     """Two equal spheres under the DMT law (``normal dmt``) leaving the rest overlap delta_0 at a
     fraction of the analytic escape speed sqrt(2 (3/5) F_po delta_0 / m_eff): jaxgran (jnp and
     native) and LAMMPS (the committed deck) side by side, their separations every step."""
-    import tempfile
     d = D_SMALL
     reff = d / 4
     f_po = 4 * math.pi * w * reff
@@ -373,7 +378,6 @@ def cohesion(dt=0.005, w=0.3, nu=0.3, t_end=20.0, fractions=(0.9, 0.97, 1.03, 1.
                           contact=ContactModel(normal="dmt", damping="none", friction="none", history="none"))
     r0 = d - delta0
     rows = []
-    from lammps import lammps as L
     for f in fractions:
         v = f * v_star
         row = dict(fraction_of_escape_speed=f, v_rel=v, delta0=delta0, pull_off=f_po)
@@ -384,16 +388,7 @@ def cohesion(dt=0.005, w=0.3, nu=0.3, t_end=20.0, fractions=(0.9, 0.97, 1.03, 1.
                                 diameter=[d, d], species=[0, 0])
             _, rec = sim.rollout(sc.params, st, n, record=lambda s: s.position[1, 0] - s.position[0, 0])
             seps[kernel] = np.asarray(rec)
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "dmt.txt"
-            var = dict(dt=dt, n=n, E=E, nu=nu, w=w, d=d, rho=RHO, x0=r0 / 2, v_rel=v, out=out)
-            args = ["-log", "none", "-screen", "none", "-nocite"]
-            for k_, v_ in var.items():
-                args += ["-var", k_, f"{v_:.17g}" if isinstance(v_, float) else str(v_)]
-            lmp = L(cmdargs=args)
-            lmp.file(str(COHESION_DECK))
-            lmp.close()
-            step, sep = np.loadtxt(out, comments="#").T
+        step, sep = run_deck(COHESION_DECK, dict(dt=dt, n=n, E=E, nu=nu, w=w, d=d, rho=RHO, x0=r0 / 2, v_rel=v))
         seps["lammps"] = sep[1:n + 1] if len(sep) > n else sep
         k = min(len(seps["lammps"]), n)
         for name, s_ in seps.items():
