@@ -343,7 +343,7 @@ def native_supports(contact) -> bool:
 def header() -> str:
     """The C++ view of the registry (``jaxgran/native/registry.h``)."""
     def cname(prefix, m):
-        return prefix + {"spring_projected": "PROJECTED"}.get(m.name, m.name.upper())   # the C++ names
+        return prefix + m.name.upper()        # the C++ name: SLOT_NAME, the registry's name, one rule
 
     def enum(name, models, prefix=""):
         items = ", ".join(f"{cname(prefix, m)} = {m.native}" for m in models.values() if m.native is not None)
@@ -363,15 +363,15 @@ def header() -> str:
              "// The sub-model codes, flag bits, coefficient columns and scalar slots that the",
              "// Python side passes to the native kernels.",
              "#pragma once", "#include <cstdint>", "#include <type_traits>", "", "namespace jaxgran {", "",
-             enum("Normal", NORMAL), enum("History", HISTORY), enum("Rolling", ROLLING, "ROLLING_"), "",
+             enum("Normal", NORMAL, "NORMAL_"), enum("History", HISTORY, "HISTORY_"), enum("Rolling", ROLLING, "ROLLING_"), "",
              "// the normal, rolling and history codes the kernels are compiled for (their dispatch is generated from these)",
-             codes("JAXGRAN_NORMAL_CODES", NORMAL, ""),
-             codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), codes("JAXGRAN_HISTORY_CODES", HISTORY, ""), "",
+             codes("JAXGRAN_NORMAL_CODES", NORMAL, "NORMAL_"),
+             codes("JAXGRAN_ROLLING_CODES", ROLLING, "ROLLING_"), codes("JAXGRAN_HISTORY_CODES", HISTORY, "HISTORY_"), "",
              *dispatch("with_normal", "JAXGRAN_NORMAL_CODES"),
              *dispatch("with_rolling", "JAXGRAN_ROLLING_CODES"), *dispatch("with_history", "JAXGRAN_HISTORY_CODES"), "",
              "// the normal laws that the pair kernel's SIMD lanes implement (the others take its scalar loop)",
              "constexpr bool normal_in_lanes(int code) {",
-             "  return " + " || ".join(f"code == {cname('', m)}" for m in NORMAL.values()
+             "  return " + " || ".join(f"code == {cname('NORMAL_', m)}" for m in NORMAL.values()
                                        if m.native is not None and m.lanes) + ";", "}", "",
              "// floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model",
              f"constexpr int HISTORY_FLOATS = {widths['history']};",

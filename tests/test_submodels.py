@@ -181,7 +181,7 @@ def test_no_code_compares_normal_law_names_by_hand():
         for n in names:
             for m in re.finditer(rf"""(==|!=|\bin\s*\(?)\s*["']{n}["']|["']{n}["']\s*(==|!=)""", text):
                 bad.append(f"{p.name}: {m.group(0)}")
-    codes = [n.upper() for n in names]
+    codes = ["NORMAL_" + n.upper() for n in names]
     for p in list(root.rglob("*.cc")) + list(root.rglob("*.h")):
         if p.name == "registry.h":
             continue

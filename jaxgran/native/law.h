@@ -45,14 +45,14 @@ inline T snorm(T x, T y, T z) {
 // radius at a flat wall).
 template <typename T, int NORMAL, bool DAMP>
 inline T normal_force(T k_n, T gamma_n, T overlap, T dist, T reach, T v_n, T eps, const T* c, T reff) {
-  static_assert(NORMAL == LINEAR || NORMAL == HERTZ || NORMAL == LJ || NORMAL == DMT,
+  static_assert(NORMAL == NORMAL_LINEAR || NORMAL == NORMAL_HERTZ || NORMAL == NORMAL_LJ || NORMAL == NORMAL_DMT,
                 "a normal sub-model with a native code needs its branch here");
   T fn;
-  if constexpr (NORMAL == LINEAR) {
+  if constexpr (NORMAL == NORMAL_LINEAR) {
     fn = k_n * overlap;                                      // Eq. 1
-  } else if constexpr (NORMAL == HERTZ) {
+  } else if constexpr (NORMAL == NORMAL_HERTZ) {
     fn = k_n * overlap * std::sqrt(overlap);
-  } else if constexpr (NORMAL == DMT) {                      // Hertz minus the DMT pull-off 4 pi w R_eff
+  } else if constexpr (NORMAL == NORMAL_DMT) {                      // Hertz minus the DMT pull-off 4 pi w R_eff
     fn = k_n * overlap * std::sqrt(overlap) - T(4) * T(3.14159265358979323846) * c[C_COHESION] * reff;
   } else {                                                   // repulsive LJ, cut at reach
     const T sigma = reach / std::pow(T(2), T(1) / T(6));
@@ -66,7 +66,7 @@ inline T normal_force(T k_n, T gamma_n, T overlap, T dist, T reach, T v_n, T eps
 }
 
 // Transverse force t of a contact (ContactLaw.tangential_force) with sliding velocity s
-// and unit normal n; u (history, HIST != NONE) is advanced in place, zeroed on reset.
+// and unit normal n; u (history, HIST != HISTORY_NONE) is advanced in place, zeroed on reset.
 template <typename T, bool FRIC, int HIST>
 inline void tangential_force(T gamma_s, T mu, T k_s, T fn_abs, const T* s, const T* n, T* u, T dt,
                              T u_reset, T* t) {
@@ -76,8 +76,8 @@ inline void tangential_force(T gamma_s, T mu, T k_s, T fn_abs, const T* s, const
     const T sc = capscale(gamma_s * snorm(s[0], s[1], s[2]), limit);
     for (int k = 0; k < 3; ++k) t[k] = -gamma_s * s[k] * sc;
   }
-  if (HIST != NONE) {                                        // Eq. 5
-    if (HIST == PROJECTED) {                                 // rotate u into the tangent plane, keep |u|
+  if (HIST != HISTORY_NONE) {                                // Eq. 5
+    if (HIST == HISTORY_SPRING_PROJECTED) {              // rotate u into the tangent plane, keep |u|
       const T u0 = snorm(u[0], u[1], u[2]);
       const T un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
       T p[3] = {u[0] - un * n[0], u[1] - un * n[1], u[2] - un * n[2]};

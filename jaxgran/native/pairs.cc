@@ -71,9 +71,9 @@ struct Slot {
 // Pairs [p0, p1) into acc (N x W, W = 6 with spin, 3 without), zeroed by the caller.
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC, int ROLL>
 void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
-  constexpr bool TANG = FRIC || HIST != NONE;
-  constexpr bool HAS_U = HIST != NONE || ROLL != ROLLING_NONE;
-  constexpr int UR = HIST != NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
+  constexpr bool TANG = FRIC || HIST != HISTORY_NONE;
+  constexpr bool HAS_U = HIST != HISTORY_NONE || ROLL != ROLLING_NONE;
+  constexpr int UR = HIST != HISTORY_NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
   constexpr int W = SPIN ? 6 : 3;
   const int64_t S = a.S, H = a.H;
   Slot<T, HAS_U, PERIODIC> sl;
@@ -109,9 +109,9 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       }
       T t[3];
       T u[3] = {0, 0, 0};
-      if (HIST != NONE) { u[0] = a.u[H * p]; u[1] = a.u[H * p + 1]; u[2] = a.u[H * p + 2]; }
+      if (HIST != HISTORY_NONE) { u[0] = a.u[H * p]; u[1] = a.u[H * p + 1]; u[2] = a.u[H * p + 2]; }
       tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), sv, n, u, a.dt, a.u_reset, t);
-      if (HIST != NONE) { a.unew[H * p] = u[0]; a.unew[H * p + 1] = u[1]; a.unew[H * p + 2] = u[2]; }
+      if (HIST != HISTORY_NONE) { a.unew[H * p] = u[0]; a.unew[H * p + 1] = u[1]; a.unew[H * p + 2] = u[2]; }
       const T tx = t[0], ty = t[1], tz = t[2];
       fx += tx; fy += ty; fz += tz;
       if (SPIN) {
@@ -157,7 +157,7 @@ struct Lanes {
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
 void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
-  constexpr bool TANG = FRIC || HIST != NONE;
+  constexpr bool TANG = FRIC || HIST != HISTORY_NONE;
 #pragma GCC ivdep
   for (int q = 0; q < BLOCK; ++q) {
     const T r2 = L.r2[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
@@ -196,12 +196,12 @@ void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
 void lanes_scatter(const Lanes<T>& L, int nl, const Args<T>& a, T* acc) {
-  constexpr bool TANG = FRIC || HIST != NONE;
+  constexpr bool TANG = FRIC || HIST != HISTORY_NONE;
   constexpr int W = SPIN ? 6 : 3;
   const int64_t H = a.H;
   for (int q = 0; q < nl; ++q) {
     const int64_t p = L.slot[q];
-    if (HIST != NONE) { a.unew[H * p] = L.u0[q]; a.unew[H * p + 1] = L.u1[q]; a.unew[H * p + 2] = L.u2[q]; }
+    if (HIST != HISTORY_NONE) { a.unew[H * p] = L.u0[q]; a.unew[H * p + 1] = L.u1[q]; a.unew[H * p + 2] = L.u2[q]; }
     T* ai = acc + W * int64_t(L.i[q]);
     T* aj = acc + W * int64_t(L.j[q]);
     if (TANG && SPIN) {
@@ -252,7 +252,7 @@ constexpr int SWEEP = 512;
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
 void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
-  constexpr bool HAS_U = HIST != NONE;
+  constexpr bool HAS_U = HIST != HISTORY_NONE;
   const int64_t S = a.S, H = a.H;
   Lanes<T> L;
   // idle lanes hold a harmless contact (unit distance, zero coefficients): the law runs on

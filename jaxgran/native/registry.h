@@ -7,14 +7,14 @@
 
 namespace jaxgran {
 
-enum Normal { LINEAR = 0, HERTZ = 1, LJ = 2, DMT = 3 };
-enum History { SPRING = 1, PROJECTED = 2, NONE = 0 };
+enum Normal { NORMAL_LINEAR = 0, NORMAL_HERTZ = 1, NORMAL_LJ = 2, NORMAL_DMT = 3 };
+enum History { HISTORY_SPRING = 1, HISTORY_SPRING_PROJECTED = 2, HISTORY_NONE = 0 };
 enum Rolling { ROLLING_SDS = 1, ROLLING_NONE = 0 };
 
 // the normal, rolling and history codes the kernels are compiled for (their dispatch is generated from these)
-#define JAXGRAN_NORMAL_CODES(X) X(LINEAR) X(HERTZ) X(LJ) X(DMT)
+#define JAXGRAN_NORMAL_CODES(X) X(NORMAL_LINEAR) X(NORMAL_HERTZ) X(NORMAL_LJ) X(NORMAL_DMT)
 #define JAXGRAN_ROLLING_CODES(X) X(ROLLING_SDS) X(ROLLING_NONE)
-#define JAXGRAN_HISTORY_CODES(X) X(SPRING) X(PROJECTED) X(NONE)
+#define JAXGRAN_HISTORY_CODES(X) X(HISTORY_SPRING) X(HISTORY_SPRING_PROJECTED) X(HISTORY_NONE)
 
 template <typename F>
 inline void with_normal(int64_t code, F&& f) {
@@ -37,7 +37,7 @@ inline void with_history(int64_t code, F&& f) {
 
 // the normal laws that the pair kernel's SIMD lanes implement (the others take its scalar loop)
 constexpr bool normal_in_lanes(int code) {
-  return code == LINEAR || code == HERTZ;
+  return code == NORMAL_LINEAR || code == NORMAL_HERTZ;
 }
 
 // floats of per-contact history of a tangential (HISTORY_FLOATS) and a rolling model

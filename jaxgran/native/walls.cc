@@ -35,9 +35,9 @@ struct WallArgs {
 // added to its row of acc.
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL, bool CYL>
 inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
-  constexpr bool TANG = ROUGH && (FRIC || HIST != NONE);
+  constexpr bool TANG = ROUGH && (FRIC || HIST != HISTORY_NONE);
   constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
-  constexpr int UR = HIST != NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
+  constexpr int UR = HIST != HISTORY_NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
   constexpr int W = SPIN ? 6 : 3;
   const int64_t H = a.H;
   {
@@ -73,10 +73,10 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
           s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
         }
         T u[3] = {0, 0, 0};
-        if (HIST != NONE) { u[0] = a.u[H * i]; u[1] = a.u[H * i + 1]; u[2] = a.u[H * i + 2]; }
+        if (HIST != HISTORY_NONE) { u[0] = a.u[H * i]; u[1] = a.u[H * i + 1]; u[2] = a.u[H * i + 2]; }
         T t[3];
         tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), s, n, u, a.dt, a.u_reset, t);
-        if (HIST != NONE) { a.unew[H * i] = u[0]; a.unew[H * i + 1] = u[1]; a.unew[H * i + 2] = u[2]; }
+        if (HIST != HISTORY_NONE) { a.unew[H * i] = u[0]; a.unew[H * i + 1] = u[1]; a.unew[H * i + 2] = u[2]; }
         for (int k = 0; k < 3; ++k) F[k] += t[k];
         if (SPIN) {  // torque = -h n x f_t
           Tq[0] = -h * (n[1] * t[2] - n[2] * t[1]);
@@ -128,7 +128,7 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
                             vr[1] - v_n * nb[1] - (w[2] * rij[0] - w[0] * rij[2]),
                             vr[2] - v_n * nb[2] - (w[0] * rij[1] - w[1] * rij[0])};
             T t[3];
-            tangential_force<T, true, NONE>(gamma_s, mu, k_s, std::fabs(fn), s, nb, nullptr, a.dt, a.u_reset, t);
+            tangential_force<T, true, HISTORY_NONE>(gamma_s, mu, k_s, std::fabs(fn), s, nb, nullptr, a.dt, a.u_reset, t);
             for (int k = 0; k < 3; ++k) F[k] += t[k];
             if (SPIN) {
               Tq[0] -= wi * (rij[1] * t[2] - rij[2] * t[1]);
@@ -163,7 +163,7 @@ constexpr int WSWEEP = 256;
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL>
 void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
-  constexpr bool HAS_U = ROUGH && (HIST != NONE || ROLLS);
+  constexpr bool HAS_U = ROUGH && (HIST != HISTORY_NONE || ROLLS);
   const int64_t H = a.H;
   if (HAS_U) std::memset(a.unew + H * i0, 0, sizeof(T) * H * (i1 - i0));
   alignas(64) uint8_t flag[WSWEEP], near[WSWEEP];
