@@ -18,7 +18,7 @@ def _fake_cxx(tmp_path, sleep=1.0, version="fake-c++ 1.0"):
     cxx.write_text(textwrap.dedent(f"""\
         #!/bin/sh
         if [ "$1" = "--version" ]; then echo "{version}"; exit 0; fi
-        echo compile >> {log}
+        case " $* " in *" -c "*) echo object >> {log};; *) echo link >> {log};; esac
         sleep {sleep}
         out=""; prev=""
         for a in "$@"; do [ "$prev" = "-o" ] && out="$a"; prev="$a"; done
@@ -37,7 +37,9 @@ def test_concurrent_first_builds_compile_once(tmp_path):
     outs = [p.communicate(timeout=300) for p in procs]
     assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
     assert len({o[0].strip() for o in outs}) == 1
-    assert log.read_text().count("compile") == 1
+    assert log.read_text().count("link") == 1            # one build: its sources compiled side by side, one link
+    import importlib
+    assert log.read_text().count("object") == len(importlib.import_module("jaxgran.native.build").SRCS)
 
 
 def test_build_timeout_is_a_clear_error_and_leaves_no_library(tmp_path, monkeypatch):
@@ -94,14 +96,14 @@ def test_a_truncated_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch,
     import importlib
     B = importlib.import_module("jaxgran.native.build")
     so = B.build()
-    assert B.verified(so) and log.read_text().count("compile") == 1
-    assert B.build() == so and log.read_text().count("compile") == 1      # cached and verified: no compile
+    assert B.verified(so) and log.read_text().count("link") == 1
+    assert B.build() == so and log.read_text().count("link") == 1      # cached and verified: no compile
     so.write_bytes(so.read_bytes()[:3])                                      # truncated
     assert not B.verified(so)
     capsys.readouterr()
-    assert B.build() == so and log.read_text().count("compile") == 2
+    assert B.build() == so and log.read_text().count("link") == 2
     err = capsys.readouterr().err
     assert "does not match its digest" in err and "rebuilding" in err and err.count("\n") == 1
     assert B.verified(so)
     B.digest_path(so).unlink()                                              # a library cached before digests
-    assert B.build() == so and log.read_text().count("compile") == 3
+    assert B.build() == so and log.read_text().count("link") == 3

@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import jax
@@ -144,16 +145,18 @@ def _compile(cxx, so: Path, timeout: float, verbose: bool) -> Path:
     concurrent or killed build never leaves half a library that passes the check)."""
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=so.parent)
     os.close(fd)
-    cmd = [cxx, *_flags(), "-I", jax.ffi.include_dir(), *map(str, SRCS), "-o", tmp]
+    objs = tempfile.mkdtemp(dir=so.parent, prefix=".objects-")
+    # one compiler per source file, side by side (the kernels' template instantiations make each file
+    # a minute of work; on two cores this halves the first build), then one link
+    jobs = [[cxx, *_flags(), "-c", "-I", jax.ffi.include_dir(), str(src), "-o", str(Path(objs) / f"{src.stem}.o")]
+            for src in SRCS]
+    link = [cxx, *_flags(), *(j[-1] for j in jobs), "-o", tmp]
     if verbose:
-        say("jaxgran: compiling the native CPU kernels once (about a minute): " + " ".join(cmd))
+        say("jaxgran: compiling the native CPU kernels once (about a minute): "
+            + " & ".join(" ".join(j) for j in jobs) + "; " + " ".join(link))
     try:
-        try:
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-        except subprocess.TimeoutExpired:
-            raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
-        if r.returncode != 0:
-            raise RuntimeError(f"{cxx} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+        _run_all(cxx, jobs, timeout, parallel=max(1, min(len(jobs), os.cpu_count() or 1)))
+        _run_all(cxx, [link], timeout, parallel=1)
         dg = digest_path(so)
         dg_tmp = dg.with_name(dg.name + ".tmp")
         dg_tmp.write_text(_sha256(Path(tmp)) + "\n")
@@ -162,4 +165,29 @@ def _compile(cxx, so: Path, timeout: float, verbose: bool) -> Path:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        shutil.rmtree(objs, ignore_errors=True)
     return so
+
+
+def _run_all(cxx, cmds, timeout: float, parallel: int):
+    """Run the compiler commands, ``parallel`` at a time, all within ``timeout`` seconds; the first
+    failure stops the rest and is raised with the compiler's message."""
+    deadline = time.monotonic() + timeout
+    todo, running = list(cmds), []
+    try:
+        while todo or running:
+            while todo and len(running) < parallel:
+                running.append(subprocess.Popen(todo.pop(0), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                                text=True))
+            p = running[0]
+            try:
+                _, err = p.communicate(timeout=max(deadline - time.monotonic(), 0.01))
+            except subprocess.TimeoutExpired:
+                raise RuntimeError(f"{cxx} did not finish within {timeout:.0f} s (JAXGRAN_BUILD_TIMEOUT)") from None
+            running.pop(0)
+            if p.returncode != 0:
+                raise RuntimeError(f"{cxx} failed ({p.returncode}):\n{err[-2000:]}")
+    finally:
+        for p in running:
+            p.kill()
+            p.wait()
