@@ -319,6 +319,9 @@ def register(model: SubModel) -> SubModel:
         raise ValueError(f"{model.slot} model {model.name!r} is already registered")
     if model.name != "none" and (model.fn is None or not model.effect):
         raise ValueError(f"{model.slot} model {model.name!r}: a jnp function (fn) and an effect name are needed")
+    if model.slot == "normal" and model.stiffness is None:
+        raise ValueError(f"normal model {model.name!r}: a stiffness(k_n, reach, epsilon) is needed (the scene's "
+                         f"time-step check and collision time ask the law for it)")
     new = [c for c in model.coefficients if c not in COEFFS and c not in SCALAR_COEFFS]
     if new:
         raise ValueError(f"{model.slot} model {model.name!r}: coefficients {new} are not tables of Params "

@@ -232,6 +232,11 @@ def test_a_sub_model_registered_in_a_test_module_runs_and_is_the_one_used(monkey
     monkeypatch.setitem(submodels.FRICTION, "coulomb_only", mine)
     with pytest.raises(ValueError, match="already registered"):
         submodels.register(mine)
+    # a normal law must answer the scene's structural questions: without a stiffness it is refused
+    with pytest.raises(ValueError, match="stiffness"):
+        submodels.register(submodels.SubModel("normal", "quadratic", "f = k_n delta^2", ("k_n",),
+                                              fn=lambda c, ov, *a: c.k_n * ov * ov, effect="normal_quadratic"))
+    assert "quadratic" not in submodels.NORMAL
     sc = scenes.drum(D=8.0, L=8.0, ends="periodic", dtype="float64",
                      contact=jg.ContactModel(friction="coulomb_only", history="none"))
     assert "friction_coulomb" in sc.effects and "friction" not in sc.effects
