@@ -121,7 +121,7 @@ def test_a_coefficient_at_zero_keeps_its_sub_model_and_named_choices_get_their_p
         sim = jg.Simulation(sc, chunk=100)
         st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
         out[tang] = np.asarray(sim.run(st, 200).position)
-    np.testing.assert_allclose(out["paper"], out["none"], atol=1e-9)
+    np.testing.assert_allclose(out["spring"], out["none"], atol=1e-9)
 
 
 def test_gradient_at_a_zero_coefficient_is_computed_not_compiled_away():
