@@ -152,7 +152,7 @@ def _compile(cxx, so: Path, timeout: float, verbose: bool) -> Path:
             for src in SRCS]
     link = [cxx, *_flags(), *(j[-1] for j in jobs), "-o", tmp]
     if verbose:
-        say("jaxgran: compiling the native CPU kernels once (about a minute): "
+        say("jaxgran: compiling the native CPU kernels once (a few minutes): "
             + " & ".join(" ".join(j) for j in jobs) + "; " + " ".join(link))
     try:
         _run_all(cxx, jobs, timeout, parallel=max(1, min(len(jobs), os.cpu_count() or 1)))
