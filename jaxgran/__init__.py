@@ -19,9 +19,10 @@ _NAMES = {
     "PairList": "neighbours",
     "Run": "runner",
 }
-_MODULES = ("core", "calibration", "cluster", "initial", "scenes", "neighbours", "measures", "config", "io", "native", "precision", "contact",
-            "driver", "ensemble", "integrate", "outcomes", "plots", "report", "reproduce", "runner", "scene",
-            "sensitivity", "state", "submodels", "table1", "walls", "cli", "errors", "harness")
+_MODULES = ("core", "calibration", "cluster", "initial", "scenes", "neighbours", "measures", "config", "io",
+            "native", "precision", "contact", "driver", "ensemble", "integrate", "outcomes", "plots", "report",
+            "reproduce", "runner", "scene", "sensitivity", "state", "submodels", "table1", "walls", "cli", "errors",
+            "harness")
 
 __all__ = sorted(_NAMES) + list(_MODULES)
 

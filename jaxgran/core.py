@@ -150,8 +150,8 @@ def kernel_of(model, neighbours="auto", kernel="auto") -> dict:
 def parts(model, params, pair_list: PairList = None, neighbours="auto", kernel="auto") -> dict:
     """The step's parts as named pure functions of a state, for profiles, benchmarks and the
     kernels' cross-checks: ``pairs`` (pair forces summed, by the model's kernel), ``pairs_ref``
-    (the jnp law), ``pair_forces`` (the jnp law per pair: f, fn, contact, torques, u), ``forces``, ``integrate`` (forces + leapfrog + NaN check), ``trigger`` (the
-    rebuild test), ``rebuild`` and ``advance`` (one whole step; both need ``pair_list``),
+    (the jnp law), ``pair_forces`` (the jnp law per pair: f, fn, contact, torques, u), ``forces``,
+    ``integrate`` (forces + leapfrog + NaN check), ``trigger`` (the rebuild test), ``rebuild`` and ``advance`` (one whole step; both need ``pair_list``),
     ``walls`` and ``walls_ref`` (a drum: cylinder, bumps and caps, by the kernel and by jnp),
     and for the jnp column sweep ``windows``, ``count`` and ``sweep`` (its stages).  Each
     returns arrays (jit them); none is a different physics from :func:`step`'s."""
@@ -189,6 +189,11 @@ def parts(model, params, pair_list: PairList = None, neighbours="auto", kernel="
 def capacity(model, position, diameter, grow: float = None, neighbours="auto", kernel="auto") -> Capacity:
     """Capacities measured from a bed (host): the pair array with the builder's margin
     (``grow``: another margin)."""
+    return _capacity(model, position, diameter, grow, neighbours, kernel)
+
+
+def _capacity(model, position, diameter, grow, neighbours, kernel) -> Capacity:
+    # a name of its own: init's argument ``capacity`` shadows the public function there
     nb = _engine(model, neighbours, kernel).nb
     kw = {} if grow is None else dict(grow=grow)
     return nb.allocate_capacity(jnp.asarray(position), jnp.asarray(diameter), **kw)
@@ -291,8 +296,7 @@ def fit(model, state: State, cap: Capacity, batched: bool = False, neighbours="a
 def regrow(model, pair_list: PairList, state: State, neighbours="auto", kernel="auto"):
     """After an overflow: ``(grown pair_list, state)`` rebuilt from ``state`` (the state
     before the chunk that overflowed), its error bits cleared."""
-    nbr = _engine(model, neighbours, kernel).nb
-    cap = nbr.grown(pair_list.cap, int(np.max(np.asarray(state.error))) or ERR_PAIR_OVERFLOW)
+    cap = grown(model, pair_list.cap, int(np.max(np.asarray(state.error))) or ERR_PAIR_OVERFLOW, neighbours, kernel)
     return fit(model, state.replace(error=jnp.zeros_like(state.error)), cap, state.position.ndim == 3,
                neighbours, kernel)
 
@@ -319,9 +323,8 @@ def init(model, position, velocity=None, particles: Particles = None, omega=None
     nr = len(model.rough_planes)
     plane_u = jnp.zeros((nr, N, H), dt) if (hist and nr) else None
     posj = jnp.asarray(pos, dt)
-    eng = _engine(model, neighbours, kernel)
     if capacity is None:
-        capacity = eng.nb.allocate_capacity(posj, particles.diameter)
+        capacity = _capacity(model, posj, particles.diameter, None, neighbours, kernel)
     P = capacity.pairs
     pairs = Pairs(jnp.full((P,), N, jnp.int32), jnp.full((P,), N, jnp.int32),
                   jnp.zeros((P, H), dt) if hist else None)

@@ -32,9 +32,9 @@ from .precision import x64, x64_class
 @x64_class
 class Simulation:
     """A host loop over :mod:`jaxgran.core` for one scene: the capacities it currently runs
-    with, chunks, growth and replay on an overflow, NaN reports.  The engine and the
-    compiled chunks are the core's (this class only calls :mod:`jaxgran.core`), kept by ``scene.model``: simulations of equal models
-    (other coefficient values) share them."""
+    with, chunks, growth and replay on an overflow, NaN reports.  It only calls
+    :mod:`jaxgran.core`: the engine and the compiled chunks are the core's, kept by
+    ``scene.model``, so simulations of equal models (other coefficient values) share them."""
 
     def __init__(self, scene, chunk: int = 500, neighbours: str = "auto", kernel: str = "auto"):
         if int(chunk) < 1:

@@ -114,9 +114,9 @@ class NeighbourBuilder:
         self._compiled = {}
         self.disp = make_displacement(scene)
         g = column_grid(scene)
-        lo, self.hi, self.box, cut, self.ncol, self.colw = g["lo"], g["hi"], g["box"], g["cutoff"], g["ncol"], g["colw"]
-        self.lo, self.cutoff = lo, cut
-        self.offset = -lo
+        self.lo, self.hi, self.box, self.ncol, self.colw = g["lo"], g["hi"], g["box"], g["ncol"], g["colw"]
+        self.cutoff = cut = g["cutoff"]
+        self.offset = -self.lo
         # what the native builder needs, as plain values (it is given no builder object)
         self._geometry = (self.lo, self.box, self.cutoff, scene.skin)
         if scene.periodic_z and scene.cylinder.L < 3 * cut:

@@ -105,7 +105,7 @@ def profile(case="twin", steps=400, repeat=3, experiments="experiments"):
     N = int(st.position.shape[0])
     n = int(steps)
     fns = core.parts(sim.model, p, lists, neighbours=sim.neighbours, kernel=sim.kernel)
-    parts = {k: fns[k] for k in ("pairs", "forces", "trigger", "rebuild")}
+    parts = {k: fns[k] for k in ("pairs", "forces", "trigger")}
     parts["integrate"] = lambda s: fns["integrate"](s).position
     parts["rebuild"] = lambda s: fns["rebuild"](s).pairs.i
     if "walls" in fns:
@@ -130,7 +130,9 @@ def profile(case="twin", steps=400, repeat=3, experiments="experiments"):
     rows["glue"] = t_step - sum(rows.values())
     rows["measure"] = t_meas / every
     total = t_step + rows["measure"]
-    return dict(case=case, particles=N, pairs=int(st.pairs.i.shape[0]), **core.kernel_of(sim.model, sim.neighbours, sim.kernel), device=device_name(), step_ms=round(1e3 * t_step, 4),
+    return dict(case=case, particles=N, pairs=int(st.pairs.i.shape[0]),
+                **core.kernel_of(sim.model, sim.neighbours, sim.kernel), device=device_name(),
+                step_ms=round(1e3 * t_step, 4),
                 particle_steps_per_s=round(N / t_step), rebuilds_per_1000_steps=round(1e3 * rate, 2),
                 rebuild_ms_per_call=round(1e3 * per["rebuild"], 3), measure_every_steps=every,
                 parts_ms={k: round(1e3 * v, 4) for k, v in rows.items()},
