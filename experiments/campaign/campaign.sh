@@ -3,7 +3,7 @@
 # installed copy of a commit, niced, one queue per core; the job folders are kept in
 # experiments/campaign/jobs/ so that a later session, on any machine, resumes them.
 #
-#   experiments/campaign/campaign.sh start   # install HEAD into $WORK, copy the kept jobs there, start both queues
+#   experiments/campaign/campaign.sh start [REV]   # install REV (default HEAD) into $WORK once, copy the kept jobs there, start both queues
 #   experiments/campaign/campaign.sh pause | cont | stop    # SIGSTOP / SIGCONT / end the queues (jobs resume later)
 #   experiments/campaign/campaign.sh sync    # copy the jobs' files back into experiments/campaign/jobs/ (queues paused meanwhile)
 #   experiments/campaign/campaign.sh status  # where every job stands (revolutions, decided, why)
@@ -14,21 +14,30 @@ set -euo pipefail
 REPO="$(cd "$(dirname "$0")/../.." && pwd)"
 WORK="${JAXGRAN_CAMPAIGN_WORK:-$HOME/.cache/jaxgran-campaign}"
 JOBS="$REPO/experiments/campaign/jobs"
-SET=(--set run.snapshot_every=10 --set run.checkpoint_every=5)
-# queue 1: the coarsening rows until decided (issue 32 item 4's order)
-QUEUE1=(--until-decided --job K:1 --job K:0 --job B:1 --job E:2 --job J:1 --job R:1)
-# queue 2: the Froude-matched twins of B, C, J, E (item 3), 150 revolutions each, two seeds
-QUEUE2=(--twin froude --max-revolutions 150 --job E:0 --job E:1 --job J:0 --job J:1 --job B:0 --job C:0 --job B:1 --job C:1)
+# Each queue is a list of `jaxgran reproduce` invocations run one after another on one core; a finished
+# job is skipped, an interrupted one resumes. Queue 1: the coarsening rows' second seeds until decided
+# (capped at 300 revolutions, so that every row gets its second seed first), then K until decided.
+QUEUE1=(
+  "--until-decided --max-revolutions 300 --job J:1 --job R:1 --job B:1 --job E:2"
+  "--until-decided --job K:1 --job K:0"
+)
+# Queue 2: the last Froude-matched twin (item 3), then the second seeds of the other mixed rows of
+# claims 1 and 3 (fixed Omega, the study's twin until the rule is chosen), until decided or 300 revolutions.
+QUEUE2=(
+  "--twin froude --max-revolutions 150 --job C:1"
+  "--until-decided --max-revolutions 300 --job D:1 --job H:1 --job I:1 --job O:1 --job P:1 --job Q:1 --job S:1 --job L:1 --job A:1 --job C:1"
+)
 
-pids() { pgrep -f "jaxgran-campaign-queue" || true; }
+pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
 
 case "${1:-status}" in
 start)
-  rev=$(git -C "$REPO" rev-parse --short HEAD)
+  # campaign.sh start [REV]: REV (default HEAD) is installed once; an installed copy is reused as it is
+  rev=$(git -C "$REPO" rev-parse --short "${2:-HEAD}")
   src="$WORK/src-$rev"
   if [ ! -x "$WORK/venv-$rev/bin/jaxgran" ]; then
     mkdir -p "$src"
-    git -C "$REPO" archive HEAD | tar -x -C "$src"
+    git -C "$REPO" archive "$rev" | tar -x -C "$src"
     python3 -m venv "$WORK/venv-$rev"
     "$WORK/venv-$rev/bin/pip" install -q "$src"
   fi
@@ -38,16 +47,21 @@ start)
   for q in 1 2; do
     cores=$((q - 1))
     [ "$(nproc)" -lt 2 ] && cores=0
-    if [ $q = 1 ]; then args=("${QUEUE1[@]}"); else args=("${QUEUE2[@]}"); fi
-    JAXGRAN_NATIVE_THREADS=1 nohup taskset -c $cores nice -n 10 \
-      "$WORK/venv-$rev/bin/python" -c "import sys; sys.argv[0] = 'jaxgran-campaign-queue'; from jaxgran.cli import console; sys.exit(console())" \
-      reproduce --quiet --out "$WORK/jobs" --experiments "$src/experiments" "${SET[@]}" "${args[@]}" \
+    if [ $q = 1 ]; then items=("${QUEUE1[@]}"); else items=("${QUEUE2[@]}"); fi
+    # the loop's own name lets pause/stop find it; argv[0] of python names the running job's process
+    JAXGRAN_NATIVE_THREADS=1 nohup taskset -c $cores nice -n 10 bash -c '
+      py=$1; out=$2; exps=$3; shift 3
+      for item in "$@"; do
+        read -r -a args <<< "$item"
+        "$py" -c "import sys; sys.argv[0] = \"jaxgran-campaign-queue\"; from jaxgran.cli import console; sys.exit(console())" \
+          reproduce --quiet --out "$out" --experiments "$exps" --set run.snapshot_every=10 --set run.checkpoint_every=5 "${args[@]}" || exit $?
+      done' jaxgran-campaign-loop "$WORK/venv-$rev/bin/python" "$WORK/jobs" "$src/experiments" "${items[@]}" \
       >> "$WORK/logs/queue$q.log" 2>&1 &
   done
   echo "campaign: two queues started from $rev; logs in $WORK/logs" ;;
 pause) for p in $(pids); do kill -STOP "$p"; done ;;
 cont) for p in $(pids); do kill -CONT "$p"; done ;;
-stop) for p in $(pids); do kill -TERM "$p"; done ;;
+stop) for p in $(pgrep -f "jaxgran-campaign-loop"); do kill -TERM "$p"; done; for p in $(pids); do kill -TERM "$p"; done ;;
 sync)
   "$0" pause
   mkdir -p "$JOBS"
