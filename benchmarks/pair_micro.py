@@ -1,11 +1,13 @@
 """The native pair kernel alone, before and after, alternated: ``python benchmarks/pair_micro.py
-[--trees OLD,NEW] [--rounds 8] [--reps 300] [--case twin|paper]``.
+[--trees OLD,NEW] [--rounds 8] [--reps 300] [--case twin|paper] [--orders as-built,cells]``.
 
 Dumps one flowing bed of the profile case (``jaxgran.harness.profile.bed``: the E twin or the paper-size
 drum, float32, the full effect set), compiles ``bench_pairs.cc`` against each tree's ``pairs.cc`` with the
 library's own flags, and runs the binaries in alternation, pinned to core 0; prints per tree the least
 and the median of the per-round best call times, and the checksums (equal: the kernels agree bit for
-bit).  Stop other work on the machine first (the campaign: ``experiments/campaign/campaign.sh pause``)."""
+bit).  ``--orders as-built,cells`` also times each tree on the same bed renumbered along the cells (particles
+sorted by cell, z slowest; slots sorted by their new first particle): what renumbering at each rebuild would
+buy the kernel, measured before it is built (its checksum differs only by the order of the sums).  Stop other work on the machine first (the campaign: ``experiments/campaign/campaign.sh pause``)."""
 from __future__ import annotations
 
 import argparse
@@ -19,7 +21,25 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 
-def dump(case, path):
+def cell_order(pos, d, i, j, u, cell):
+    """The bed renumbered along cells of side ``cell``: (perm of particles, new i, new j, new u)."""
+    pos = np.asarray(pos, np.float64)
+    c = np.floor((pos - pos.min(0)) / cell).astype(np.int64)
+    n = c.max(0) + 1
+    key = (c[:, 2] * n[1] + c[:, 1]) * n[0] + c[:, 0]
+    perm = np.argsort(key, kind="stable")
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(perm.size)
+    N = pos.shape[0]
+    i, j, u = np.asarray(i), np.asarray(j), np.asarray(u)
+    used = i < N
+    ni, nj = i.copy(), j.copy()
+    ni[used], nj[used] = inv[i[used]], inv[j[used]]
+    slot = np.lexsort((nj, np.where(used, ni, N)))
+    return perm, ni[slot], nj[slot], u[slot]
+
+
+def dump(case, path, order="as-built"):
     from jaxgran import submodels as sm
     from jaxgran.harness.profile import bed
     from jaxgran.native import kernels as K
@@ -29,15 +49,21 @@ def dump(case, path):
     vals = dict(dt=sc.dt, u_reset=float(p.u_reset), epsilon=float(p.epsilon), L=0.0)
     scal = np.array([vals[k] for k in sm.PAIR_SCALARS], np.float32)
     N, P = st.position.shape[0], st.pairs.i.shape[0]
+    per = [st.position, st.velocity, st.omega, st.particles.diameter, st.particles.species]
+    pi, pj, pu = st.pairs.i, st.pairs.j, st.pairs.u
+    if order == "cells":
+        perm, pi, pj, pu = cell_order(st.position, st.particles.diameter, pi, pj, pu,
+                                      float(np.max(np.asarray(st.particles.diameter))))
+        per = [np.asarray(a)[perm] for a in per]
     with open(path, "wb") as f:
         f.write(np.array([N, P, st.pairs.u.shape[1], tab.size, scal.size], np.int64).tobytes())
-        for a in (st.position, st.velocity, st.omega, st.particles.diameter):
+        for a in per[:4]:
             f.write(np.asarray(a, np.float32).tobytes())
-        for a in (st.particles.species, st.pairs.i, st.pairs.j):
+        for a in (per[4], pi, pj):
             f.write(np.asarray(a, np.int32).tobytes())
-        for a in (st.pairs.u, tab, scal):
+        for a in (pu, tab, scal):
             f.write(np.asarray(a, np.float32).tobytes())
-    ok = np.asarray(st.pairs.i) < N
+    ok = np.asarray(pi) < N
     return N, P, int(ok.sum())
 
 
@@ -48,14 +74,17 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--reps", type=int, default=300)
     ap.add_argument("--work", default="runs/pair_micro")
+    ap.add_argument("--orders", default="as-built", help="comma-separated: as-built, cells")
     a = ap.parse_args(argv)
     import jaxlib
     from jaxgran.native.build import _compiler, _flags
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
-    bedf = work / f"{a.case}.bin"
-    N, P, used = dump(a.case, bedf)
-    print(f"bed: {a.case}, {N} particles, {P} slots ({used} used)")
+    beds = {}
+    for order in a.orders.split(","):
+        beds[order] = work / f"{a.case}_{order}.bin"
+        N, P, used = dump(a.case, beds[order], order)
+    print(f"bed: {a.case}, {N} particles, {P} slots ({used} used); orders {', '.join(beds)}")
     inc = Path(jaxlib.__file__).parent / "include"
     flags = [f for f in _flags() if f not in ("-shared", "-fPIC")]
     bins = []
@@ -64,19 +93,20 @@ def main(argv=None):
         exe = work / f"pairs_{k}"
         subprocess.run([_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DPAIRS_CC="{src / "pairs.cc"}"',
                         str(HERE / "pair_micro" / "bench_pairs.cc"), "-o", str(exe)], check=True)
-        bins.append((tree, exe))
-    best = {t: [] for t, _ in bins}
-    sums = {t: set() for t, _ in bins}
+        bins.extend(((tree, order), exe, bedf) for order, bedf in beds.items())
+    best = {t: [] for t, _, _ in bins}
+    sums = {t: set() for t, _, _ in bins}
     for _ in range(a.rounds):
-        for tree, exe in bins:
+        for key, exe, bedf in bins:
             out = subprocess.run(["taskset", "-c", "0", str(exe), str(bedf), str(a.reps)], capture_output=True,
                                  text=True, check=True).stdout
-            best[tree].append(float(out.split("best ")[1].split(" us")[0]))
-            sums[tree].add(out.split("checksum ")[1].strip())
-    for tree, _ in bins:
-        b = best[tree]
-        print(f"{tree}: least {min(b):.1f} us, median of the rounds' best {statistics.median(b):.1f} us per call "
-              f"({used / (min(b) * 1e-6) / 1e6:.0f} M used slots/s), checksum {', '.join(sorted(sums[tree]))}")
+            best[key].append(float(out.split("best ")[1].split(" us")[0]))
+            sums[key].add(out.split("checksum ")[1].strip())
+    for (tree, order), _, _ in bins:
+        b = best[(tree, order)]
+        print(f"{tree} [{order}]: least {min(b):.1f} us, median of the rounds' best {statistics.median(b):.1f} us "
+              f"per call ({used / (min(b) * 1e-6) / 1e6:.0f} M used slots/s), "
+              f"checksum {', '.join(sorted(sums[(tree, order)]))}")
 
 
 if __name__ == "__main__":

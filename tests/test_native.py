@@ -162,6 +162,42 @@ def test_native_kernel_periodic_float32_and_thread_count(monkeypatch):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=2e-4, atol=2e-5 * scale)
 
 
+def test_a_vmapped_batch_is_one_native_call_and_each_member_keeps_its_solo_bits(monkeypatch):
+    """vmap over members reaches the pair, wall and builder kernels as one call (no loop over
+    members in the program), the members side by side on the threads; each member's forces,
+    histories and pair array are those of its own unbatched call, bit for bit."""
+    monkeypatch.setenv("JAXGRAN_NATIVE_THREADS", "2")
+    sc = scenes.drum(D=12, L=10, ends="caps", dtype="float32")
+    base = _dense_state(sc, 900, None, seed=31)
+    rng = np.random.default_rng(7)
+    dt_ = base.position.dtype
+
+    def jitter(a, s):
+        return a + jnp.asarray(s * rng.normal(size=a.shape), dt_)
+    mems = [base.replace(position=jitter(base.position, 0.05), velocity=jitter(base.velocity, 0.5),
+                         omega=jitter(base.omega, 0.5)) for _ in range(3)]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *mems)
+    parts = core.parts(sc.model, sc.params, kernel="native")
+    for name in ("pairs", "walls"):
+        f = parts[name]
+        assert "while" not in jax.jit(jax.vmap(f)).lower(batch).as_text()     # one call, not a member loop
+        got = jax.jit(jax.vmap(f))(batch)
+        for k, m in enumerate(mems):
+            for g, s in zip(got, jax.jit(f)(m)):
+                if s is not None:
+                    np.testing.assert_array_equal(np.asarray(g)[k], np.asarray(s))
+    m_ = sc.model
+    need = core.pairs_needed(m_, core.pair_list(m_, base.position, jg.neighbours.Capacity(pairs=64),
+                                                neighbours="native"), base, neighbours="native")
+    pl = core.pair_list(m_, base.position, jg.neighbours.Capacity(pairs=2 * need), neighbours="native")
+    got = core.build(m_, pl, batch, batched=True, neighbours="native")
+    for k, m in enumerate(mems):
+        solo = core.build(m_, pl, m, neighbours="native")
+        assert int(jnp.sum(solo.pairs.i < solo.n)) > 1000
+        for g, s in ((got.pairs.i, solo.pairs.i), (got.pairs.j, solo.pairs.j), (got.pairs.u, solo.pairs.u)):
+            np.testing.assert_array_equal(np.asarray(g)[k], np.asarray(s))
+
+
 def test_native_and_jnp_trajectories_agree():
     """A settling drum bed, 400 steps, float64: native kernel + native builder vs the
     jnp kernel + sweep builder (different pair orders, so agreement is to rounding growth)."""

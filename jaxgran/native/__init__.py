@@ -27,7 +27,9 @@ over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
   (`jaxgran.integrate.with_reference_jvp`) wraps each kernel
   (a ``custom_jvp`` whose rule is the jnp kernel's own JVP), so gradients are
   those of the reference law; the primal values come from the native kernel.
-  vmap runs the native call once per batch member.
+* vmap reaches each kernel as one call for the whole batch (``vmap_method="broadcast_all"``): the
+  members run side by side on the intra-op threads (``parallel.h``, ``batch_members``), each with
+  the bits of its own unbatched call.
 """
 from __future__ import annotations
 

@@ -24,28 +24,14 @@ namespace ffi = xla::ffi;
 
 namespace {
 
-template <ffi::DataType T>
-ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam_b, ffi::Buffer<ffi::S32> oi_b,
-                 ffi::Buffer<ffi::S32> oj_b, ffi::Buffer<ffi::F64> geo_b, ffi::ResultBuffer<ffi::S32> ni_b,
-                 ffi::ResultBuffer<ffi::S32> nj_b, ffi::ResultBuffer<ffi::S32> src_b,
-                 ffi::ResultBuffer<ffi::S32> count_b, int64_t periodic) {
-  using R = ffi::NativeType<T>;
+// One member's pair array (a batch runs its members side by side: Build below).  `threads` > 1 lets the
+// sweep and the history carry use two fixed chunks each (the same arrays on any number of threads).
+template <typename R>
+void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R* diam, int64_t N,
+                  const int32_t* oi, const int32_t* oj, int64_t Po, const double* g, int32_t* ni, int32_t* nj,
+                  int32_t* src, int64_t P, int32_t* count, bool periodic) {
   using jaxgran::parallel_chunks;
-  const int64_t N = diam_b.element_count();
-  const int64_t P = ni_b->element_count();
-  const int64_t Po = oi_b.element_count();
-  const R* pos = pos_b.typed_data();
-  const R* diam = diam_b.typed_data();
-  const int32_t* oi = oi_b.typed_data();
-  const int32_t* oj = oj_b.typed_data();
-  const double* g = geo_b.typed_data();  // lo[3], box[3], cell[3] (>= cutoff), skin
-  const double skin = g[9];
-  int32_t* ni = ni_b->typed_data();
-  int32_t* nj = nj_b->typed_data();
-  int32_t* src = src_b->typed_data();
-  if (pos_b.element_count() != size_t(3 * N))
-    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3)");
-
+  const double skin = g[9];  // g: lo[3], box[3], cell[3] (>= cutoff), skin
   // x-y columns of width >= cutoff; inside a column particles are sorted by z, so the
   // candidates of particle a in a column are one contiguous z-window (two when it wraps)
   const double cut = g[6];
@@ -188,7 +174,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
   };
   // split the columns over two threads with about equal particle counts; outputs are
   // concatenated in column order, so the pair array does not depend on thread timing
-  const int64_t nt = (N >= 2048 && pool.num_threads() > 1) ? 2 : 1;
+  const int64_t nt = (N >= 2048 && threads > 1) ? 2 : 1;
   std::vector<std::vector<Found>> found(nt);
   const int64_t cmid = nt == 1 ? NCOL
                      : std::upper_bound(cstart.begin(), cstart.end(), int32_t(N / 2)) - cstart.begin() - 1;
@@ -201,7 +187,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
   int64_t n = 0;
   for (auto& f : found) n += int64_t(f.size());
   const int64_t nw = std::min(n, P);
-  const int64_t hc = (nw >= 2048 && pool.num_threads() > 1) ? 2 : 1;
+  const int64_t hc = (nw >= 2048 && threads > 1) ? 2 : 1;
   const int64_t hchunk = (nw + hc - 1) / hc;
   const size_t n0 = found[0].size();
   parallel_chunks(pool, int(hc), int(hc - 1), [&](int k) {
@@ -221,7 +207,31 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
     nj[s] = int32_t(N);
     src[s] = -1;
   }
-  count_b->typed_data()[0] = int32_t(std::min<int64_t>(n, INT32_MAX));
+  count[0] = int32_t(std::min<int64_t>(n, INT32_MAX));
+}
+
+template <ffi::DataType T>
+ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam_b, ffi::Buffer<ffi::S32> oi_b,
+                 ffi::Buffer<ffi::S32> oj_b, ffi::Buffer<ffi::F64> geo_b, ffi::ResultBuffer<ffi::S32> ni_b,
+                 ffi::ResultBuffer<ffi::S32> nj_b, ffi::ResultBuffer<ffi::S32> src_b,
+                 ffi::ResultBuffer<ffi::S32> count_b, int64_t periodic) {
+  using R = ffi::NativeType<T>;
+  // a vmapped batch: B members, each operand's slice b is member b's (batch_size, parallel.h)
+  const int64_t B = jaxgran::batch_size(pos_b.dimensions(), 2);
+  if (B < 1) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3) (or (..., N, 3) batched)");
+  const int64_t N = diam_b.element_count() / B;
+  const int64_t P = ni_b->element_count() / B;
+  const int64_t Po = oi_b.element_count() / B;
+  const int64_t ng = geo_b.element_count() / B;
+  if (pos_b.element_count() != size_t(3 * N * B))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3)");
+  if (ng < 10) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "geometry must hold lo[3], box[3], cell[3], skin");
+  jaxgran::batch_members(pool, B, pool.num_threads(), [&](int64_t b, int64_t nt) {
+    build_member<R>(pool, nt, pos_b.typed_data() + 3 * N * b, diam_b.typed_data() + N * b, N,
+                    oi_b.typed_data() + Po * b, oj_b.typed_data() + Po * b, Po, geo_b.typed_data() + ng * b,
+                    ni_b->typed_data() + P * b, nj_b->typed_data() + P * b, src_b->typed_data() + P * b, P,
+                    count_b->typed_data() + b, periodic != 0);
+  });
   return ffi::Error::Success();
 }
 

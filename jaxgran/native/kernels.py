@@ -185,7 +185,7 @@ def wall_kernel(scene):
         name = "jaxgran_cylinder_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, 6 if spin else 3), dt_),
                                        jax.ShapeDtypeStruct((N, H) if hist else (1, 3), dt_)),
-                                vmap_method="sequential")
+                                vmap_method="broadcast_all")
         acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
                       wall_u if hist else dummy, _wall_tables(params, dt_), scal, **attrs)
         return acc, (u if hist else None)
@@ -228,7 +228,7 @@ def pair_kernel(scene):
         name = "jaxgran_pair_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, W), dt_),
                                        jax.ShapeDtypeStruct((P, H) if hist else (1, 3), dt_)),
-                                vmap_method="sequential")
+                                vmap_method="broadcast_all")
         acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
                       pairs.i.astype(jnp.int32), pairs.j.astype(jnp.int32),
                       pairs.u if hist else dummy, tab, scal, **attrs)
@@ -254,7 +254,7 @@ def build_pairs(geometry, periodic: bool, position, diameter, old_i, old_j, capa
     i32 = jnp.int32
     call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((capacity,), i32),
                                    jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((1,), i32)),
-                            vmap_method="sequential")
+                            vmap_method="broadcast_all")
     pi, pj, src, n = call(position, diameter.astype(dt_), old_i.astype(i32), old_j.astype(i32),
                           jnp.asarray(geo), periodic=np.int64(bool(periodic)))
     return pi, pj, src, n[0]

@@ -91,8 +91,8 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     const T v[3] = {vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]};
     const T n[3] = {nx, ny, nz};
     const T v_n = v[0] * nx + v[1] * ny + v[2] * nz;
-    const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, r, dij, v_n, a.eps, c,
-                                               T(0.5) * di * dj / (di + dj));
+    const T reff = T(0.5) * di * dj / (di + dj);        // R_eff = r_i r_j / (r_i + r_j): the normal law's and the rolling's
+    const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, r, dij, v_n, a.eps, c, reff);
     T fx = fn * nx, fy = fn * ny, fz = fn * nz;
     T* ai = acc + W * int64_t(i);
     T* aj = acc + W * int64_t(j);
@@ -120,12 +120,12 @@ void pair_range(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
         aj[3] -= wj * ax; aj[4] -= wj * ay; aj[5] -= wj * az;
       }
     }
-    if (ROLL != ROLLING_NONE && SPIN) {  // rolling resistance, R_eff = r_i r_j / (r_i + r_j) (law.h)
+    if (ROLL != ROLLING_NONE && SPIN) {  // rolling resistance (law.h)
       const T* oi = a.om + 3 * i;
       const T* oj = a.om + 3 * j;
       const T w[3] = {oi[0] - oj[0], oi[1] - oj[1], oi[2] - oj[2]};
       T tr[3];
-      rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, T(0.5) * di * dj / (di + dj), a.u + H * p + UR,
+      rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, reff, a.u + H * p + UR,
                               a.unew + H * p + UR, a.dt, tr);
       ai[3] += tr[0]; ai[4] += tr[1]; ai[5] += tr[2];
       aj[3] -= tr[0]; aj[4] -= tr[1]; aj[5] -= tr[2];
@@ -372,37 +372,43 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
   // lowered text of a scene names only the effects it has (through its named scopes)
   const Flags fl(flags);
   const int64_t damping = fl.damping, friction = fl.friction, spin = fl.spin, periodic = fl.periodic;
-  Args<T> a;
-  a.N = diam.element_count();
-  a.P = pi.element_count();
-  a.S = species_count(tab.element_count());
-  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*N_COEFFS");
-  if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
+  // a vmapped batch: B members, each operand's slice b is member b's (batch_size, parallel.h)
+  const int64_t B = batch_size(pos.dimensions(), 2);
+  if (B < 1) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3) (or (..., N, 3) batched)");
+  const int64_t N = diam.element_count() / B, P = pi.element_count() / B;
+  const int64_t ntab = tab.element_count() / B, nom = om.element_count() / B, nu = u.element_count() / B;
+  const int64_t nunew = unew->element_count() / B;
+  const int64_t S = species_count(ntab);
+  if (S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*N_COEFFS");
+  if (pos.element_count() != size_t(3 * N * B) || vel.element_count() != size_t(3 * N * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
-  if (spin && om.element_count() != size_t(3 * a.N))
+  if (spin && nom != 3 * N)
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "omega must be (N, 3)");
   const int64_t H = (history ? HISTORY_FLOATS : 0) + (rolling != ROLLING_NONE ? ROLLING_FLOATS : 0);
-  a.H = H;
-  if (H && u.element_count() != size_t(H * a.P))
+  if (H && nu != H * P)
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "u must be (P, H): H floats of history per pair");
-  a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data();
-  a.diam = diam.typed_data(); a.tab = tab.typed_data(); a.u = u.typed_data();
-  a.spec = spec.typed_data(); a.pi = pi.typed_data(); a.pj = pj.typed_data();
-  if (scal.element_count() != N_PAIR_SCALARS)
+  if (scal.element_count() != size_t(N_PAIR_SCALARS * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be N_PAIR_SCALARS");
-  const T* s = scal.typed_data();
-  a.dt = s[PAIR_DT]; a.u_reset = s[PAIR_U_RESET]; a.eps = s[PAIR_EPSILON]; a.L = s[PAIR_L];
-  a.unew = unew->typed_data();
-  std::vector<T> p4(4 * a.N);
-  for (int64_t k = 0; k < a.N; ++k) {
-    for (int c = 0; c < 3; ++c) p4[4 * k + c] = a.pos[3 * k + c];
-    p4[4 * k + 3] = a.diam[k];
-  }
-  a.p4 = p4.data();
-  T* out = acc->typed_data();
-  const int64_t nt = threads > 0 ? threads : pool.num_threads();
+  const int64_t W = spin ? 6 : 3;
   const bool d = damping, f = friction, sp = spin, per = periodic;
-  with_normal(normal, [&](auto N) { d2<T, decltype(N)::value>(a, out, pool, nt, d, f, history, sp, per, rolling); });
+  batch_members(pool, B, threads > 0 ? threads : pool.num_threads(), [&](int64_t b, int64_t nt) {
+    Args<T> a;
+    a.N = N; a.P = P; a.S = S; a.H = H;
+    a.pos = pos.typed_data() + 3 * N * b; a.vel = vel.typed_data() + 3 * N * b; a.om = om.typed_data() + nom * b;
+    a.diam = diam.typed_data() + N * b; a.tab = tab.typed_data() + ntab * b; a.u = u.typed_data() + nu * b;
+    a.spec = spec.typed_data() + N * b; a.pi = pi.typed_data() + P * b; a.pj = pj.typed_data() + P * b;
+    const T* s = scal.typed_data() + N_PAIR_SCALARS * b;
+    a.dt = s[PAIR_DT]; a.u_reset = s[PAIR_U_RESET]; a.eps = s[PAIR_EPSILON]; a.L = s[PAIR_L];
+    a.unew = unew->typed_data() + nunew * b;
+    std::vector<T> p4(4 * N);
+    for (int64_t k = 0; k < N; ++k) {
+      for (int c = 0; c < 3; ++c) p4[4 * k + c] = a.pos[3 * k + c];
+      p4[4 * k + 3] = a.diam[k];
+    }
+    a.p4 = p4.data();
+    T* out = acc->typed_data() + N * W * b;
+    with_normal(normal, [&](auto Nl) { d2<T, decltype(Nl)::value>(a, out, pool, nt, d, f, history, sp, per, rolling); });
+  });
   return ffi::Error::Success();
 }
 

@@ -10,7 +10,9 @@
 // changes the result: each chunk k writes its own output k.
 #pragma once
 #include <atomic>
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <memory>
 
 #include "xla/ffi/api/ffi.h"
@@ -49,6 +51,33 @@ void parallel_chunks(xla::ffi::ThreadPool& pool, int n, int helpers, F&& f) {
   sh->closed.store(true);
   while (sh->active.load() != 0) {
   }
+}
+
+// A vmapped batch reaches a kernel as one call (vmap_method "broadcast_all": every operand carries the
+// batch's leading dimensions in front of its own `rank`); this is the number of members, 0 for an
+// operand of lower rank.
+inline int64_t batch_size(xla::ffi::Span<const int64_t> dims, int64_t rank) {
+  const int64_t n = int64_t(dims.size());
+  if (n < rank) return 0;
+  int64_t b = 1;
+  for (int64_t k = 0; k < n - rank; ++k) b *= dims[k];
+  return b;
+}
+
+// The members of a batch side by side: member b runs f(b, threads) on its own slice of every operand.
+// One member gets every thread; B members share them, each on at least one.  A member's arithmetic
+// does not depend on the thread count (each kernel's chunks are fixed by its sizes), so a member of a
+// batch gives the bits of its solo run.
+template <typename F>
+void batch_members(xla::ffi::ThreadPool& pool, int64_t B, int64_t threads, F&& f) {
+  threads = std::max<int64_t>(1, threads);
+  if (B <= 1) {
+    if (B == 1) f(0, threads);
+    return;
+  }
+  const int64_t per = std::max<int64_t>(1, threads / B);
+  const int64_t side = std::min<int64_t>(B, threads);
+  parallel_chunks(pool, int(B), int(side - 1), [&](int b) { f(int64_t(b), per); });
 }
 
 }  // namespace jaxgran

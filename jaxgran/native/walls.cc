@@ -247,27 +247,35 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   const Flags fl(flags);
   const bool damp = fl.damping, fric = fl.friction, spin = fl.spin, rough = fl.rough, caps = fl.caps;
   const int64_t hist = history;
-  WallArgs<T> a;
-  a.N = diam.element_count();
-  a.S = species_count(tab.element_count());
-  if (a.S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*N_COEFFS");
-  if (pos.element_count() != size_t(3 * a.N) || vel.element_count() != size_t(3 * a.N))
+  // a vmapped batch: B members, each operand's slice b is member b's (batch_size, parallel.h)
+  const int64_t B = batch_size(pos.dimensions(), 2);
+  if (B < 1) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3) (or (..., N, 3) batched)");
+  const int64_t N = diam.element_count() / B, ntab = tab.element_count() / B, nom = om.element_count() / B;
+  const int64_t nu = u.element_count() / B, nunew = unew->element_count() / B;
+  const int64_t S = species_count(ntab);
+  if (S < 0) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "coefficient table is not S*S*N_COEFFS");
+  if (pos.element_count() != size_t(3 * N * B) || vel.element_count() != size_t(3 * N * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position/velocity must be (N, 3)");
   const int64_t H = rough ? (hist ? HISTORY_FLOATS : 0) + (spin && rolling != ROLLING_NONE ? ROLLING_FLOATS : 0) : 0;
-  a.H = H;
-  if (H && (u.element_count() != size_t(H * a.N) || unew->element_count() != size_t(H * a.N)))
+  if (H && (nu != H * N || nunew != H * N))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "wall_u must be (N, H): H floats of history per particle");
-  a.pos = pos.typed_data(); a.vel = vel.typed_data(); a.om = om.typed_data(); a.diam = diam.typed_data();
-  a.tab = tab.typed_data(); a.u = u.typed_data(); a.spec = spec.typed_data(); a.unew = unew->typed_data();
-  const T* s = scal.typed_data();
-  if (scal.element_count() != N_WALL_SCALARS)
+  if (scal.element_count() != size_t(N_WALL_SCALARS * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be N_WALL_SCALARS");
-  a.dt = s[WALL_DT]; a.u_reset = s[WALL_U_RESET]; a.eps = s[WALL_EPSILON]; a.L = s[WALL_L]; a.R = s[WALL_R];
-  a.omega = s[WALL_OMEGA]; a.dw = s[WALL_BUMPS]; a.phi0 = s[WALL_PHI0]; a.dth = s[WALL_DTH]; a.nz = s[WALL_NZ];
-  a.dz = s[WALL_DZ];
-  a.threads = threads;
-  T* out = acc->typed_data();
-  with_normal(normal, [&](auto N) { w1<T, decltype(N)::value>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling); });
+  const int64_t W = spin ? 6 : 3;
+  batch_members(pool, B, threads > 0 ? threads : pool.num_threads(), [&](int64_t b, int64_t nt) {
+    WallArgs<T> a;
+    a.N = N; a.S = S; a.H = H;
+    a.pos = pos.typed_data() + 3 * N * b; a.vel = vel.typed_data() + 3 * N * b; a.om = om.typed_data() + nom * b;
+    a.diam = diam.typed_data() + N * b; a.tab = tab.typed_data() + ntab * b; a.u = u.typed_data() + nu * b;
+    a.spec = spec.typed_data() + N * b; a.unew = unew->typed_data() + nunew * b;
+    const T* s = scal.typed_data() + N_WALL_SCALARS * b;
+    a.dt = s[WALL_DT]; a.u_reset = s[WALL_U_RESET]; a.eps = s[WALL_EPSILON]; a.L = s[WALL_L]; a.R = s[WALL_R];
+    a.omega = s[WALL_OMEGA]; a.dw = s[WALL_BUMPS]; a.phi0 = s[WALL_PHI0]; a.dth = s[WALL_DTH]; a.nz = s[WALL_NZ];
+    a.dz = s[WALL_DZ];
+    a.threads = nt;
+    T* out = acc->typed_data() + N * W * b;
+    with_normal(normal, [&](auto Nl) { w1<T, decltype(Nl)::value>(a, out, pool, damp, fric, hist, spin, rough, caps, rolling); });
+  });
   return ffi::Error::Success();
 }
 
