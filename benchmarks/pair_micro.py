@@ -91,8 +91,10 @@ def main(argv=None):
     for k, tree in enumerate(a.trees.split(",")):
         src = Path(tree).resolve() / "jaxgran" / "native"
         exe = work / f"pairs_{k}"
-        subprocess.run([_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DPAIRS_CC="{src / "pairs.cc"}"',
-                        str(HERE / "pair_micro" / "bench_pairs.cc"), "-o", str(exe)], check=True)
+        cmd = [_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DPAIRS_CC="{src / "pairs.cc"}"',
+               str(HERE / "pair_micro" / "bench_pairs.cc"), "-o", str(exe)]
+        if subprocess.run(cmd, capture_output=True).returncode:       # a tree from before the registry's names
+            subprocess.run(cmd + ["-DBENCH_NORMAL=LINEAR", "-DBENCH_HISTORY=SPRING"], check=True)
         bins.extend(((tree, order), exe, bedf) for order, bedf in beds.items())
     best = {t: [] for t, _, _ in bins}
     sums = {t: set() for t, _, _ in bins}

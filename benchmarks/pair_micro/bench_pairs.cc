@@ -7,6 +7,13 @@
 #include <cstdlib>
 #include <vector>
 
+// the registry's enum names (since 2026-12-20); trees before that are compiled with
+// -DBENCH_NORMAL=LINEAR -DBENCH_HISTORY=SPRING (benchmarks/pair_micro.py retries with them)
+#ifndef BENCH_NORMAL
+#define BENCH_NORMAL NORMAL_LINEAR
+#define BENCH_HISTORY HISTORY_SPRING
+#endif
+
 // trees from issue 33 on pack (x, y, z, d) per particle before the call (PairForces does): set it where
 // the kernel's Args has it
 template <typename A> auto set_p4(A& a, const float* p, int) -> decltype(a.p4 = p, void()) { a.p4 = p; }
@@ -42,7 +49,7 @@ int main(int argc, char** argv) {
       p4[4 * k + 3] = diam[k];
     }
     set_p4(a, p4.data(), 0);
-    run<float, LINEAR, true, true, SPRING, true, false, ROLLING_NONE>(a, acc.data(), pool, 1);
+    run<float, BENCH_NORMAL, true, true, BENCH_HISTORY, true, false, ROLLING_NONE>(a, acc.data(), pool, 1);
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     best = std::min(best, dt);
     sum += dt;
