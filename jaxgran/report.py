@@ -1003,10 +1003,31 @@ def _scaling_reading(rows) -> list:
                 f"two seeds. So far, the paper's radial class and the bands' forming, counted run by run: {tally}. "
                 "Until every row is in, the study keeps the fixed-Ω twin."]
     else:
-        best = max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
-        out += ["", f"**The twin rule chosen by the claims these rows touch** (the paper's radial class and the "
-                f"bands' forming, run by run): {tally}, so **{best}** is the twin for the rest of the study."]
+        out += ["", twin_rule(score, rows)]
     return out
+
+
+def twin_rule(score, rows) -> str:
+    """The twin for the rest of the study, from the claims the scaling rows touch (``score``: kind ->
+    [runs as the paper, runs counted]).  Two twins whose misses differ by at most one run are not told
+    apart by the claims (one run more or less as the paper is within what a second seed changes): the
+    choice then rests on the physics, the Froude number that sets the drum's flow regime."""
+    tally = "; ".join(f"{k}: {v[0]} of {v[1]}" for k, v in score.items() if v[1])
+    miss = {k: v[1] - v[0] for k, v in score.items() if v[1]}
+    if len(miss) == 2 and abs(miss["fixed Ω"] - miss["Froude-matched (Ω × √2)"]) <= 1:
+        speed = {k: np.mean([r["speed"] for r in rows if r["kind"] == k]) for k in miss}
+        return (f"**The claims do not tell the two twins apart** (the paper's radial class and the bands' forming, "
+                f"run by run: {tally}; misses {miss['fixed Ω']} and {miss['Froude-matched (Ω × √2)']}, within what "
+                "one more seed changes). **The twin for the rest of the study is the Froude-matched one, chosen by "
+                "the physics**: Fr = Ω²D/2g sets a drum's flow regime (how fast the surface layer runs and how "
+                "the bed cascades: here a mean surface speed of "
+                f"{speed['Froude-matched (Ω × √2)']:.2f} against {speed['fixed Ω']:.2f} at fixed Ω over the same "
+                "rows), the paper's runs lie at Fr 0.03-0.16, and the fixed-Ω twins of the Ω = 0.1 rows run below "
+                "every one of them. The rows already run at fixed Ω stay on the page as they are; the runs still "
+                "to come (second seeds, continuations) are the Froude-matched twins' (`--twin froude`).")
+    best = max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
+    return (f"**The twin rule chosen by the claims these rows touch** (the paper's radial class and the "
+            f"bands' forming, run by run): {tally}, so **{best}** is the twin for the rest of the study.")
 
 
 def write_page(data, page, experiments=None):

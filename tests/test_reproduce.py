@@ -267,3 +267,16 @@ def test_native_threads_that_are_not_a_number_are_one_line(tmp_path):
                        text=True, timeout=600)
     assert q.returncode == 2 and "JAXGRAN_NATIVE_THREADS = 'abc' is not allowed" in q.stderr
     assert "Traceback" not in q.stderr
+
+
+def test_the_twin_rule_is_chosen_by_the_claims_only_where_they_tell_the_twins_apart():
+    from jaxgran.report import twin_rule
+    rows = [dict(kind="fixed Ω", speed=0.5), dict(kind="Froude-matched (Ω × √2)", speed=0.7)]
+    close = twin_rule({"fixed Ω": [11, 12], "Froude-matched (Ω × √2)": [15, 16]}, rows)
+    assert "do not tell the two twins apart" in close and "chosen by the physics" in close
+    assert "0.70 against 0.50" in close
+    # a clear difference decides by the claims, whichever way it goes
+    clear = twin_rule({"fixed Ω": [12, 12], "Froude-matched (Ω × √2)": [10, 16]}, rows)
+    assert "do not tell" not in clear and "**fixed Ω** is the twin" in clear
+    clear = twin_rule({"fixed Ω": [8, 12], "Froude-matched (Ω × √2)": [16, 16]}, rows)
+    assert "**Froude-matched (Ω × √2)** is the twin" in clear

@@ -15,17 +15,17 @@ REPO="$(cd "$(dirname "$0")/../.." && pwd)"
 WORK="${JAXGRAN_CAMPAIGN_WORK:-$HOME/.cache/jaxgran-campaign}"
 JOBS="$REPO/experiments/campaign/jobs"
 # Each queue is a list of `jaxgran reproduce` invocations run one after another on one core; a finished
-# job is skipped, an interrupted one resumes. Queue 1: the coarsening rows' second seeds until decided
-# (capped at 300 revolutions, so that every row gets its second seed first), then K until decided.
+# job is skipped, an interrupted one resumes.  Since 2026-12-21 the study's twin is the Froude-matched one
+# (docs/reproduction.md, 'What the twin's scaling changes'): every job still to come is `--twin froude`,
+# two seeds per row, until decided or 300 revolutions (so that every row gets both seeds before any one
+# row runs long).  Queue 1: the coarsening rows (issue 32 item 4's order), then the fixed-Omega K seed 1
+# continued (718 revolutions so far).  Queue 2: the other mixed rows of claims 1 and 3.
 QUEUE1=(
-  "--until-decided --max-revolutions 300 --job J:1 --job R:1 --job B:1 --job E:2"
-  "--until-decided --job K:1 --job K:0"
+  "--twin froude --until-decided --max-revolutions 300 --job R:0 --job R:1 --job E:2 --job J:0 --job J:1 --job B:0 --job B:1 --job E:0 --job E:1 --job K:0 --job K:1"
+  "--until-decided --job K:1"
 )
-# Queue 2: the last Froude-matched twin (item 3), then the second seeds of the other mixed rows of
-# claims 1 and 3 (fixed Omega, the study's twin until the rule is chosen), until decided or 300 revolutions.
 QUEUE2=(
-  "--twin froude --max-revolutions 150 --job C:1"
-  "--until-decided --max-revolutions 300 --job D:1 --job H:1 --job I:1 --job O:1 --job P:1 --job Q:1 --job S:1 --job L:1 --job A:1 --job C:1"
+  "--twin froude --until-decided --max-revolutions 300 --job D:0 --job D:1 --job H:0 --job H:1 --job I:0 --job I:1 --job O:0 --job O:1 --job P:0 --job P:1 --job Q:0 --job Q:1 --job S:0 --job S:1 --job C:0 --job C:1 --job L:0 --job L:1 --job A:0 --job A:1"
 )
 
 pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
