@@ -21,7 +21,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 
-def cell_order(pos, d, i, j, u, cell):
+def cell_order(pos, i, j, u, cell):
     """The bed renumbered along cells of side ``cell``: (perm of particles, new i, new j, new u)."""
     pos = np.asarray(pos, np.float64)
     c = np.floor((pos - pos.min(0)) / cell).astype(np.int64)
@@ -52,8 +52,7 @@ def dump(case, path, order="as-built"):
     per = [st.position, st.velocity, st.omega, st.particles.diameter, st.particles.species]
     pi, pj, pu = st.pairs.i, st.pairs.j, st.pairs.u
     if order == "cells":
-        perm, pi, pj, pu = cell_order(st.position, st.particles.diameter, pi, pj, pu,
-                                      float(np.max(np.asarray(st.particles.diameter))))
+        perm, pi, pj, pu = cell_order(st.position, pi, pj, pu, float(np.max(np.asarray(st.particles.diameter))))
         per = [np.asarray(a)[perm] for a in per]
     with open(path, "wb") as f:
         f.write(np.array([N, P, st.pairs.u.shape[1], tab.size, scal.size], np.int64).tobytes())
