@@ -938,11 +938,16 @@ def fig_scaling(by, path):
     return path
 
 
+def paper_froude(t1=None) -> list:
+    """Fr = Omega^2 D / 2g of every Table I run (g = 5)."""
+    return [float(t["omega"]) ** 2 * float(t["D"]) / 10 for t in (t1 or table1())]
+
+
 def scaling_section(by, fig) -> list:
     """What the twin's scaling changes: the fixed-Omega twin halves the Froude number; the
     Froude-matched twin (Omega x sqrt 2) keeps the paper's."""
     t1 = table1()
-    fr_paper = [float(t["omega"]) ** 2 * float(t["D"]) / 10 for t in t1]
+    fr_paper = paper_froude(t1)
     slow = [float(t["omega"]) ** 2 * float(t["D"]) / 2 / 10 for t in t1 if float(t["omega"]) < 0.15]
     ids = ", ".join(t["id"] for t in t1 if float(t["omega"]) < 0.15)
     L = ["## What the twin's scaling changes: fixed Ω against the paper's Froude number", "",
@@ -1022,7 +1027,7 @@ def twin_rule(score, rows) -> str:
                 "the physics**: Fr = Ω²D/2g sets a drum's flow regime (how fast the surface layer runs and how "
                 "the bed cascades: here a mean surface speed of "
                 f"{speed['Froude-matched (Ω × √2)']:.2f} against {speed['fixed Ω']:.2f} at fixed Ω over the same "
-                "rows), the paper's runs lie at Fr 0.03-0.16, and the fixed-Ω twins of the Ω = 0.1 rows run below "
+                f"rows), the paper's runs lie at Fr {min(paper_froude()):.2f}-{max(paper_froude()):.2f}, and the fixed-Ω twins of the Ω = 0.1 rows run below "
                 "every one of them. The rows already run at fixed Ω stay on the page as they are; the runs still "
                 "to come (second seeds, continuations) are the Froude-matched twins' (`--twin froude`).")
     best = max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
