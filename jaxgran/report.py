@@ -735,9 +735,10 @@ def wall_summary(runs) -> str:
     return "; ".join(f"{w}: {', '.join(sorted(set(ids)))}" for w, ids in sorted(counts.items()))
 
 
-def standing(table, by, outs, vs) -> list:
-    """The page's summary, every number from the data: which rows ran, how long, at what cost,
-    which did not, and the verdicts in one line each."""
+def standing(table, by, outs, vs, every=None, running=()) -> list:
+    """The page's summary, every number from the data: which rows ran (``by``: the runs judged), how
+    long and at what cost (``every``: all runs, both twins), which did not, and the verdicts in one
+    line each."""
     ran, missing = [], []
     for t in table:
         rid = t["id"]
@@ -746,16 +747,21 @@ def standing(table, by, outs, vs) -> list:
             ok = any(r["meta"]["seed"] == s for r in by.get(parent, []))
         else:
             ok = bool(by.get(rid))
-        (ran if ok else missing).append(rid)
-    jobs = [r for rs in by.values() for r in rs]
+        if ok or not _running_of(rid, running):
+            (ran if ok else missing).append(rid)
+    jobs = [r for rs in (every or by).values() for r in rs]
     cpu = sum(r["meta"]["wall_s"] for r in jobs)
     steps = sum(r["meta"]["n"] * r["meta"]["revolutions"] * 2 * math.pi
                 / (r["meta"]["config"]["scene"]["omega"] * r["meta"]["config"]["scene"]["dt"]) for r in jobs)
-    out = [f"{len(ran)} of {len(table)} Table I rows have run ({', '.join(ran) or 'none'}), in {len(jobs)} jobs "
+    out = [f"{len(ran)} of {len(table)} Table I rows are read ({', '.join(ran) or 'none'}); all runs: {len(jobs)} jobs "
            f"of {min((r['meta']['revolutions'] for r in jobs), default=0):.0f}-"
            f"{max((r['meta']['revolutions'] for r in jobs), default=0):.0f} revolutions, "
            f"{cpu / 3600:.1f} CPU hours at {steps / max(cpu, 1e-9) / 1e6:.1f} million particle-steps/s "
            f"per job (the jobs' own wall-clock).", ""]
+    now = [t["id"] for t in table if t["id"] not in ran and t["id"] not in missing]
+    if now:
+        out += [f"Running, not read yet: {', '.join(now)} (the chosen twin's seeds still under way; the verdicts "
+                "above count only the rows read).", ""]
     if missing:
         out += [f"**Not run yet: {', '.join(missing)}** (`jaxgran reproduce {' '.join(missing)}` runs them; the "
                 f"verdicts above count only the rows that ran).", ""]
@@ -862,6 +868,7 @@ def end_zone_section(table, by) -> list:
 
 # the twins' scaling rule judged (issue 32 item 3): the rows run both ways
 SCALING_ROWS = "BCJE"
+FIXED, FROUDE = "fixed Ω", "Froude-matched (Ω × √2)"
 
 
 def _froude(sc, g=5.0):
@@ -875,21 +882,28 @@ def _late_mean(r, key, frac=0.5):
     return float(np.nanmean(x[m])) if np.any(m) else math.nan
 
 
+READY_REV = 150.0
+
+
+def _ready(r) -> bool:
+    """A run that is read: complete (its job reached the revolutions it was asked for), or at least
+    READY_REV revolutions into a longer job.  A job collected early in its first stage is still running."""
+    return bool(r["meta"].get("complete", True)) or r["meta"]["revolutions"] >= READY_REV - 1e-6
+
+
 def scaling_rows(by):
     rows = []
     for rid in SCALING_ROWS:
         # runs still under way (short of 150 revolutions and not complete) wait: one run in progress
         # must not shorten the row's horizon for the others
-        def ready(r):
-            return r["meta"].get("complete", True) or r["meta"]["revolutions"] >= 150.0 - 1e-6
-
+        ready = _ready
         both = [r for key in (rid, f"{rid}_froude") for r in by.get(key, [])
                 if not (key == rid and r["meta"]["seed"] > 1) and ready(r)]
         if not by.get(f"{rid}_froude"):
             continue
         # one horizon for the row: both twins read over the same revolutions
         horizon = min([150.0] + [r["meta"]["revolutions"] for r in both])
-        for kind, key in (("fixed Ω", rid), ("Froude-matched (Ω × √2)", f"{rid}_froude")):
+        for kind, key in ((FIXED, rid), (FROUDE, f"{rid}_froude")):
             for r in by.get(key, []):
                 if (key == rid and r["meta"]["seed"] > 1) or not ready(r):
                     continue
@@ -975,33 +989,85 @@ def scaling_section(by, fig) -> list:
     return L + [""]
 
 
+def _twin_score(rows):
+    """(score, missing): per twin kind [runs as the paper, runs counted] over the scaling rows (claim
+    1: the paper's radial class; claim 4: bands formed), and the rows not yet run both ways with
+    two Froude-matched seeds."""
+    paper = {t["id"]: t for t in table1()}
+    score, complete = {FIXED: [0, 0], FROUDE: [0, 0]}, []
+    for rid in SCALING_ROWS:
+        mine = [r for r in rows if r["run"] == rid]
+        for kind in (FIXED, FROUDE):
+            xs = [r for r in mine if r["kind"] == kind]
+            want = paper[rid]["radial"] or "none"
+            score[kind][0] += sum(x["radial"] == want for x in xs) + sum(x["bands"] != "none" for x in xs)
+            score[kind][1] += 2 * len(xs)
+        if len({r["kind"] for r in mine}) == 2 and sum(r["kind"] == FROUDE for r in mine) >= 2:
+            complete.append(rid)
+    return score, [r for r in SCALING_ROWS if r not in complete]
+
+
+def twin_choice(score) -> str:
+    """The twin kind the rule chooses from ``score`` (see :func:`twin_rule`)."""
+    miss = {k: v[1] - v[0] for k, v in score.items() if v[1]}
+    if len(miss) == 2 and abs(miss[FIXED] - miss[FROUDE]) <= 1:
+        return FROUDE
+    return max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
+
+
+def chosen_twin(by) -> str:
+    """The study's twin: fixed Ω (precedent) until every scaling row has run both ways with two
+    Froude-matched seeds, then the twin rule's choice."""
+    score, missing = _twin_score(scaling_rows(by))
+    return FIXED if missing else twin_choice(score)
+
+
+# a row is judged on the chosen twin once that many of its runs are read (two seeds: a row's outcome
+# is never one seed's word against the other twin's); before that on the twin it has
+JUDGE_SEEDS = 2
+
+
+def judged(by):
+    """The runs each Table I row is judged on: ``(runs, twin, running)``.  ``runs`` maps a row's id
+    to its read runs (:func:`_ready`) of one twin, ``twin`` the row to that twin's kind, ``running``
+    lists the chosen twin's runs not judged (under way, or read in a row still short of its seeds).  With the Froude-matched twin chosen, a row moves to
+    it once JUDGE_SEEDS of its Froude-matched runs are read; repeats (F, G, N) follow their parent."""
+    choice = chosen_twin(by)
+    runs, twin, running = {}, {}, []
+    for rid in sorted({k.removesuffix("_froude") for k in by}):
+        fr = by.get(f"{rid}_froude", [])
+        if choice == FROUDE and sum(_ready(r) for r in fr) >= JUDGE_SEEDS:
+            runs[rid], twin[rid] = [r for r in fr if _ready(r)], FROUDE
+            running += [r for r in fr if not _ready(r)]
+        elif by.get(rid):
+            runs[rid], twin[rid] = [r for r in by[rid] if _ready(r)], FIXED
+            if choice == FROUDE:
+                running += fr
+        if not runs.get(rid):
+            runs.pop(rid, None)
+            twin.pop(rid, None)
+    return runs, twin, running
+
+
 def _scaling_reading(rows) -> list:
     """Per row, what the Froude-matched twin changes, and the twin rule chosen by the claims the
     rows touch (claim 1: the radial class as the paper's row; claim 4: bands formed) once every
     row of SCALING_ROWS has run both ways with two seeds."""
     paper = {t["id"]: t for t in table1()}
-    out, score = [], {"fixed Ω": [0, 0], "Froude-matched (Ω × √2)": [0, 0]}
-    complete = []
+    out = []
     for rid in SCALING_ROWS:
         mine = [r for r in rows if r["run"] == rid]
         if not mine:
             continue
         parts = []
-        for kind in ("fixed Ω", "Froude-matched (Ω × √2)"):
+        for kind in (FIXED, FROUDE):
             xs = [r for r in mine if r["kind"] == kind]
-            if not xs:
-                continue
-            want = paper[rid]["radial"] or "none"
-            good = sum(x["radial"] == want for x in xs) + sum(x["bands"] != "none" for x in xs)
-            score[kind][0] += good
-            score[kind][1] += 2 * len(xs)
-            parts.append(f"{kind}: radial {', '.join(x['radial'] for x in xs)} (paper {want}), S_r peak "
-                         f"{np.mean([x['peak'] for x in xs]):.3f}, bands {', '.join(x['bands'] for x in xs)}, surface "
-                         f"speed {np.mean([x['speed'] for x in xs]):.2f}")
-        if len({r["kind"] for r in mine}) == 2 and sum(r["kind"].startswith("Froude") for r in mine) >= 2:
-            complete.append(rid)
+            if xs:
+                parts.append(f"{kind}: radial {', '.join(x['radial'] for x in xs)} (paper {paper[rid]['radial'] or 'none'}), "
+                             f"S_r peak {np.mean([x['peak'] for x in xs]):.3f}, bands {', '.join(x['bands'] for x in xs)}, "
+                             f"surface speed {np.mean([x['speed'] for x in xs]):.2f}")
         out.append(f"- **{rid}** (over {mine[0]['horizon']:.0f} revolutions): " + "; ".join(parts) + ".")
-    missing = [r for r in SCALING_ROWS if r not in complete]
+    score, missing = _twin_score(rows)
     tally = "; ".join(f"{k}: {v[0]} of {v[1]}" for k, v in score.items() if v[1])
     if missing:
         out += ["", f"**The twin rule is not chosen yet**: the rows {', '.join(missing)} have not run both ways with "
@@ -1019,7 +1085,7 @@ def twin_rule(score, rows) -> str:
     choice then rests on the physics, the Froude number that sets the drum's flow regime."""
     tally = "; ".join(f"{k}: {v[0]} of {v[1]}" for k, v in score.items() if v[1])
     miss = {k: v[1] - v[0] for k, v in score.items() if v[1]}
-    if len(miss) == 2 and abs(miss["fixed Ω"] - miss["Froude-matched (Ω × √2)"]) <= 1:
+    if len(miss) == 2 and abs(miss[FIXED] - miss[FROUDE]) <= 1:
         speed = {k: np.mean([r["speed"] for r in rows if r["kind"] == k]) for k in miss}
         return (f"**The claims do not tell the two twins apart** (the paper's radial class and the bands' forming, "
                 f"run by run: {tally}; misses {miss['fixed Ω']} and {miss['Froude-matched (Ω × √2)']}, within what "
@@ -1030,43 +1096,38 @@ def twin_rule(score, rows) -> str:
                 f"rows), the paper's runs lie at Fr {min(paper_froude()):.2f}-{max(paper_froude()):.2f}, and the fixed-Ω twins of the Ω = 0.1 rows run below "
                 "every one of them. The rows already run at fixed Ω stay on the page as they are; the runs still "
                 "to come (second seeds, continuations) are the Froude-matched twins' (`--twin froude`).")
-    best = max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
+    best = twin_choice(score)
     return (f"**The twin rule chosen by the claims these rows touch** (the paper's radial class and the "
             f"bands' forming, run by run): {tally}, so **{best}** is the twin for the rest of the study.")
 
 
-def write_page(data, page, experiments=None):
-    data, page = Path(data), Path(page)
-    runs = load(data)
-    table = table1(Path(experiments) / "table1.csv" if experiments else None)
-    by = _by_run(runs)
-    outs = {rid: [outcome(r, table) for r in rs] for rid, rs in by.items()}
-    figs = Path(data)
-    rel = lambda p: os.path.relpath(Path(p).resolve(), page.resolve().parent) if p else None   # noqa: E731
-    f1 = rel(fig_spacetime(by, table, figs / "spacetime_axial.png"))
-    f2 = rel(fig_series(by, figs / "segregation.png"))
-    f3 = rel(fig_bands(by, table, figs / "bands_log.png"))
-    f6 = rel(fig_scaling(by, figs / "scaling.png"))
-    f4 = rel(fig_end_states(by, table, figs / "end_states.png"))
-    sizes = _by_run(load(data / "sizes")) if (data / "sizes" / "index.json").is_file() else {}
-    f5 = rel(fig_sizes(by, sizes, figs / "sizes.png")) if sizes else None
-    L = ["# Reproduction of Rapaport's Table I at laptop scale", "",
-         f"Generated by `jaxgran reproduce --report` from the compact results in `{_rel_to_cwd(data)}/` "
-         f"(regenerate without rerunning: `jaxgran reproduce --report --no-collect --data {_rel_to_cwd(data)} "
-         f"--page {_rel_to_cwd(page)}`). "
-         "Each run is the scaled-down twin of its Table I row (`experiments/<RUN>_small.toml`: D/2, L/2, "
-         f"N/8), with the wall reading each configuration states ({wall_summary(runs)}; `docs/model.md`, "
-         "'Wall readings'). "
-         "Outcome rules: `jaxgran/outcomes.py` (the radial class from S_r(t) against a null that keeps the bands; "
-         "bands from S_a against its shuffled-label level, counted on the interior with the end-cap zones apart; "
-         "an outcome is marked decided or undecided by stated rules). **Most twins ran far fewer revolutions "
-         "than the paper's runs (column 'rev'); the 'decided' column says which outcomes their length decides.**",
-         "",
-         "| run | L, D, fill, N (twin) | b, Ω, k_s, γ_s | start | paper: radial, bands | paper rev | "
-         "jaxgran: radial (per seed) | S_r peak (rev) | S_r end − banded null | bands: initial → final (onset rev) | "
-         "end zones: big fraction at z = 0, L / interior | rev | decided | seeds | CPU min | CPU h to the paper's "
-         "length, one seed |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+def _twin_sentence(choice, twin) -> str:
+    n = sum(k == FROUDE for k in twin.values())
+    if choice != FROUDE:
+        return "Every row is judged on its fixed-Ω twin (the twin rule is not chosen yet: 'What the twin's scaling changes')."
+    return (f"The study's twin is the Froude-matched one (Ω × √2, `experiments/<RUN>_small_froude.toml`; chosen in "
+            f"'What the twin's scaling changes'): a row is judged on it once {JUDGE_SEEDS} of its seeds are read "
+            f"({n} of the {len(twin)} rows that ran), the others still on their fixed-Ω runs; column 'twin' says "
+            "which, with its Ω.")
+
+
+TABLE_HEAD = ("| run | twin (Ω) | L, D, fill, N (twin) | b, Ω, k_s, γ_s | start | paper: radial, bands | paper rev | "
+              "jaxgran: radial (per seed) | S_r peak (rev) | S_r end − banded null | bands: initial → final (onset "
+              "rev) | end zones: big fraction at z = 0, L / interior | rev | decided | seeds | CPU min | CPU h to "
+              "the paper's length, one seed |")
+
+
+def _running_of(rid, running):
+    """The runs still under way that are row ``rid``'s (repeats: their parent's seed)."""
+    parent, seed = REPEATS.get(rid, (rid, None))
+    return [r for r in running if r["meta"]["run"].removesuffix("_froude") == parent and not _ready(r)
+            and (seed is None or r["meta"]["seed"] == seed)]
+
+
+def main_table(table, by, twin, rows=None, running=()) -> list:
+    """One line per Table I row (``rows``: only these ids), its runs as ``by`` holds them, on the
+    twin ``twin`` names for the row; a row with none of them read shows the runs still under way."""
+    L = [TABLE_HEAD, "|" + "---|" * TABLE_HEAD.count(" | ") + "---|"]
     for t in table:
         rid = t["id"]
         rs = by.get(rid, [])
@@ -1074,13 +1135,20 @@ def write_page(data, page, experiments=None):
         if not rs and rid in REPEATS:
             parent, s = REPEATS[rid]
             rs = [r for r in by.get(parent, []) if r["meta"]["seed"] == s]
+        if rows is not None and REPEATS.get(rid, (rid,))[0] not in rows:
+            continue
         oc = [outcome(r) for r in rs]
         geo = f"{t['L']}, {t['D']}, {t['fill']}, {rs[0]['meta']['n'] if rs else int(t['N']) // 8}"
         par = f"{t['b']}, {t['omega']}, {t['k_s']}, {t['gamma_s_all'] or '10/2'}"
         if not rs:
-            L.append(f"| {rid} | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
-                     f"{t['revolutions']} | not run | | | | | | | | | |")
+            now = _running_of(rid, running)
+            what = ("running: " + ", ".join(f"{r['meta']['run']} seed {r['meta']['seed']} at "
+                                            f"{r['meta']['revolutions']:.0f} rev" for r in now)) if now else "not run"
+            L.append(f"| {rid} | | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
+                     f"{t['revolutions']} | {what} | | | | | | | | | |")
             continue
+        kind = twin.get(REPEATS.get(rid, (rid,))[0], FIXED)
+        tw = f"{'Froude' if kind == FROUDE else 'fixed Ω'} ({rs[0]['meta']['config']['scene']['omega']:.3f})"
         rad = ", ".join(x["radial"] for x in oc)
         peak = ", ".join(f"{x['peak']:.3f} ({x['peak_rev']:.0f})" for x in oc)
         rel = ", ".join(f"{x['end'] - x['reference']:+.3f}" for x in oc)
@@ -1091,9 +1159,55 @@ def write_page(data, page, experiments=None):
         rev = ", ".join(f"{r['meta']['revolutions']:.0f}" for r in rs)
         dec = ", ".join(_dec(x) for x in oc)
         cpu = sum(r["meta"]["wall_s"] for r in rs) / 60
-        L.append(f"| {rid} | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
+        L.append(f"| {rid} | {tw} | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
                  f"{t['revolutions']} | {rad} | {peak} | {rel} | {bands} | {ends} | {rev} | {dec} | {len(rs)} | "
                  f"{cpu:.0f} | {_budget(rs, float(t['revolutions'])):.1f} |")
+    return L
+
+
+def write_page(data, page, experiments=None):
+    data, page = Path(data), Path(page)
+    runs = load(data)
+    table = table1(Path(experiments) / "table1.csv" if experiments else None)
+    by = _by_run(runs)
+    # every reading below is of the runs each row is judged on (the chosen twin's, once a row has its
+    # seeds on it); the scaling section alone reads both twins side by side
+    jby, twin, running = judged(by)
+    outs = {rid: [outcome(r, table) for r in rs] for rid, rs in jby.items()}
+    figs = Path(data)
+    rel = lambda p: os.path.relpath(Path(p).resolve(), page.resolve().parent) if p else None   # noqa: E731
+    f1 = rel(fig_spacetime(jby, table, figs / "spacetime_axial.png"))
+    f2 = rel(fig_series(jby, figs / "segregation.png"))
+    f3 = rel(fig_bands(jby, table, figs / "bands_log.png"))
+    f6 = rel(fig_scaling(by, figs / "scaling.png"))
+    f4 = rel(fig_end_states(jby, table, figs / "end_states.png"))
+    sizes = _by_run(load(data / "sizes")) if (data / "sizes" / "index.json").is_file() else {}
+    f5 = rel(fig_sizes(by, sizes, figs / "sizes.png")) if sizes else None
+    L = ["# Reproduction of Rapaport's Table I at laptop scale", "",
+         f"Generated by `jaxgran reproduce --report` from the compact results in `{_rel_to_cwd(data)}/` "
+         f"(regenerate without rerunning: `jaxgran reproduce --report --no-collect --data {_rel_to_cwd(data)} "
+         f"--page {_rel_to_cwd(page)}`). "
+         "Each run is the scaled-down twin of its Table I row (`experiments/<RUN>_small.toml`: D/2, L/2, "
+         f"N/8), with the wall reading each configuration states ({wall_summary(runs)}; `docs/model.md`, "
+         "'Wall readings'). " + _twin_sentence(chosen_twin(by), twin) + " "
+         "Outcome rules: `jaxgran/outcomes.py` (the radial class from S_r(t) against a null that keeps the bands; "
+         "bands from S_a against its shuffled-label level, counted on the interior with the end-cap zones apart; "
+         "an outcome is marked decided or undecided by stated rules). **Most twins ran far fewer revolutions "
+         "than the paper's runs (column 'rev'); the 'decided' column says which outcomes their length decides.**",
+         "",
+         ] + main_table(table, jby, twin, running=running)
+    if running:
+        L += ["", f"The chosen twin's runs not judged yet (a row moves to it once {JUDGE_SEEDS} of its seeds are read: "
+              f"complete, or past {READY_REV:.0f} revolutions): " + "; ".join(
+                  f"{_label_of(r['meta']['run'].removesuffix('_froude'), r['meta']['seed'])} "
+                  f"({r['meta']['run']} seed {r['meta']['seed']}) at {r['meta']['revolutions']:.0f} revolutions, "
+                  + (f"read ({_dec(outcome(r))}), its row waiting for another seed" if _ready(r) else "running")
+                  for r in running) + "."]
+    moved = sorted(rid for rid, k in twin.items() if k == FROUDE and by.get(rid))
+    if moved:
+        L += ["", f"The fixed-Ω twins of the rows now judged on the Froude-matched twin ({', '.join(moved)}), as they "
+              "ran before the twin rule was chosen (read by the same rules, not judged):", ""]
+        L += main_table(table, {rid: [r for r in by[rid] if _ready(r)] for rid in moved}, {}, rows=set(moved))
     L += ["", "Seeds: `s0` is the twin's own seed; F and G are E's seeds 1 and 2, N is M's seed 1. "
           "Spreads over seeds: " + "; ".join(
               f"{rid}: S_r peak {_spread([x['peak'] for x in oc], 3)}, S_a end {_spread([x['S_a_end'] for x in oc])}"
@@ -1106,20 +1220,20 @@ def write_page(data, page, experiments=None):
           "run is 'decided' by the stated rules of `jaxgran.outcomes.decided` (why, run by run, below). The budget "
           "column is one seed to the paper's revolutions at the speed these jobs ran (one core each).", ""]
     L += ["## Verdicts on the paper's central claims", ""]
-    vs = verdicts(by, outs, table)
+    vs = verdicts(jby, outs, table)
     for k, text in CLAIMS.items():
         verdict, ev = vs.get(k, ("not run", "no run of this claim has been made yet"))
         L += [f"**Claim {k}. {text}.** Verdict: **{verdict}** (at twin scale and the revolutions run"
-              f"{_decided_note(by, outs, k)}). "
+              f"{_decided_note(jby, outs, k)}). "
               f"Evidence: {ev}", ""]
-    L += events_section(table, by)
-    L += decided_section(table, by)
-    L += end_zone_section(table, by)
+    L += events_section(table, jby)
+    L += decided_section(table, jby)
+    L += end_zone_section(table, jby)
     L += scaling_section(by, f6)
     L += size_section(by, sizes, f5)
     L += readings_section(data.parent, vs)
     L += ["## Where the study stands", ""]
-    L += standing(table, by, outs, vs)
+    L += standing(table, jby, outs, vs, every=by, running=running)
     L += ["## Figures", ""]
     for title, f in (("Axial space-time plots in Table I order (first seed of each run)", f1),
                      ("S_a and S_r against revolutions, grouped by claim", f2),

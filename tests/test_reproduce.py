@@ -280,3 +280,41 @@ def test_the_twin_rule_is_chosen_by_the_claims_only_where_they_tell_the_twins_ap
     assert "do not tell" not in clear and "**fixed Ω** is the twin" in clear
     clear = twin_rule({"fixed Ω": [8, 12], "Froude-matched (Ω × √2)": [16, 16]}, rows)
     assert "**Froude-matched (Ω × √2)** is the twin" in clear
+    from jaxgran.report import FROUDE, twin_choice
+    assert twin_choice({"fixed Ω": [11, 12], FROUDE: [15, 16]}) == FROUDE
+
+
+def test_each_row_is_judged_on_the_chosen_twin_once_two_of_its_seeds_are_read(monkeypatch):
+    """With the Froude-matched twin chosen, a row moves to it once two of its Froude-matched runs
+    are read (complete, or 150 revolutions into a longer job); until then it stays on its fixed-Omega
+    runs, and the chosen twin's runs not judged are listed apart, never read; with the
+    fixed-Omega twin chosen nothing moves.  Runs still in their first stage are not read on either twin."""
+    from jaxgran import report
+
+    def run(rid, seed, rev, complete=True):
+        return dict(meta=dict(run=rid, seed=seed, revolutions=rev, complete=complete))
+
+    by = {"B": [run("B", 0, 150)], "B_froude": [run("B_froude", 0, 150), run("B_froude", 1, 150)],
+          "H": [run("H", 0, 60)], "H_froude": [run("H_froude", 0, 20, complete=False)],
+          "E": [run("E", s, 150) for s in range(3)],
+          "E_froude": [run("E_froude", 0, 150), run("E_froude", 1, 160, complete=False),
+                       run("E_froude", 2, 25, complete=False)],
+          "D": [run("D", 0, 60), run("D", 1, 5, complete=False)]}
+    monkeypatch.setattr(report, "chosen_twin", lambda by: report.FROUDE)
+    runs, twin, running = report.judged(by)
+    seeds = {rid: [(r["meta"]["run"], r["meta"]["seed"]) for r in rs] for rid, rs in runs.items()}
+    assert seeds == {"B": [("B_froude", 0), ("B_froude", 1)], "H": [("H", 0)],
+                     "E": [("E_froude", 0), ("E_froude", 1)], "D": [("D", 0)]}
+    assert twin == {"B": report.FROUDE, "E": report.FROUDE, "H": report.FIXED, "D": report.FIXED}
+    assert sorted((r["meta"]["run"], r["meta"]["seed"]) for r in running) == [("E_froude", 2), ("H_froude", 0)]
+    # G is E's seed 2: its row shows the Froude-matched seed still running, not its fixed-Omega run
+    assert [r["meta"]["seed"] for r in report._running_of("G", running)] == [2]
+    assert report._running_of("F", running) == [] and report._running_of("B", running) == []
+    by["H_froude"][0]["meta"].update(revolutions=106, complete=True)   # read, but the row's only Froude seed
+    assert report.judged(by)[1]["H"] == report.FIXED and report._running_of("H", report.judged(by)[2]) == []
+    by["B_froude"] = by["B_froude"][:1]                   # one Froude seed read: B stays on fixed Omega
+    assert report.judged(by)[1]["B"] == report.FIXED
+    monkeypatch.setattr(report, "chosen_twin", lambda by: report.FIXED)
+    runs, twin, running = report.judged(by)
+    assert set(twin.values()) == {report.FIXED} and running == []
+    assert [r["meta"]["run"] for r in runs["E"]] == ["E"] * 3
