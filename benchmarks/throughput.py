@@ -42,7 +42,12 @@ sc = scenes.drum(D=a["D"], L=a["L"], ends="caps", dtype="float32", omega=0.2, sk
 sim = Simulation(sc, chunk=a["chunk"])
 st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, spec)))
 if a["batch"] > 1:
-    st = sim.stack([st] * a["batch"])
+    # distinct members, as the seeds of an ensemble are (each with its own rebuild times): the
+    # velocities perturbed by 0.05 per member (copies would rebuild together and hide that cost)
+    import jax.numpy as jnp
+    rng = np.random.default_rng(0)
+    st = sim.stack([st.replace(velocity=st.velocity + jnp.asarray(0.05 * rng.normal(size=st.velocity.shape),
+                                                                  st.velocity.dtype)) for _ in range(a["batch"])])
 st = sim.run(st, a["warmup"])
 jax.block_until_ready(st.position)
 r0 = int(np.max(np.asarray(st.n_rebuilds)))

@@ -256,8 +256,8 @@ class Engine:
         return s.replace(bad=bad)
 
     # ---------------------------------------------------------------- rebuild
-    def rebuild(self, lists, state: State) -> State:
-        pairs, err = self.nb.build(lists, state.position, state.particles.diameter, state.pairs)
+    def rebuild(self, lists, state: State, active=None) -> State:
+        pairs, err = self.nb.build(lists, state.position, state.particles.diameter, state.pairs, active)
         return state.replace(pairs=pairs, ref_position=state.position,
                              error=state.error | err, n_rebuilds=state.n_rebuilds + 1)
 
@@ -268,11 +268,26 @@ class Engine:
         """One leapfrog step and the rebuild decision: a pure function of one member's state.
 
         Under ``jax.vmap(..., axis_name=BATCH_AXIS)`` the decision is taken batch-wide by a
-        collective over that axis (one rebuild for every member, a real ``cond``, not a
-        select); the step is not told that it is batched."""
+        collective over that axis (one rebuild call for the batch, a real ``cond``, not a select
+        that would rebuild every step), and each member keeps the rebuilt pairs only where its own
+        criterion fired; the step is not told that it is batched."""
         s = self.integrate(params, state)
-        need = batch_any(self.needs_rebuild(s))
-        return lax.cond(need, partial(self.rebuild, lists), lambda x: x, s)
+        own = self.needs_rebuild(s)
+        need = batch_any(own)
+        if need is own:                     # a single member
+            return lax.cond(need, partial(self.rebuild, lists), lambda x: x, s)
+
+        def rebuild(x):
+            # the batch rebuilds together, but a member whose own criterion did not fire keeps its
+            # pairs: it rebuilds exactly when its solo run does, so it is its solo run bit for bit
+            new = self.rebuild(lists, x, active=own)     # the native builder skips the others' work
+            # only what the rebuild changes is selected: a select over the positions would let XLA
+            # fuse the step's arithmetic into it differently and change the rounding
+            keep = lambda a, b: jnp.where(own, a, b)          # noqa: E731
+            return new.replace(pairs=jax.tree.map(keep, new.pairs, x.pairs),
+                               ref_position=keep(new.ref_position, x.ref_position),
+                               error=keep(new.error, x.error), n_rebuilds=keep(new.n_rebuilds, x.n_rebuilds))
+        return lax.cond(need, rebuild, lambda x: x, s)
 
     def advance(self, lists, params, state: State, batched=False, params_batched=False) -> State:
         """:meth:`step`, vmapped over the leading member axis when ``batched``."""

@@ -423,13 +423,14 @@ class NeighbourBuilder:
         pj = jnp.full((cap_pairs,), N, jnp.int32).at[slot].set(lo_.astype(jnp.int32), mode="drop")
         return (pi, pj), n
 
-    def _build(self, template, position, diameter, old, cap: Capacity):
+    def _build(self, template, position, diameter, old, cap: Capacity, active=None):
         position = lax.stop_gradient(position)
         N = position.shape[0]
         if self.method == "native":
             no = jnp.full((1,), N, jnp.int32)
             oi, oj = (old.i, old.j) if old is not None else (no, no)
-            pi, pj, src, n = native.build_pairs(self._geometry, self.scene.periodic_z, position, diameter, oi, oj, cap.pairs)
+            pi, pj, src, n = native.build_pairs(self._geometry, self.scene.periodic_z, position, diameter, oi, oj,
+                                                cap.pairs, active)
             err = jnp.where(n > cap.pairs, ERR_PAIR_OVERFLOW, 0)
             u = None
             if old is not None and old.u is not None:
@@ -455,11 +456,13 @@ class NeighbourBuilder:
     def lists(self, position, cap: Capacity) -> "PairList":
         return PairList(cap, self.template(position, cap))
 
-    def build(self, lists: "Lists", position, diameter, old: Pairs | None):
+    def build(self, lists: "Lists", position, diameter, old: Pairs | None, active=None):
         """Rebuild the pair array at ``position``, carrying history from ``old``.
 
+        ``active``: where False (a batch member that keeps its old pairs), the native builder skips
+        the work and returns an empty array the caller discards; the other builders build anyway.
         Returns (Pairs, error bits)."""
-        pairs, err, _ = self._build(lists.template, position, diameter, old, lists.cap)
+        pairs, err, _ = self._build(lists.template, position, diameter, old, lists.cap, active)
         return pairs, err
 
 

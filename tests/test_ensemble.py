@@ -40,8 +40,7 @@ def test_sharded_ensemble_equals_unsharded_and_separate_members():
 
 
 def test_member_in_a_batch_follows_its_solo_run():
-    """Members share the batch's rebuild times, which changes the pair order and so the
-    rounding; a batch of copies has the solo run's rebuild times and must equal it."""
+    """A batch of copies of one member (sharded over two host devices) equals its solo run."""
     cfg = C.load(None, SETS)
     mem = E.members(cfg, seeds=2)
     quiet = dict(log=lambda *a: None)
@@ -50,6 +49,24 @@ def test_member_in_a_batch_follows_its_solo_run():
     for k in (0, 1):
         np.testing.assert_allclose(np.asarray(twin.state.position)[k], np.asarray(solo.state.position)[0],
                                    rtol=0, atol=1e-12)
+
+
+def test_every_member_of_a_batch_is_its_solo_run_bit_for_bit():
+    """Different seeds rebuild at different steps; the batch rebuilds when any member needs to,
+    but each member keeps the new pairs only where its own criterion fired, so every member is
+    its solo run to the last bit (it was so only to rounding before)."""
+    cfg = C.load(None, SETS)
+    mem = E.members(cfg, seeds=2)
+    quiet = dict(log=lambda *a: None)
+    both = E.Ensemble(cfg, mem, sharded=False, **quiet).run(progress=False)
+    reb = np.asarray(both.state.n_rebuilds)
+    assert reb.min() >= 2                 # rebuilt more than once each
+    for k in (0, 1):
+        solo = E.Ensemble(cfg, [mem[k]], sharded=False, **quiet).run(progress=False)
+        assert int(np.asarray(solo.state.n_rebuilds)[0]) == reb[k]
+        for f in ("position", "velocity", "omega"):
+            np.testing.assert_array_equal(np.asarray(getattr(both.state, f))[k], np.asarray(getattr(solo.state, f))[0])
+        np.testing.assert_array_equal(np.asarray(both.state.pairs.u)[k], np.asarray(solo.state.pairs.u)[0])
 
 
 def test_odd_member_count_is_padded_and_saved(tmp_path):

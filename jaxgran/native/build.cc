@@ -212,7 +212,8 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
 
 template <ffi::DataType T>
 ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam_b, ffi::Buffer<ffi::S32> oi_b,
-                 ffi::Buffer<ffi::S32> oj_b, ffi::Buffer<ffi::F64> geo_b, ffi::ResultBuffer<ffi::S32> ni_b,
+                 ffi::Buffer<ffi::S32> oj_b, ffi::Buffer<ffi::F64> geo_b, ffi::Buffer<ffi::S32> active_b,
+                 ffi::ResultBuffer<ffi::S32> ni_b,
                  ffi::ResultBuffer<ffi::S32> nj_b, ffi::ResultBuffer<ffi::S32> src_b,
                  ffi::ResultBuffer<ffi::S32> count_b, int64_t periodic) {
   using R = ffi::NativeType<T>;
@@ -226,7 +227,17 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
   if (pos_b.element_count() != size_t(3 * N * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3)");
   if (ng < 10) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "geometry must hold lo[3], box[3], cell[3], skin");
+  const int64_t na = active_b.element_count() / B;
+  if (na < 1) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "active must be (1,) per member");
   jaxgran::batch_members(pool, B, pool.num_threads(), [&](int64_t b, int64_t nt) {
+    // a member of a batch that does not need the rebuild (its caller keeps its old pairs) skips it
+    if (active_b.typed_data()[na * b] == 0) {
+      std::fill_n(ni_b->typed_data() + P * b, P, int32_t(N));
+      std::fill_n(nj_b->typed_data() + P * b, P, int32_t(N));
+      std::fill_n(src_b->typed_data() + P * b, P, int32_t(-1));
+      count_b->typed_data()[b] = 0;
+      return;
+    }
     build_member<R>(pool, nt, pos_b.typed_data() + 3 * N * b, diam_b.typed_data() + N * b, N,
                     oi_b.typed_data() + Po * b, oj_b.typed_data() + Po * b, Po, geo_b.typed_data() + ng * b,
                     ni_b->typed_data() + P * b, nj_b->typed_data() + P * b, src_b->typed_data() + P * b, P,
@@ -242,6 +253,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
       .Ctx<ffi::ThreadPool>()                                                                  \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                                           \
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<ffi::F64>>()  \
+      .Arg<ffi::Buffer<ffi::S32>>()                                                            \
       .Ret<ffi::Buffer<ffi::S32>>().Ret<ffi::Buffer<ffi::S32>>().Ret<ffi::Buffer<ffi::S32>>()  \
       .Ret<ffi::Buffer<ffi::S32>>()                                                            \
       .Attr<int64_t>("periodic")

@@ -237,8 +237,12 @@ def pair_kernel(scene):
     return native
 
 
-def build_pairs(geometry, periodic: bool, position, diameter, old_i, old_j, capacity: int):
+def build_pairs(geometry, periodic: bool, position, diameter, old_i, old_j, capacity: int, active=None):
     """Pairs within d_ij + skin with the native column sweep: (i, j, src, count).
+
+    ``active`` (a bool scalar, per member under vmap; default True): False skips the build and
+    returns an empty array (i = j = N, src = -1, count 0), for a batch member whose caller keeps
+    its old pairs.
 
     ``geometry`` = (lo (3,), box (3,), cutoff, skin) of the builder's domain, ``periodic``:
     wrap along z with the box length.
@@ -255,6 +259,7 @@ def build_pairs(geometry, periodic: bool, position, diameter, old_i, old_j, capa
     call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((capacity,), i32),
                                    jax.ShapeDtypeStruct((capacity,), i32), jax.ShapeDtypeStruct((1,), i32)),
                             vmap_method="broadcast_all")
+    act = jnp.ones((1,), i32) if active is None else jnp.reshape(jnp.asarray(active).astype(i32), (1,))
     pi, pj, src, n = call(position, diameter.astype(dt_), old_i.astype(i32), old_j.astype(i32),
-                          jnp.asarray(geo), periodic=np.int64(bool(periodic)))
+                          jnp.asarray(geo), act, periodic=np.int64(bool(periodic)))
     return pi, pj, src, n[0]
