@@ -216,7 +216,8 @@ def simulate(scene, neighbours: str = "auto", kernel: str = "auto"):
 
     ``step_fn(pair_list, params, state)`` is :func:`jaxgran.core.step` with the model bound:
     pure, jit-, vmap- and grad-able; under ``jax.vmap(..., axis_name=jaxgran.BATCH_AXIS)`` the
-    members rebuild together.  ``pair_list`` is the static part of the neighbour structure
+    batch takes one rebuild branch per step and each member keeps its rebuilt pairs only where its
+    own criterion fired (every member is its solo run, bit for bit).  ``pair_list`` is the static part of the neighbour structure
     (capacities; the jax-md template for that builder), hashable, chosen on the host from the
     bed; the dynamic pair array is ``state.pairs``.  A pair array that overflowed sets a
     sticky bit in ``state.error`` (:func:`overflowed`) and must be re-run from the state

@@ -34,7 +34,10 @@ def test_functional_core_reproduces_the_host_loop_bit_for_bit():
     np.testing.assert_array_equal(np.asarray(s.velocity), np.asarray(ref.velocity))
 
 
-def test_members_rebuild_together_only_under_the_named_batch_axis():
+def test_members_rebuild_on_their_own_criterion_and_the_named_axis_keeps_one_branch():
+    """Under vmap every member rebuilds when its own criterion fires, with or without the named
+    axis (the same rebuild counts and the same bits); only the named axis keeps the rebuild a branch
+    taken when some member needs it (plain vmap turns the cond into a select, building every step)."""
     sc, ini_a = _bed(seed=1)
     _, ini_b = _bed(seed=7)
     init_fn, step_fn, _ = jg.simulate(sc)
@@ -54,7 +57,13 @@ def test_members_rebuild_together_only_under_the_named_batch_axis():
         return f(f(x))
     sn, sp = run(named, batch), run(plain, batch)
     rn, rp = np.asarray(sn.n_rebuilds), np.asarray(sp.n_rebuilds)
-    assert rn[0] == rn[1] and rn[0] >= rp.max() and rp[0] != rp[1]
+    assert rp[0] != rp[1]
+    np.testing.assert_array_equal(rn, rp)
+    np.testing.assert_array_equal(np.asarray(sn.position), np.asarray(sp.position))
+    branches = [jax.jit(lambda x, f=f: f(sc.params, x)).lower(batch).as_text().count("stablehlo.case")
+                + jax.jit(lambda x, f=f: f(sc.params, x)).lower(batch).as_text().count("stablehlo.if")
+                for f in (named, plain)]
+    assert branches[0] > branches[1]
     # the host loop's batched run is the named-axis program
     ref = sim.run(batch, 400, chunk=200)
     np.testing.assert_array_equal(np.asarray(ref.position), np.asarray(sn.position))

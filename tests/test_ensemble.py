@@ -52,8 +52,8 @@ def test_member_in_a_batch_follows_its_solo_run():
 
 
 def test_every_member_of_a_batch_is_its_solo_run_bit_for_bit():
-    """Different seeds rebuild at different steps; the batch rebuilds when any member needs to,
-    but each member keeps the new pairs only where its own criterion fired, so every member is
+    """Different seeds rebuild at different steps; the batch takes its rebuild branch when any
+    member needs to, but each member keeps the new pairs only where its own criterion fired, so every member is
     its solo run to the last bit (it was so only to rounding before)."""
     cfg = C.load(None, SETS)
     mem = E.members(cfg, seeds=2)

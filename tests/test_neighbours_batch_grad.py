@@ -110,11 +110,12 @@ def test_batch_of_seeds_matches_separate_runs():
     for b in range(B):
         one = jg.Simulation(sc, chunk=100)
         s = one.run(jax.tree_util.tree_map(lambda a: a[b], batch), 200)
-        np.testing.assert_allclose(np.asarray(out_b.position[b]), np.asarray(s.position), rtol=0, atol=1e-10)
-        np.testing.assert_allclose(np.asarray(out_b.omega[b]), np.asarray(s.omega), rtol=0, atol=1e-8)
-    # the batch took one rebuild decision: all members rebuilt together
+        # each member rebuilds when its own criterion fires: its solo run, bit for bit
+        np.testing.assert_array_equal(np.asarray(out_b.position[b]), np.asarray(s.position))
+        np.testing.assert_array_equal(np.asarray(out_b.omega[b]), np.asarray(s.omega))
+        assert int(out_b.n_rebuilds[b]) == int(s.n_rebuilds)
     nr = np.asarray(out_b.n_rebuilds)
-    assert np.all(nr == nr[0])
+    assert len(set(nr.tolist())) > 1          # the seeds did rebuild at different steps
 
 
 def _grad_setup():

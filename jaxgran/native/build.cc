@@ -190,16 +190,26 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
   const int64_t hc = (nw >= 2048 && threads > 1) ? 2 : 1;
   const int64_t hchunk = (nw + hc - 1) / hc;
   const size_t n0 = found[0].size();
+  // Pairs keep their order from one rebuild to the next wherever particles keep their columns and
+  // their z order, so the slot after the last one found is tried first (a hit is one predictable
+  // test); a miss falls back to the search among i's old pairs.  A pair is at most once in the old
+  // array, so both find the same slot: src does not depend on the guess.
   parallel_chunks(pool, int(hc), int(hc - 1), [&](int k) {
     const int64_t s0 = std::min(nw, k * hchunk), s1 = std::min(nw, (k + 1) * hchunk);
+    int64_t next = -1;
     for (int64_t t = s0; t < s1; ++t) {
       const Found& q = size_t(t) < n0 ? found[0][t] : found[1][t - n0];
       ni[t] = q.i;
       nj[t] = q.j;
       int32_t s = -1;
-      for (int32_t m = ostart[q.i]; m < ostart[q.i + 1]; ++m)
-        if (oj[oslot[m]] == q.j) { s = oslot[m]; break; }
+      if (next >= 0 && next < Po && oi[next] == q.i && oj[next] == q.j) {
+        s = int32_t(next);
+      } else {
+        for (int32_t m = ostart[q.i]; m < ostart[q.i + 1]; ++m)
+          if (oj[oslot[m]] == q.j) { s = oslot[m]; break; }
+      }
       src[t] = s;
+      if (s >= 0) next = int64_t(s) + 1;
     }
   });
   for (int64_t s = std::min(n, P); s < P; ++s) {
