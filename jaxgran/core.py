@@ -262,19 +262,22 @@ def pair_list(model, position, cap: Capacity, neighbours="auto", kernel="auto") 
 
 @x64
 def build(model, lists: PairList, state: State, batched: bool = False, neighbours="auto",
-          kernel="auto") -> State:
+          kernel="auto", active=None) -> State:
     """The pair array of ``state`` rebuilt for ``lists`` (new capacities), histories carried;
-    compiled once per (builder, capacity, batching).  Sets ``state.error`` on an overflow."""
+    compiled once per (builder, capacity, batching).  Sets ``state.error`` on an overflow.
+    ``active`` (bool, one per member when batched): where False the native builder skips the
+    work and returns an empty pair array, as a batch member that keeps its pairs gets inside the step."""
     nbr = _engine(model, neighbours, kernel).nb
 
-    def one(s):
-        pairs, err = nbr.build(lists, s.position, s.particles.diameter, s.pairs)
+    def one(s, a=None):
+        pairs, err = nbr.build(lists, s.position, s.particles.diameter, s.pairs, a)
         if s.pairs.u is None:
             pairs = pairs.replace(u=None)
         return s.replace(pairs=pairs, ref_position=s.position, error=err)
 
-    f = nbr.compiled(("with_capacity",) + _lists_key(lists) + (batched,), jax.vmap(one) if batched else one)
-    return f(state)
+    key = ("with_capacity",) + _lists_key(lists) + (batched, active is not None)
+    f = nbr.compiled(key, jax.vmap(one) if batched else one)
+    return f(state) if active is None else f(state, jnp.asarray(active))
 
 
 @x64

@@ -747,7 +747,7 @@ def standing(table, by, outs, vs, every=None, running=()) -> list:
             ok = any(r["meta"]["seed"] == s for r in by.get(parent, []))
         else:
             ok = bool(by.get(rid))
-        if ok or not _running_of(rid, running):
+        if ok or not running_of(rid, running):
             (ran if ok else missing).append(rid)
     jobs = [r for rs in (every or by).values() for r in rs]
     cpu = sum(r["meta"]["wall_s"] for r in jobs)
@@ -1117,7 +1117,7 @@ TABLE_HEAD = ("| run | twin (Ω) | L, D, fill, N (twin) | b, Ω, k_s, γ_s | sta
               "the paper's length, one seed |")
 
 
-def _running_of(rid, running):
+def running_of(rid, running):
     """The runs still under way that are row ``rid``'s (repeats: their parent's seed)."""
     parent, seed = REPEATS.get(rid, (rid, None))
     return [r for r in running if r["meta"]["run"].removesuffix("_froude") == parent and not _ready(r)
@@ -1141,7 +1141,7 @@ def main_table(table, by, twin, rows=None, running=()) -> list:
         geo = f"{t['L']}, {t['D']}, {t['fill']}, {rs[0]['meta']['n'] if rs else int(t['N']) // 8}"
         par = f"{t['b']}, {t['omega']}, {t['k_s']}, {t['gamma_s_all'] or '10/2'}"
         if not rs:
-            now = _running_of(rid, running)
+            now = running_of(rid, running)
             what = ("running: " + ", ".join(f"{r['meta']['run']} seed {r['meta']['seed']} at "
                                             f"{r['meta']['revolutions']:.0f} rev" for r in now)) if now else "not run"
             L.append(f"| {rid} | | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "

@@ -198,17 +198,11 @@ def test_a_vmapped_batch_is_one_native_call_and_each_member_keeps_its_solo_bits(
             np.testing.assert_array_equal(np.asarray(g)[k], np.asarray(s))
     # a member that keeps its old pairs (its own rebuild criterion did not fire) skips the build: an
     # empty array, which its caller discards; the others are their solo builds still
-    nbr = core._engine(m_, "native", "auto").nb
-    active = jnp.array([True, False, True])
-
-    def one(s, a):
-        return jg.native.build_pairs(nbr._geometry, False, s.position, s.particles.diameter, s.pairs.i,
-                                     s.pairs.j, pl.cap.pairs, a)
-    pi, pj, src, n = jax.jit(jax.vmap(one))(got, active)
-    assert int(n[1]) == 0 and bool(jnp.all(pi[1] == base.n)) and bool(jnp.all(src[1] == -1))
+    part = core.build(m_, pl, got, batched=True, neighbours="native", active=jnp.array([True, False, True]))
+    assert bool(jnp.all(part.pairs.i[1] == base.n)) and not bool(jnp.any(part.error[1]))
     for k in (0, 2):
-        assert int(n[k]) == int(jnp.sum(got.pairs.i[k] < base.n))
-        np.testing.assert_array_equal(np.asarray(pi[k]), np.asarray(got.pairs.i[k]))
+        np.testing.assert_array_equal(np.asarray(part.pairs.i[k]), np.asarray(got.pairs.i[k]))
+        np.testing.assert_array_equal(np.asarray(part.pairs.u[k]), np.asarray(got.pairs.u[k]))
 
 
 def test_native_and_jnp_trajectories_agree():

@@ -308,10 +308,10 @@ def test_each_row_is_judged_on_the_chosen_twin_once_two_of_its_seeds_are_read(mo
     assert twin == {"B": report.FROUDE, "E": report.FROUDE, "H": report.FIXED, "D": report.FIXED}
     assert sorted((r["meta"]["run"], r["meta"]["seed"]) for r in running) == [("E_froude", 2), ("H_froude", 0)]
     # G is E's seed 2: its row shows the Froude-matched seed still running, not its fixed-Omega run
-    assert [r["meta"]["seed"] for r in report._running_of("G", running)] == [2]
-    assert report._running_of("F", running) == [] and report._running_of("B", running) == []
+    assert [r["meta"]["seed"] for r in report.running_of("G", running)] == [2]
+    assert report.running_of("F", running) == [] and report.running_of("B", running) == []
     by["H_froude"][0]["meta"].update(revolutions=106, complete=True)   # read, but the row's only Froude seed
-    assert report.judged(by)[1]["H"] == report.FIXED and report._running_of("H", report.judged(by)[2]) == []
+    assert report.judged(by)[1]["H"] == report.FIXED and report.running_of("H", report.judged(by)[2]) == []
     by["B_froude"] = by["B_froude"][:1]                   # one Froude seed read: B stays on fixed Omega
     assert report.judged(by)[1]["B"] == report.FIXED
     monkeypatch.setattr(report, "chosen_twin", lambda by: report.FIXED)

@@ -214,19 +214,26 @@ void lanes_scatter(const Lanes<T>& L, int nl, const Args<T>& a, T* acc) {
   }
 }
 
+constexpr int SWEEP = 512;   // slots per run of the contact test (below)
+
 // Which of the slots [p0, p0 + n) are contacts, without a data-dependent branch: the test of
 // Slot::contact (the same operations, so the same decisions: a padding slot is none, a NaN distance is
 // a contact at r = 0 as on the scalar path), and each slot's r^2, which the lanes reuse.  Nearly half
 // the used slots are the skin's shell: as a branch the test was mispredicted about as often as not.
 // Each side is one 16-byte load (x, y, z, d packed per particle); a vectorised version with gathers
 // measured slower on AVX2 (docs/performance.md, issue 33).
+// Two passes: the loads and r^2 slot by slot (scalar: the records are gathered), then the roots and the
+// test over the whole run in SIMD lanes.  The operations are the same as in one pass (an IEEE root is
+// exact to the last bit in either form), so the decisions are too; the root's latency no longer sits
+// in every slot's chain.
 template <typename T, bool PERIODIC>
-inline void contact_flags(const Args<T>& a, int64_t p0, int n, uint8_t* __restrict flag, T* __restrict r2s) {
+inline void contact_flags(const Args<T>& a, int64_t p0, int n, int32_t* __restrict flag, T* __restrict r2s) {
   const int32_t N = int32_t(a.N);
   const int32_t* __restrict pi = a.pi + p0;
   const int32_t* __restrict pj = a.pj + p0;
   const T* __restrict p4 = a.p4;
   const T L = a.L;
+  alignas(64) T dijs[SWEEP];
   for (int q = 0; q < n; ++q) {
     const int32_t i0 = pi[q], j0 = pj[q];
     const bool ok = (i0 < N) & (j0 < N);
@@ -237,10 +244,15 @@ inline void contact_flags(const Args<T>& a, int64_t p0, int n, uint8_t* __restri
     T rz = xi[2] - xj[2];
     if (PERIODIC) rz = rz - L * std::nearbyint(rz / L);
     const T dij = T(0.5) * (xi[3] + xj[3]);
-    const T r2 = rx * rx + ry * ry + rz * rz;
+    r2s[q] = rx * rx + ry * ry + rz * rz;
+    dijs[q] = dij;
+    flag[q] = int32_t(ok);
+  }
+#pragma GCC ivdep
+  for (int q = 0; q < n; ++q) {
+    const T r2 = r2s[q];
     const T r = r2 > 0 ? std::sqrt(r2) : T(0);
-    flag[q] = uint8_t(ok & (dij - r > 0));
-    r2s[q] = r2;
+    flag[q] = flag[q] & int32_t(dijs[q] - r > 0);
   }
 }
 
@@ -248,7 +260,6 @@ inline void contact_flags(const Args<T>& a, int64_t p0, int n, uint8_t* __restri
 // (contact_flags) and listed without branches, every slot's new history is zeroed (a contact's is
 // written by the scatter), and the listed contacts fill blocks of BLOCK lanes in slot order, so the
 // forces are summed in the order of the scalar loop.
-constexpr int SWEEP = 512;
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
 void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
@@ -263,7 +274,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
   }
   if (HAS_U) std::memset(a.unew + H * p0, 0, sizeof(T) * H * (p1 - p0));
-  alignas(64) uint8_t flag[SWEEP];
+  alignas(64) int32_t flag[SWEEP];
   alignas(64) T r2s[SWEEP];
   int32_t list[SWEEP];
   int nl = 0;
