@@ -1030,8 +1030,9 @@ JUDGE_SEEDS = 2
 def judged(by):
     """The runs each Table I row is judged on: ``(runs, twin, running)``.  ``runs`` maps a row's id
     to its read runs (:func:`_ready`) of one twin, ``twin`` the row to that twin's kind, ``running``
-    lists the chosen twin's runs not judged (under way, or read in a row still short of its seeds).  With the Froude-matched twin chosen, a row moves to
-    it once JUDGE_SEEDS of its Froude-matched runs are read; repeats (F, G, N) follow their parent."""
+    lists the chosen twin's runs not judged (under way, or read in a row still short of its seeds).
+    With the Froude-matched twin chosen, a row moves to it once JUDGE_SEEDS of its Froude-matched
+    runs are read; repeats (F, G, N) follow their parent."""
     choice = chosen_twin(by)
     runs, twin, running = {}, {}, []
     for rid in sorted({k.removesuffix("_froude") for k in by}):
