@@ -896,16 +896,15 @@ def scaling_rows(by):
     for rid in SCALING_ROWS:
         # runs still under way (short of 150 revolutions and not complete) wait: one run in progress
         # must not shorten the row's horizon for the others
-        ready = _ready
         both = [r for key in (rid, f"{rid}_froude") for r in by.get(key, [])
-                if not (key == rid and r["meta"]["seed"] > 1) and ready(r)]
+                if not (key == rid and r["meta"]["seed"] > 1) and _ready(r)]
         if not by.get(f"{rid}_froude"):
             continue
         # one horizon for the row: both twins read over the same revolutions
         horizon = min([150.0] + [r["meta"]["revolutions"] for r in both])
         for kind, key in ((FIXED, rid), (FROUDE, f"{rid}_froude")):
             for r in by.get(key, []):
-                if (key == rid and r["meta"]["seed"] > 1) or not ready(r):
+                if (key == rid and r["meta"]["seed"] > 1) or not _ready(r):
                     continue
                 x = outcome(r)
                 sc = r["meta"]["config"]["scene"]
@@ -957,7 +956,7 @@ def paper_froude(t1=None) -> list:
     return [float(t["omega"]) ** 2 * float(t["D"]) / 10 for t in (t1 or table1())]
 
 
-def scaling_section(by, fig) -> list:
+def scaling_section(by, fig, rows=None) -> list:
     """What the twin's scaling changes: the fixed-Omega twin halves the Froude number; the
     Froude-matched twin (Omega x sqrt 2) keeps the paper's."""
     t1 = table1()
@@ -972,7 +971,7 @@ def scaling_section(by, fig) -> list:
          "paper's Fr. Both twins of a row are read over the same revolutions (150, or as far as every run of the "
          "row has gone); surface speed and repose are means over the second half of that; the radial class against "
          "the banded null of each run's last state. A row appears once its Froude-matched twin has run.", ""]
-    rows = scaling_rows(by)
+    rows = scaling_rows(by) if rows is None else rows
     if not any(r["kind"].startswith("Froude") for r in rows):
         return L + ["**Not run yet**: `jaxgran reproduce B C J E --seeds 2 --twin froude --max-revolutions 150` "
                     "runs them; until then the twin rule stays fixed Ω, chosen by nothing but precedent.", ""]
@@ -1007,18 +1006,24 @@ def _twin_score(rows):
     return score, [r for r in SCALING_ROWS if r not in complete]
 
 
+def _misses(score):
+    """(runs each twin kind missed, whether the claims fail to tell the two apart: misses that
+    differ by at most one run, within what one more seed changes)."""
+    miss = {k: v[1] - v[0] for k, v in score.items() if v[1]}
+    return miss, len(miss) == 2 and abs(miss[FIXED] - miss[FROUDE]) <= 1
+
+
 def twin_choice(score) -> str:
     """The twin kind the rule chooses from ``score`` (see :func:`twin_rule`)."""
-    miss = {k: v[1] - v[0] for k, v in score.items() if v[1]}
-    if len(miss) == 2 and abs(miss[FIXED] - miss[FROUDE]) <= 1:
+    if _misses(score)[1]:
         return FROUDE
     return max(score, key=lambda k: score[k][0] / max(score[k][1], 1))
 
 
-def chosen_twin(by) -> str:
+def chosen_twin(by, rows=None) -> str:
     """The study's twin: fixed Ω (precedent) until every scaling row has run both ways with two
-    Froude-matched seeds, then the twin rule's choice."""
-    score, missing = _twin_score(scaling_rows(by))
+    Froude-matched seeds, then the twin rule's choice (``rows``: :func:`scaling_rows` of ``by``)."""
+    score, missing = _twin_score(scaling_rows(by) if rows is None else rows)
     return FIXED if missing else twin_choice(score)
 
 
@@ -1027,13 +1032,13 @@ def chosen_twin(by) -> str:
 JUDGE_SEEDS = 2
 
 
-def judged(by):
+def judged(by, choice=None):
     """The runs each Table I row is judged on: ``(runs, twin, running)``.  ``runs`` maps a row's id
     to its read runs (:func:`_ready`) of one twin, ``twin`` the row to that twin's kind, ``running``
     lists the chosen twin's runs not judged (under way, or read in a row still short of its seeds).
     With the Froude-matched twin chosen, a row moves to it once JUDGE_SEEDS of its Froude-matched
-    runs are read; repeats (F, G, N) follow their parent."""
-    choice = chosen_twin(by)
+    runs are read; repeats (F, G, N) follow their parent.  ``choice``: :func:`chosen_twin` of ``by``."""
+    choice = chosen_twin(by) if choice is None else choice
     runs, twin, running = {}, {}, []
     for rid in sorted({k.removesuffix("_froude") for k in by}):
         fr = by.get(f"{rid}_froude", [])
@@ -1085,15 +1090,15 @@ def twin_rule(score, rows) -> str:
     apart by the claims (one run more or less as the paper is within what a second seed changes): the
     choice then rests on the physics, the Froude number that sets the drum's flow regime."""
     tally = "; ".join(f"{k}: {v[0]} of {v[1]}" for k, v in score.items() if v[1])
-    miss = {k: v[1] - v[0] for k, v in score.items() if v[1]}
-    if len(miss) == 2 and abs(miss[FIXED] - miss[FROUDE]) <= 1:
+    miss, close = _misses(score)
+    if close:
         speed = {k: np.mean([r["speed"] for r in rows if r["kind"] == k]) for k in miss}
         return (f"**The claims do not tell the two twins apart** (the paper's radial class and the bands' forming, "
-                f"run by run: {tally}; misses {miss['fixed Ω']} and {miss['Froude-matched (Ω × √2)']}, within what "
+                f"run by run: {tally}; misses {miss[FIXED]} and {miss[FROUDE]}, within what "
                 "one more seed changes). **The twin for the rest of the study is the Froude-matched one, chosen by "
                 "the physics**: Fr = Ω²D/2g sets a drum's flow regime (how fast the surface layer runs and how "
                 "the bed cascades: here a mean surface speed of "
-                f"{speed['Froude-matched (Ω × √2)']:.2f} against {speed['fixed Ω']:.2f} at fixed Ω over the same "
+                f"{speed[FROUDE]:.2f} against {speed[FIXED]:.2f} at fixed Ω over the same "
                 f"rows), the paper's runs lie at Fr {min(paper_froude()):.2f}-{max(paper_froude()):.2f}, and the fixed-Ω twins of the Ω = 0.1 rows run below "
                 "every one of them. The rows already run at fixed Ω stay on the page as they are; the runs still "
                 "to come (second seeds, continuations) are the Froude-matched twins' (`--twin froude`).")
@@ -1132,11 +1137,11 @@ def main_table(table, by, twin, rows=None, running=()) -> list:
     for t in table:
         rid = t["id"]
         rs = by.get(rid, [])
+        parent = REPEATS.get(rid, (rid,))[0]
         # repeats F, G, N are seeds of E and M
         if not rs and rid in REPEATS:
-            parent, s = REPEATS[rid]
-            rs = [r for r in by.get(parent, []) if r["meta"]["seed"] == s]
-        if rows is not None and REPEATS.get(rid, (rid,))[0] not in rows:
+            rs = [r for r in by.get(parent, []) if r["meta"]["seed"] == REPEATS[rid][1]]
+        if rows is not None and parent not in rows:
             continue
         oc = [outcome(r) for r in rs]
         geo = f"{t['L']}, {t['D']}, {t['fill']}, {rs[0]['meta']['n'] if rs else int(t['N']) // 8}"
@@ -1148,7 +1153,7 @@ def main_table(table, by, twin, rows=None, running=()) -> list:
             L.append(f"| {rid} | | {geo} | {par} | {t['initial']} | {t['radial'] or 'none'}, {t['axial_bands']} | "
                      f"{t['revolutions']} | {what} | | | | | | | | | |")
             continue
-        kind = twin.get(REPEATS.get(rid, (rid,))[0], FIXED)
+        kind = twin.get(parent, FIXED)
         tw = f"{'Froude' if kind == FROUDE else 'fixed Ω'} ({rs[0]['meta']['config']['scene']['omega']:.3f})"
         rad = ", ".join(x["radial"] for x in oc)
         peak = ", ".join(f"{x['peak']:.3f} ({x['peak_rev']:.0f})" for x in oc)
@@ -1173,7 +1178,9 @@ def write_page(data, page, experiments=None):
     by = _by_run(runs)
     # every reading below is of the runs each row is judged on (the chosen twin's, once a row has its
     # seeds on it); the scaling section alone reads both twins side by side
-    jby, twin, running = judged(by)
+    srows = scaling_rows(by)          # read once: the twin rule, the judged runs and the scaling section
+    choice = chosen_twin(by, srows)
+    jby, twin, running = judged(by, choice)
     outs = {rid: [outcome(r, table) for r in rs] for rid, rs in jby.items()}
     figs = Path(data)
     rel = lambda p: os.path.relpath(Path(p).resolve(), page.resolve().parent) if p else None   # noqa: E731
@@ -1190,7 +1197,7 @@ def write_page(data, page, experiments=None):
          f"--page {_rel_to_cwd(page)}`). "
          "Each run is the scaled-down twin of its Table I row (`experiments/<RUN>_small.toml`: D/2, L/2, "
          f"N/8), with the wall reading each configuration states ({wall_summary(runs)}; `docs/model.md`, "
-         "'Wall readings'). " + _twin_sentence(chosen_twin(by), twin) + " "
+         "'Wall readings'). " + _twin_sentence(choice, twin) + " "
          "Outcome rules: `jaxgran/outcomes.py` (the radial class from S_r(t) against a null that keeps the bands; "
          "bands from S_a against its shuffled-label level, counted on the interior with the end-cap zones apart; "
          "an outcome is marked decided or undecided by stated rules). **Most twins ran far fewer revolutions "
@@ -1230,7 +1237,7 @@ def write_page(data, page, experiments=None):
     L += events_section(table, jby)
     L += decided_section(table, jby)
     L += end_zone_section(table, jby)
-    L += scaling_section(by, f6)
+    L += scaling_section(by, f6, srows)
     L += size_section(by, sizes, f5)
     L += readings_section(data.parent, vs)
     L += ["## Where the study stands", ""]
