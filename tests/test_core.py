@@ -60,9 +60,8 @@ def test_members_rebuild_on_their_own_criterion_and_the_named_axis_keeps_one_bra
     assert rp[0] != rp[1]
     np.testing.assert_array_equal(rn, rp)
     np.testing.assert_array_equal(np.asarray(sn.position), np.asarray(sp.position))
-    branches = [jax.jit(lambda x, f=f: f(sc.params, x)).lower(batch).as_text().count("stablehlo.case")
-                + jax.jit(lambda x, f=f: f(sc.params, x)).lower(batch).as_text().count("stablehlo.if")
-                for f in (named, plain)]
+    texts = [jax.jit(lambda x, f=f: f(sc.params, x)).lower(batch).as_text() for f in (named, plain)]
+    branches = [t.count("stablehlo.case") + t.count("stablehlo.if") for t in texts]
     assert branches[0] > branches[1]
     # the host loop's batched run is the named-axis program
     ref = sim.run(batch, 400, chunk=200)
