@@ -4,6 +4,7 @@ The native kernel re-implements contact.py's law in C++; these cross-checks are
 what keeps the two code paths one model: every sub-model combination, periodic
 z, the threaded split, dtype, a whole trajectory, and the fallback switch."""
 import dataclasses
+import re
 import zlib
 
 import numpy as np
@@ -221,6 +222,35 @@ def test_native_and_jnp_trajectories_agree():
     np.testing.assert_allclose(np.asarray(a.position), np.asarray(b.position), rtol=0, atol=1e-8)
     np.testing.assert_allclose(np.asarray(a.omega), np.asarray(b.omega), rtol=0, atol=1e-6)
     np.testing.assert_allclose(np.asarray(a.wall_u), np.asarray(b.wall_u), rtol=0, atol=1e-9)
+
+
+def test_the_stepped_loop_carries_the_histories_in_place_and_a_live_input_keeps_its_values():
+    """The pair and wall kernels write the new histories over the old (input_output_aliases), so the
+    compiled loop's body copies neither history array back into its carry (a per-step copy of the
+    (P, 3) array is what the aliasing removed); where the old history is still needed after the call,
+    XLA keeps it intact: the kernel's outputs equal the outputs of a call whose input stays live."""
+    sc = scenes.drum(D=10, L=8, ends="caps", dtype="float32")
+    sim = jg.Simulation(sc)
+    ini = jg.initial.drum_initial(sc, 150, seed=4)
+    st = sim.init_state(ini.position, ini.velocity, diameter=ini.start_diameter, species=ini.species)
+    assert st.pairs.u is not None and st.wall_u is not None
+    text = jax.jit(lambda p, s: sim.rollout(p, s, 3)[0]).lower(sc.params.astype(sc.jdtype), st).compile().as_text()
+    bodies = set(re.findall(r"\bbody=(%[\w.\-]+)", text))
+    assert bodies
+    comps = {m.group(1): m.group(2) for m in re.finditer(r"^(%[\w.\-]+) \([^\n]*\{\n(.*?)^\}", text, re.S | re.M)}
+    shapes = {f"f32[{','.join(map(str, a.shape))}]" for a in (st.pairs.u, st.wall_u)}
+    for b in bodies:
+        copies = [ln for ln in comps[b].splitlines() if " copy(" in ln and any(f"= {s}" in ln for s in shapes)]
+        assert not copies, copies
+    parts = core.parts(sc.model, sc.params, kernel="native")
+    for name, old in (("pairs", lambda s: s.pairs.u), ("walls", lambda s: s.wall_u)):
+        f = parts[name]
+        alone = jax.jit(f)(st)
+        live = jax.jit(lambda s: (f(s), old(s)))(st)           # the old history is an output too
+        np.testing.assert_array_equal(np.asarray(live[1]), np.asarray(old(st)))
+        for a, b in zip(alone, live[0]):
+            if a is not None:
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_native_builder_counts_beyond_capacity_and_carries_history_exactly():

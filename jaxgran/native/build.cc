@@ -19,10 +19,31 @@
 
 #include "parallel.h"
 #include "xla/ffi/api/ffi.h"
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#define JAXGRAN_SWEEP_AVX2 1
+#endif
 
 namespace ffi = xla::ffi;
 
 namespace {
+
+#ifdef JAXGRAN_SWEEP_AVX2
+// For each 4-bit hit mask, the permutation that packs the hit lanes' (i, j) pairs (two int32 each)
+// to the front in lane order: the candidate test's compaction four candidates at a time.
+struct PackTable {
+  alignas(32) int32_t idx[16][8];
+  constexpr PackTable() : idx{} {
+    for (int m = 0; m < 16; ++m) {
+      int k = 0;
+      for (int lane = 0; lane < 4; ++lane)
+        if (m & (1 << lane)) { idx[m][k++] = 2 * lane; idx[m][k++] = 2 * lane + 1; }
+      while (k < 8) idx[m][k++] = 0;
+    }
+  }
+};
+constexpr PackTable kPack{};
+#endif
 
 // One member's pair array (a batch runs its members side by side: Build below).  `threads` > 1 lets the
 // sweep and the history carry use two fixed chunks each (the same arrays on any number of threads).
@@ -58,7 +79,8 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
     key[i] = (cx * ncy + cy) * nzb + zb;
     rmax = std::max(rmax, 0.5 * double(diam[i]));
   }
-  std::vector<int32_t> kstart(NCOL * nzb + 1, 0), members(N);
+  // members and the sorted coordinates carry 4 padding entries: the candidate test reads 4 at a time
+  std::vector<int32_t> kstart(NCOL * nzb + 1, 0), members(N + 4, 0);
   for (int64_t i = 0; i < N; ++i) kstart[key[i] + 1]++;
   for (int64_t k = 0; k < NCOL * nzb; ++k) kstart[k + 1] += kstart[k];
   {
@@ -67,7 +89,7 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
   }
   std::vector<int32_t> cstart(NCOL + 1);
   for (int64_t c = 0; c <= NCOL; ++c) cstart[c] = kstart[c * nzb];
-  std::vector<double> xs(N), ys(N), zs(N), rs(N);
+  std::vector<double> xs(N + 4, 0.0), ys(N + 4, 0.0), zs(N + 4, 0.0), rs(N + 4, 0.0);
   for (int64_t m = 0; m < N; ++m) {
     const int32_t i = members[m];
     xs[m] = bx[3 * i]; ys[m] = bx[3 * i + 1]; zs[m] = bx[3 * i + 2]; rs[m] = 0.5 * double(diam[i]);
@@ -110,10 +132,35 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
     // without a branch
     auto window = [&](int32_t a, int32_t b0, int32_t b1, double zsh) {
       if (b1 <= b0) return;
-      if (n + size_t(b1 - b0) > out.size()) out.resize(2 * out.size() + size_t(b1 - b0));
+      if (n + size_t(b1 - b0) + 4 > out.size()) out.resize(2 * out.size() + size_t(b1 - b0) + 4);
       Found* o = out.data();
       const double xa = X[a], ya = Y[a], za = Z[a] - zsh, ra = RS[a] + skin;
       const int32_t ia = M[a];
+#ifdef JAXGRAN_SWEEP_AVX2
+      // four candidates per step, the scalar loop's operations lane by lane (r^2 = fma(ez, ez, fma(ey,
+      // ey, ex * ex)), as GCC contracts the scalar expression, and the same strict test), so the same
+      // pairs in the same order; the hits' (i, j) are packed by a table permutation and stored 4 at a time
+      // (the store's tail is scratch the next store or the final resize drops)
+      const __m256d vxa = _mm256_set1_pd(xa), vya = _mm256_set1_pd(ya), vza = _mm256_set1_pd(za),
+                    vra = _mm256_set1_pd(ra);
+      const __m128i via = _mm_set1_epi32(ia);
+      for (int32_t b = b0; b < b1; b += 4) {
+        const __m256d ex = _mm256_sub_pd(vxa, _mm256_loadu_pd(X + b));
+        const __m256d ey = _mm256_sub_pd(vya, _mm256_loadu_pd(Y + b));
+        const __m256d ez = _mm256_sub_pd(vza, _mm256_loadu_pd(Z + b));
+        const __m256d r2 = _mm256_fmadd_pd(ez, ez, _mm256_fmadd_pd(ey, ey, _mm256_mul_pd(ex, ex)));
+        const __m256d reach = _mm256_add_pd(vra, _mm256_loadu_pd(RS + b));
+        int m = _mm256_movemask_pd(_mm256_cmp_pd(r2, _mm256_mul_pd(reach, reach), _CMP_LT_OQ));
+        if (b1 - b < 4) m &= (1 << (b1 - b)) - 1;
+        const __m128i ib = _mm_loadu_si128(reinterpret_cast<const __m128i*>(M + b));
+        const __m128i hi = _mm_max_epi32(via, ib), lo = _mm_min_epi32(via, ib);
+        const __m256i pr = _mm256_set_m128i(_mm_unpackhi_epi32(hi, lo), _mm_unpacklo_epi32(hi, lo));
+        const __m256i packed =
+            _mm256_permutevar8x32_epi32(pr, _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.idx[m])));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + n), packed);
+        n += size_t(__builtin_popcount(unsigned(m)));
+      }
+#else
       for (int32_t b = b0; b < b1; ++b) {
         const double ex = xa - X[b], ey = ya - Y[b], ez = za - Z[b];
         const double reach = ra + RS[b];
@@ -121,6 +168,7 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
         o[n] = ia > ib ? Found{ia, ib} : Found{ib, ia};
         n += (ex * ex + ey * ey + ez * ez < reach * reach);
       }
+#endif
     };
     // Windows use the largest reach Rm for every particle, so each bound only moves
     // forward as z grows along the own column: pointers, no binary searches (their

@@ -183,9 +183,11 @@ def wall_kernel(scene):
         scal = jnp.stack([jnp.asarray(vals[k], dt_) for k in _sm.WALL_SCALARS])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_cylinder_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
+        # the new wall history is written over the old (walls.cc reads each row before writing it), so
+        # the loop carries it in one buffer instead of copying the kernel's output back every step
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, 6 if spin else 3), dt_),
                                        jax.ShapeDtypeStruct((N, H) if hist else (1, 3), dt_)),
-                                vmap_method="broadcast_all")
+                                vmap_method="broadcast_all", input_output_aliases={5: 1} if hist else None)
         acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
                       wall_u if hist else dummy, _wall_tables(params, dt_), scal, **attrs)
         return acc, (u if hist else None)
@@ -226,9 +228,11 @@ def pair_kernel(scene):
         scal = jnp.stack([jnp.asarray(vals[k], dt_) for k in _sm.PAIR_SCALARS])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_pair_forces_" + ("f64" if dt_ == jnp.float64 else "f32")
+        # the new history is written over the old (pairs.cc reads each slot before writing it): one
+        # buffer for the loop's carry, no copy of the (P, H) array per step
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct((N, W), dt_),
                                        jax.ShapeDtypeStruct((P, H) if hist else (1, 3), dt_)),
-                                vmap_method="broadcast_all")
+                                vmap_method="broadcast_all", input_output_aliases={7: 1} if hist else None)
         acc, u = call(pos, vel, om if spin else dummy, parts.diameter, parts.species.astype(jnp.int32),
                       pairs.i.astype(jnp.int32), pairs.j.astype(jnp.int32),
                       pairs.u if hist else dummy, tab, scal, **attrs)

@@ -32,9 +32,9 @@ struct WallArgs {
 
 // Particles [i0, i1): cylinder (rough: the scene's tangential law) and caps (normal only).
 // One particle's curved-wall contact (CYL, a particle that touches it) or its bumps and caps (!CYL),
-// added to its row of acc.
+// added to its row of acc.  `ui`: the particle's old wall history (H floats; read only with CYL).
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, bool CAPS, int ROLL, bool CYL>
-inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
+inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc, const T* ui) {
   constexpr bool TANG = ROUGH && (FRIC || HIST != HISTORY_NONE);
   constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
   constexpr int UR = HIST != HISTORY_NONE ? HISTORY_FLOATS : 0;   // first column of the rolling history
@@ -73,7 +73,7 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
           s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
         }
         T u[3] = {0, 0, 0};
-        if (HIST != HISTORY_NONE) { u[0] = a.u[H * i]; u[1] = a.u[H * i + 1]; u[2] = a.u[H * i + 2]; }
+        if (HIST != HISTORY_NONE) { u[0] = ui[0]; u[1] = ui[1]; u[2] = ui[2]; }
         T t[3];
         tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), s, n, u, a.dt, a.u_reset, t);
         if (HIST != HISTORY_NONE) { a.unew[H * i] = u[0]; a.unew[H * i + 1] = u[1]; a.unew[H * i + 2] = u[2]; }
@@ -88,7 +88,7 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc) {
         const T* o = a.om + 3 * i;
         const T w[3] = {o[0], o[1], o[2] - a.omega};
         T tr[3];
-        rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, reach, a.u + H * i + UR, a.unew + H * i + UR, a.dt, tr);
+        rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, reach, ui + UR, a.unew + H * i + UR, a.dt, tr);
         for (int k = 0; k < 3; ++k) Tq[k] += tr[k];
       }
     }
@@ -165,8 +165,8 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
   constexpr bool HAS_U = ROUGH && (HIST != HISTORY_NONE || ROLLS);
   const int64_t H = a.H;
-  if (HAS_U) std::memset(a.unew + H * i0, 0, sizeof(T) * H * (i1 - i0));
   alignas(64) uint8_t flag[WSWEEP], near[WSWEEP];
+  T uold[HAS_U ? (HISTORY_FLOATS + ROLLING_FLOATS) * WSWEEP : 1];   // H <= the two models' floats
   int32_t list[WSWEEP], listn[WSWEEP];
   for (int64_t b0 = i0; b0 < i1; b0 += WSWEEP) {
     const int nb = int(std::min<int64_t>(WSWEEP, i1 - b0));
@@ -182,8 +182,18 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
     }
     int nc = 0, nn = 0;
     for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; listn[nn] = q; nn += near[q]; }
-    for (int k = 0; k < nc; ++k) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc);
-    for (int k = 0; k < nn; ++k) wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, false>(a, b0 + listn[k], acc);
+    // the touching particles' old histories are set aside, then the run's rows are zeroed (a particle
+    // off the wall forgets its history) and wall_one writes the touching ones': unew may be u's own
+    // buffer (kernels.py aliases them, so the loop carries one array instead of copying it per step)
+    if (HAS_U) {
+      for (int k = 0; k < nc; ++k)
+        for (int64_t c = 0; c < H; ++c) uold[H * k + c] = a.u[H * (b0 + list[k]) + c];
+      std::memset(a.unew + H * b0, 0, sizeof(T) * H * nb);
+    }
+    for (int k = 0; k < nc; ++k)
+      wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc, uold + H * k);
+    for (int k = 0; k < nn; ++k)
+      wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, false>(a, b0 + listn[k], acc, nullptr);
   }
 }
 
