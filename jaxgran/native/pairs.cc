@@ -341,7 +341,13 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
   // them (a run resumed on a machine with other cores continues bit for bit).
   const int64_t nc = std::min<int64_t>(4, std::max<int64_t>(1, a.P / 4096));
   const int64_t nt = std::min<int64_t>(std::max<int64_t>(nthreads, 1), nc);
-  std::vector<std::vector<T>> bufs(nc - 1, std::vector<T>(NW, T(0)));
+  // The chunk buffers are the calling thread's, kept between calls (allocating and freeing them every
+  // step cost the allocator's consolidation) and zeroed here as before.  `bufs` is bound on the calling
+  // thread: inside the chunk lambda, which may run on a helper, the thread_local's name means the helper's.
+  thread_local std::vector<std::vector<T>> mine;
+  std::vector<std::vector<T>>& bufs = mine;
+  if (int64_t(bufs.size()) < nc - 1) bufs.resize(size_t(nc - 1));
+  for (int64_t k = 0; k + 1 < nc; ++k) bufs[k].assign(size_t(NW), T(0));
   const int64_t chunk = (a.P + nc - 1) / nc;
   parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
     const int64_t p0 = std::min(a.P, k * chunk), p1 = std::min(a.P, (k + 1) * chunk);
@@ -351,8 +357,10 @@ void run(const Args<T>& a, T* out, ffi::ThreadPool& pool, int64_t nthreads) {
     else
       pair_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, PERIODIC, ROLL>(a, p0, p1, dst);
   });
-  for (auto& b : bufs)
+  for (int64_t c = 0; c + 1 < nc; ++c) {
+    const T* b = bufs[c].data();
     for (int64_t k = 0; k < NW; ++k) out[k] += b[k];
+  }
 }
 
 // Dispatch the runtime flags onto the template instantiations.  The history and rolling models
@@ -421,7 +429,8 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
     const T* s = scal.typed_data() + N_PAIR_SCALARS * b;
     a.dt = s[PAIR_DT]; a.u_reset = s[PAIR_U_RESET]; a.eps = s[PAIR_EPSILON]; a.L = s[PAIR_L];
     a.unew = unew->typed_data() + nunew * b;
-    std::vector<T> p4(4 * N);
+    thread_local std::vector<T> p4;   // the packed records, the calling thread's, kept between calls
+    p4.resize(size_t(4 * N));
     for (int64_t k = 0; k < N; ++k) {
       for (int c = 0; c < 3; ++c) p4[4 * k + c] = a.pos[3 * k + c];
       p4[4 * k + 3] = a.diam[k];
