@@ -21,12 +21,15 @@ JOBS="$REPO/experiments/campaign/jobs"
 # row runs long).  Queue 1: the coarsening rows (issue 32 item 4's order), then the fixed-Omega K seed 1
 # continued (718 revolutions so far).  Queue 2: the other mixed rows of claims 1-4 (M, N are M's seeds 0
 # and 1), with the presegregated rows of claim 5 (U, T, V) after the high-fill ones, A and L last.
+# Since session 13 (2026-12-21) queue 1 also takes P, S and L after K's Froude-matched seeds, before the long
+# fixed-Omega K seed 1 (about 10 hours to its 2,960 revolutions), so that both cores work on the rows still
+# missing their two seeds; a job is in one queue only (two runners of one job would collide on its lock).
 QUEUE1=(
-  "--twin froude --until-decided --max-revolutions 300 --job R:0 --job R:1 --job E:2 --job J:0 --job J:1 --job B:0 --job B:1 --job E:0 --job E:1 --job K:0 --job K:1"
+  "--twin froude --until-decided --max-revolutions 300 --job R:0 --job R:1 --job E:2 --job J:0 --job J:1 --job B:0 --job B:1 --job E:0 --job E:1 --job K:0 --job K:1 --job P:0 --job P:1 --job S:0 --job S:1 --job L:0 --job L:1"
   "--until-decided --job K:1"
 )
 QUEUE2=(
-  "--twin froude --until-decided --max-revolutions 300 --job D:0 --job D:1 --job H:0 --job H:1 --job M:0 --job M:1 --job I:0 --job I:1 --job O:0 --job O:1 --job U:0 --job U:1 --job T:0 --job T:1 --job V:0 --job V:1 --job P:0 --job P:1 --job Q:0 --job Q:1 --job S:0 --job S:1 --job C:0 --job C:1 --job L:0 --job L:1 --job A:0 --job A:1"
+  "--twin froude --until-decided --max-revolutions 300 --job D:0 --job D:1 --job H:0 --job H:1 --job M:0 --job M:1 --job I:0 --job I:1 --job O:0 --job O:1 --job U:0 --job U:1 --job T:0 --job T:1 --job V:0 --job V:1 --job Q:0 --job Q:1 --job C:0 --job C:1 --job A:0 --job A:1"
 )
 
 pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
