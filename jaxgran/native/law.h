@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 
 #include "registry.h"   // codes, flag bits, table columns, scalar slots: generated from jaxgran/submodels.py
 
@@ -138,6 +139,18 @@ inline void rolling_torque(const T* c, T fn_abs, const T* w, const T* n, T reff,
   tq[0] = reff * (n[1] * fr[2] - n[2] * fr[1]);
   tq[1] = reff * (n[2] * fr[0] - n[0] * fr[2]);
   tq[2] = reff * (n[0] * fr[1] - n[1] * fr[0]);
+}
+
+// A run of rows whose new histories are written over the old ones (the kernels' history output aliases
+// their input, kernels.py): the `nc` listed contacts' old rows (H floats each) are set aside into `kept`,
+// then the run's `n` rows from `first` are zeroed (a non-contact forgets its history); the caller then
+// writes each contact's new row from its kept one.  No row is written before it is read.
+template <typename T>
+inline void set_aside_histories(const T* u, T* unew, int64_t H, int64_t first, int n, const int32_t* list, int nc,
+                                T* kept) {
+  for (int k = 0; k < nc; ++k)
+    for (int64_t c = 0; c < H; ++c) kept[H * k + c] = u[H * (first + list[k]) + c];
+  std::memset(unew + H * first, 0, sizeof(T) * size_t(H) * size_t(n));
 }
 
 }  // namespace jaxgran

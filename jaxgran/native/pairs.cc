@@ -274,7 +274,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
   }
   alignas(64) int32_t flag[SWEEP];
-  alignas(64) T uold[HAS_U ? 3 * SWEEP : 1];   // the blocked path's history is the spring's 3 floats
+  alignas(64) T uold[HAS_U ? HISTORY_FLOATS * SWEEP : 1];   // the blocked path's H: the spring's floats
   alignas(64) T r2s[SWEEP];
   int32_t list[SWEEP];
   int nl = 0;
@@ -283,16 +283,8 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     contact_flags<T, PERIODIC>(a, b0, nb, flag, r2s);
     int nc = 0;
     for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; }
-    // the contacts' old histories are set aside, then the run's slots are zeroed (a non-contact forgets
-    // its history) and the scatter writes the contacts': unew may be u's own buffer (kernels.py aliases
-    // them, so the loop carries one array instead of copying it every step)
-    if (HAS_U) {
-      for (int k = 0; k < nc; ++k) {
-        const T* up = a.u + H * (b0 + list[k]);
-        uold[3 * k] = up[0]; uold[3 * k + 1] = up[1]; uold[3 * k + 2] = up[2];
-      }
-      std::memset(a.unew + H * b0, 0, sizeof(T) * H * nb);
-    }
+    // unew may be u's own buffer (kernels.py aliases them): the scatter writes the contacts' rows
+    if (HAS_U) set_aside_histories(a.u, a.unew, H, b0, nb, list, nc, uold);
     for (int k = 0; k < nc; ++k) {
       const int64_t p = b0 + list[k];
       const int32_t i = a.pi[p], j = a.pj[p];
@@ -315,7 +307,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       }
       const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
       L.kn[nl] = c[C_K_N]; L.gn[nl] = c[C_GAMMA_N]; L.gs[nl] = c[C_GAMMA_S]; L.mu[nl] = c[C_MU]; L.ks[nl] = c[C_K_S];
-      if (HAS_U) { L.u0[nl] = uold[3 * k]; L.u1[nl] = uold[3 * k + 1]; L.u2[nl] = uold[3 * k + 2]; }
+      if (HAS_U) { L.u0[nl] = uold[H * k]; L.u1[nl] = uold[H * k + 1]; L.u2[nl] = uold[H * k + 2]; }
       L.slot[nl] = int32_t(p); L.i[nl] = i; L.j[nl] = j;
       if (++nl == BLOCK) {
         lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);

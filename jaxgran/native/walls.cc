@@ -182,14 +182,8 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
     }
     int nc = 0, nn = 0;
     for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; listn[nn] = q; nn += near[q]; }
-    // the touching particles' old histories are set aside, then the run's rows are zeroed (a particle
-    // off the wall forgets its history) and wall_one writes the touching ones': unew may be u's own
-    // buffer (kernels.py aliases them, so the loop carries one array instead of copying it per step)
-    if (HAS_U) {
-      for (int k = 0; k < nc; ++k)
-        for (int64_t c = 0; c < H; ++c) uold[H * k + c] = a.u[H * (b0 + list[k]) + c];
-      std::memset(a.unew + H * b0, 0, sizeof(T) * H * nb);
-    }
+    // unew may be u's own buffer (kernels.py aliases them): wall_one writes the touching particles' rows
+    if (HAS_U) set_aside_histories(a.u, a.unew, H, b0, nb, list, nc, uold);
     for (int k = 0; k < nc; ++k)
       wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc, uold + H * k);
     for (int k = 0; k < nn; ++k)
