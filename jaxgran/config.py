@@ -370,6 +370,14 @@ def upgrade_stored(data: dict) -> dict:
     return data
 
 
+def stored(data: dict) -> dict:
+    """A configuration as a run of any version stored it (the parsed ``config`` attribute, or a
+    collected result's copy of it), in today's keys with today's defaults filled in: two stored
+    configurations of the same run compare equal whichever versions wrote them (a job started
+    before ``scene.history`` and resumed after it is one run, not two)."""
+    return validate(merge(DEFAULTS, upgrade_stored(data)))
+
+
 def from_stored(text: str, where="the run file") -> dict:
     """The validated configuration of a run file's ``config`` attribute (any version); a
     damaged one is a one-line refusal, not a traceback."""
@@ -379,7 +387,7 @@ def from_stored(text: str, where="the run file") -> dict:
         raise ConfigError(f"{where}: its stored configuration is damaged ({str(e).splitlines()[0]}); the run "
                           f"cannot be resumed: start it again with --force, or restore a copy") from None
     try:
-        return validate(merge(DEFAULTS, upgrade_stored(data)))
+        return stored(data)
     except ConfigError as e:
         raise ConfigError(f"{where}: its stored configuration is not valid ({e})") from None
 

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from . import io
 from . import outcomes as O
-from .config import differences, upgrade_stored
+from .config import differences, stored, upgrade_stored
 from .errors import ConfigError
 from .plots import CMAP, render
 from .table1 import REPEATS, row_of, table1
@@ -48,8 +48,10 @@ SAME_RUN_IGNORES = ("run.revolutions", "run.snapshot_every", "run.checkpoint_eve
 
 def replaces(old: dict, cfg: dict, revolutions: float):
     """Why collecting a run (``cfg``, ``revolutions``) over the collected result ``old`` (its index
-    entry) would lose or mix something, or None when it only extends it."""
-    diff = differences(cfg, old["config"], ignore=SAME_RUN_IGNORES) if "config" in old else []
+    entry) would lose or mix something, or None when it only extends it.  Both configurations are
+    read in today's keys (:func:`jaxgran.config.stored`): a result collected from a job's earlier
+    segment, written by an earlier version, is the same run as the job resumed by a later one."""
+    diff = differences(stored(cfg), stored(old["config"]), ignore=SAME_RUN_IGNORES) if "config" in old else []
     if diff:
         what = "; ".join(f"{k} = {b!r} there, {a!r} in the run" for k, a, b in diff[:3])
         return f"another configuration ({what})"

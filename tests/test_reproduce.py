@@ -229,6 +229,29 @@ def test_collect_never_replaces_a_result_by_a_shorter_or_different_run(experimen
     assert not list(data.glob("*.tmp*"))
 
 
+def test_a_result_collected_by_an_earlier_version_is_the_same_run_as_its_job_resumed_by_a_later_one():
+    """A job collected in an earlier version's keys (``scene.tangential = "paper"``, no cohesion
+    table: as P_froude_s0 was collected in session 13, from a job started at 6b8f99d) and resumed by
+    today's code (``scene.history = "spring"``, a zero cohesion table) is one run: collecting it
+    extends the result.  A real change of sub-model is still another configuration."""
+    import copy
+    import json
+    from jaxgran import report
+    entry = json.loads((ROOT / "docs" / "reproduction" / "index.json").read_text())["P_froude_s0"]
+    new = copy.deepcopy(entry["config"])
+    assert new["scene"]["history"] == "spring" and new["params"]["cohesion"] == {"ss": 0.0, "sb": 0.0, "bb": 0.0}
+    cfg = copy.deepcopy(new)                      # the same run in the keys of 6b8f99d
+    cfg["scene"]["tangential"] = cfg["scene"].pop("history").replace("spring", "paper")
+    cfg["params"].pop("cohesion")
+    old = dict(entry, config=cfg)
+    assert report.replaces(old, new, old["revolutions"] + 5) is None
+    other = copy.deepcopy(new)
+    other["scene"]["history"] = "lammps"
+    assert "another configuration (scene.history = 'spring' there, 'lammps' in the run" in \
+        report.replaces(old, other, old["revolutions"] + 5)
+    assert "a shorter run" in report.replaces(old, new, old["revolutions"] - 5)
+
+
 def test_the_report_reads_damaged_or_odd_data_folders_in_one_line(tmp_path, capsys):
     """A truncated index.json or compact .npz, a stray folder under --out, and a page written
     outside the data's folder: one line or the right result, no traceback."""
