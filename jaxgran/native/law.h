@@ -9,7 +9,33 @@
 
 #include "registry.h"   // codes, flag bits, table columns, scalar slots: generated from jaxgran/submodels.py
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 namespace jaxgran {
+
+// The indices q < n whose flag is nonzero, in order, into list; returns their count.  list must have room
+// for n + 16 entries (the vector path stores 16 at a time).  The scalar loop's serial count was a tenth of
+// the pair kernel's gather; with AVX-512, 16 flags at a time are packed in a register (vpcompressd to a
+// register: to memory it is microcoded on AMD's cores) and stored whole, the count advanced by their
+// popcount.  The same list either way.
+inline int compact_indices(const int32_t* __restrict flag, int n, int32_t* __restrict list) {
+  int nc = 0, q = 0;
+#if defined(__AVX512F__)
+  const __m512i step = _mm512_set1_epi32(16);
+  __m512i idx = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  for (; q + 16 <= n; q += 16) {
+    const __m512i f = _mm512_loadu_si512(reinterpret_cast<const void*>(flag + q));
+    const __mmask16 m = _mm512_test_epi32_mask(f, f);
+    _mm512_storeu_si512(reinterpret_cast<void*>(list + nc), _mm512_maskz_compress_epi32(m, idx));
+    nc += __builtin_popcount(unsigned(m));
+    idx = _mm512_add_epi32(idx, step);
+  }
+#endif
+  for (; q < n; ++q) { list[nc] = q; nc += flag[q] != 0; }
+  return nc;
+}
 
 // The kernels' ``flags`` attribute, decoded once for both kernels (the sub-models with more than
 // one native choice come as their codes: attributes ``normal``, ``hcode``, ``rcode``).
@@ -145,11 +171,17 @@ inline void rolling_torque(const T* c, T fn_abs, const T* w, const T* n, T reff,
 // their input, kernels.py): the `nc` listed contacts' old rows (H floats each) are set aside into `kept`,
 // then the run's `n` rows from `first` are zeroed (a non-contact forgets its history); the caller then
 // writes each contact's new row from its kept one.  No row is written before it is read.
-template <typename T>
-inline void set_aside_histories(const T* u, T* unew, int64_t H, int64_t first, int n, const int32_t* list, int nc,
+// H is the kernel instance's own row width, a compile-time constant: with a run-time width the compiler
+// made each row's copy a call to memcpy (3 floats a call: 5 % of the twin's step in the sample shares).
+template <int H, typename T>
+inline void set_aside_histories(const T* u, T* unew, int64_t first, int n, const int32_t* list, int nc,
                                 T* kept) {
-  for (int k = 0; k < nc; ++k)
-    for (int64_t c = 0; c < H; ++c) kept[H * k + c] = u[H * (first + list[k]) + c];
+  static_assert(H > 0, "a kernel without histories sets none aside");
+  for (int k = 0; k < nc; ++k) {
+    const T* src = u + H * (first + list[k]);
+#pragma GCC unroll 8
+    for (int c = 0; c < H; ++c) kept[H * k + c] = src[c];
+  }
   std::memset(unew + H * first, 0, sizeof(T) * size_t(H) * size_t(n));
 }
 

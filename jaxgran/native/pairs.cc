@@ -264,7 +264,7 @@ inline void contact_flags(const Args<T>& a, int64_t p0, int n, int32_t* __restri
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool PERIODIC>
 void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool HAS_U = HIST != HISTORY_NONE;
-  const int64_t S = a.S, H = a.H;
+  const int64_t S = a.S;
   Lanes<T> L;
   // idle lanes hold a harmless contact (unit distance, zero coefficients): the law runs on
   // every lane, only the first nl are scattered
@@ -276,15 +276,15 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   alignas(64) int32_t flag[SWEEP];
   alignas(64) T uold[HAS_U ? HISTORY_FLOATS * SWEEP : 1];   // the blocked path's H: the spring's floats
   alignas(64) T r2s[SWEEP];
-  int32_t list[SWEEP];
+  alignas(64) int32_t list[SWEEP + 16];
   int nl = 0;
   for (int64_t b0 = p0; b0 < p1; b0 += SWEEP) {
     const int nb = int(std::min<int64_t>(SWEEP, p1 - b0));
     contact_flags<T, PERIODIC>(a, b0, nb, flag, r2s);
-    int nc = 0;
-    for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; }
+    const int nc = compact_indices(flag, nb, list);
     // unew may be u's own buffer (kernels.py aliases them): the scatter writes the contacts' rows
-    if (HAS_U) set_aside_histories(a.u, a.unew, H, b0, nb, list, nc, uold);
+    // the blocked path's rows are the spring's floats alone (rolling keeps the scalar loop): a.H == HISTORY_FLOATS
+    if constexpr (HAS_U) set_aside_histories<HISTORY_FLOATS>(a.u, a.unew, b0, nb, list, nc, uold);
     for (int k = 0; k < nc; ++k) {
       const int64_t p = b0 + list[k];
       const int32_t i = a.pi[p], j = a.pj[p];
@@ -307,7 +307,10 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       }
       const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * S + a.spec[j]);
       L.kn[nl] = c[C_K_N]; L.gn[nl] = c[C_GAMMA_N]; L.gs[nl] = c[C_GAMMA_S]; L.mu[nl] = c[C_MU]; L.ks[nl] = c[C_K_S];
-      if (HAS_U) { L.u0[nl] = uold[H * k]; L.u1[nl] = uold[H * k + 1]; L.u2[nl] = uold[H * k + 2]; }
+      if (HAS_U) {
+        const T* uk = uold + HISTORY_FLOATS * k;
+        L.u0[nl] = uk[0]; L.u1[nl] = uk[1]; L.u2[nl] = uk[2];
+      }
       L.slot[nl] = int32_t(p); L.i[nl] = i; L.j[nl] = j;
       if (++nl == BLOCK) {
         lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);

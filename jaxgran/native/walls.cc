@@ -164,7 +164,8 @@ template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, boo
 void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   constexpr bool ROLLS = ROUGH && SPIN && ROLL != ROLLING_NONE;
   constexpr bool HAS_U = ROUGH && (HIST != HISTORY_NONE || ROLLS);
-  const int64_t H = a.H;
+  // the instance's history row: the tangential spring's floats, then the rolling model's (a.H, as a constant)
+  constexpr int H = (ROUGH && HIST != HISTORY_NONE ? HISTORY_FLOATS : 0) + (ROLLS ? ROLLING_FLOATS : 0);
   alignas(64) uint8_t flag[WSWEEP], near[WSWEEP];
   T uold[HAS_U ? (HISTORY_FLOATS + ROLLING_FLOATS) * WSWEEP : 1];   // H <= the two models' floats
   int32_t list[WSWEEP], listn[WSWEEP];
@@ -183,7 +184,7 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
     int nc = 0, nn = 0;
     for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; listn[nn] = q; nn += near[q]; }
     // unew may be u's own buffer (kernels.py aliases them): wall_one writes the touching particles' rows
-    if (HAS_U) set_aside_histories(a.u, a.unew, H, b0, nb, list, nc, uold);
+    if constexpr (HAS_U) set_aside_histories<H>(a.u, a.unew, b0, nb, list, nc, uold);
     for (int k = 0; k < nc; ++k)
       wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc, uold + H * k);
     for (int k = 0; k < nn; ++k)
