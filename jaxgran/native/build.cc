@@ -19,10 +19,15 @@
 
 #include "parallel.h"
 #include "xla/ffi/api/ffi.h"
-#if defined(__AVX2__) && defined(__FMA__)
+#if defined(__AVX512F__) && defined(__FMA__)
+#include <immintrin.h>
+#define JAXGRAN_SWEEP_AVX512 1
+#elif defined(__AVX2__) && defined(__FMA__)
 #include <immintrin.h>
 #define JAXGRAN_SWEEP_AVX2 1
 #endif
+// the candidate test reads this many lanes past a window's end (padding of the sorted arrays)
+constexpr int SWEEP_PAD = 8;
 
 namespace ffi = xla::ffi;
 
@@ -79,8 +84,8 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
     key[i] = (cx * ncy + cy) * nzb + zb;
     rmax = std::max(rmax, 0.5 * double(diam[i]));
   }
-  // members and the sorted coordinates carry 4 padding entries: the candidate test reads 4 at a time
-  std::vector<int32_t> kstart(NCOL * nzb + 1, 0), members(N + 4, 0);
+  // members and the sorted coordinates carry padding entries: the candidate test reads 4 or 8 at a time
+  std::vector<int32_t> kstart(NCOL * nzb + 1, 0), members(N + SWEEP_PAD, 0);
   for (int64_t i = 0; i < N; ++i) kstart[key[i] + 1]++;
   for (int64_t k = 0; k < NCOL * nzb; ++k) kstart[k + 1] += kstart[k];
   {
@@ -89,7 +94,7 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
   }
   std::vector<int32_t> cstart(NCOL + 1);
   for (int64_t c = 0; c <= NCOL; ++c) cstart[c] = kstart[c * nzb];
-  std::vector<double> xs(N + 4, 0.0), ys(N + 4, 0.0), zs(N + 4, 0.0), rs(N + 4, 0.0);
+  std::vector<double> xs(N + SWEEP_PAD, 0.0), ys(N + SWEEP_PAD, 0.0), zs(N + SWEEP_PAD, 0.0), rs(N + SWEEP_PAD, 0.0);
   for (int64_t m = 0; m < N; ++m) {
     const int32_t i = members[m];
     xs[m] = bx[3 * i]; ys[m] = bx[3 * i + 1]; zs[m] = bx[3 * i + 2]; rs[m] = 0.5 * double(diam[i]);
@@ -118,6 +123,7 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
   }
 
   struct Found { int32_t i, j; };
+  static_assert(sizeof(Found) == 8, "the vector sweeps store a hit as one 64-bit lane");
   // half shell of columns: the own column (later in z only) and 4 of the 8 neighbours
   const int nbo[4][2] = {{1, -1}, {1, 0}, {1, 1}, {0, 1}};
   const double* X = xs.data();
@@ -132,11 +138,34 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
     // without a branch
     auto window = [&](int32_t a, int32_t b0, int32_t b1, double zsh) {
       if (b1 <= b0) return;
-      if (n + size_t(b1 - b0) + 4 > out.size()) out.resize(2 * out.size() + size_t(b1 - b0) + 4);
+      if (n + size_t(b1 - b0) + SWEEP_PAD > out.size()) out.resize(2 * out.size() + size_t(b1 - b0) + SWEEP_PAD);
       Found* o = out.data();
       const double xa = X[a], ya = Y[a], za = Z[a] - zsh, ra = RS[a] + skin;
       const int32_t ia = M[a];
-#ifdef JAXGRAN_SWEEP_AVX2
+#if defined(JAXGRAN_SWEEP_AVX512)
+      // eight candidates per step, the AVX2 path's operations in wider lanes (the same r^2, the same strict
+      // test, so the same pairs in the same order); each hit's (i, j) is one 64-bit lane (i in its low half,
+      // as Found lies in memory), packed by vpcompressq into a register and stored whole (the store's tail
+      // is scratch the next store or the final resize drops; the memory form is microcoded on AMD's cores)
+      const __m512d vxa = _mm512_set1_pd(xa), vya = _mm512_set1_pd(ya), vza = _mm512_set1_pd(za),
+                    vra = _mm512_set1_pd(ra);
+      const __m256i via = _mm256_set1_epi32(ia);
+      for (int32_t b = b0; b < b1; b += 8) {
+        const __m512d ex = _mm512_sub_pd(vxa, _mm512_loadu_pd(X + b));
+        const __m512d ey = _mm512_sub_pd(vya, _mm512_loadu_pd(Y + b));
+        const __m512d ez = _mm512_sub_pd(vza, _mm512_loadu_pd(Z + b));
+        const __m512d r2 = _mm512_fmadd_pd(ez, ez, _mm512_fmadd_pd(ey, ey, _mm512_mul_pd(ex, ex)));
+        const __m512d reach = _mm512_add_pd(vra, _mm512_loadu_pd(RS + b));
+        unsigned m = _mm512_cmp_pd_mask(r2, _mm512_mul_pd(reach, reach), _CMP_LT_OQ);
+        if (b1 - b < 8) m &= (1u << (b1 - b)) - 1u;
+        const __m256i ib = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(M + b));
+        const __m512i hi = _mm512_cvtepu32_epi64(_mm256_max_epi32(via, ib));
+        const __m512i lo = _mm512_slli_epi64(_mm512_cvtepu32_epi64(_mm256_min_epi32(via, ib)), 32);
+        const __m512i packed = _mm512_maskz_compress_epi64(__mmask8(m), _mm512_or_si512(hi, lo));
+        _mm512_storeu_si512(reinterpret_cast<void*>(o + n), packed);
+        n += size_t(__builtin_popcount(m));
+      }
+#elif defined(JAXGRAN_SWEEP_AVX2)
       // four candidates per step, the scalar loop's operations lane by lane (r^2 = fma(ez, ez, fma(ey,
       // ey, ex * ex)), as GCC contracts the scalar expression, and the same strict test), so the same
       // pairs in the same order; the hits' (i, j) are packed by a table permutation and stored 4 at a time

@@ -146,7 +146,7 @@ constexpr int BLOCK = 16;
 
 template <typename T>
 struct Lanes {
-  alignas(64) T rx[BLOCK], ry[BLOCK], rz[BLOCK], r2[BLOCK], dij[BLOCK], di[BLOCK], dj[BLOCK];
+  alignas(64) T rx[BLOCK], ry[BLOCK], rz[BLOCK], r2[BLOCK], di[BLOCK], dj[BLOCK];
   alignas(64) T vx[BLOCK], vy[BLOCK], vz[BLOCK];
   alignas(64) T oix[BLOCK], oiy[BLOCK], oiz[BLOCK], ojx[BLOCK], ojy[BLOCK], ojz[BLOCK];
   alignas(64) T kn[BLOCK], gn[BLOCK], gs[BLOCK], mu[BLOCK], ks[BLOCK];
@@ -160,15 +160,16 @@ void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
   constexpr bool TANG = FRIC || HIST != HISTORY_NONE;
 #pragma GCC ivdep
   for (int q = 0; q < BLOCK; ++q) {
+    const T dij = T(0.5) * (L.di[q] + L.dj[q]);   // d_ij in the lanes, not stored per contact: the same operations
     const T r2 = L.r2[q], rx = L.rx[q], ry = L.ry[q], rz = L.rz[q];
     const T r = r2 > 0 ? std::sqrt(r2) : T(0);          // the lanes hold r^2: the root in SIMD
     const T nx = r > 0 ? rx / r : T(1), ny = r > 0 ? ry / r : T(0), nz = r > 0 ? rz / r : T(0);
-    const T overlap = L.dij[q] - r;
+    const T overlap = dij - r;
     const T v[3] = {L.vx[q], L.vy[q], L.vz[q]};
     const T n[3] = {nx, ny, nz};
     const T v_n = v[0] * nx + v[1] * ny + v[2] * nz;
-    // the lanes hold only what the lanes' laws read (normal_in_lanes): no coefficient row, no R_eff
-    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, r, L.dij[q], v_n, eps, nullptr, T(0));
+    // the lanes' laws (normal_in_lanes) read k_n and gamma_n only: no coefficient row passed on, no R_eff
+    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, r, dij, v_n, eps, nullptr, T(0));
     T fx = fn * nx, fy = fn * ny, fz = fn * nz;
     if (TANG) {
       T sv[3] = {v[0] - v_n * nx, v[1] - v_n * ny, v[2] - v_n * nz};
@@ -266,10 +267,10 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   constexpr bool HAS_U = HIST != HISTORY_NONE;
   const int64_t S = a.S;
   Lanes<T> L;
-  // idle lanes hold a harmless contact (unit distance, zero coefficients): the law runs on
+  // idle lanes hold a harmless contact (unit distance, at rest, zero coefficients): the law runs on
   // every lane, only the first nl are scattered
   for (int q = 0; q < BLOCK; ++q) {
-    L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.dij[q] = L.di[q] = L.dj[q] = T(1);
+    L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.di[q] = L.dj[q] = T(1);
     L.vx[q] = L.vy[q] = L.vz[q] = L.oix[q] = L.oiy[q] = L.oiz[q] = L.ojx[q] = L.ojy[q] = L.ojz[q] = T(0);
     L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = L.u0[q] = L.u1[q] = L.u2[q] = T(0);
   }
@@ -295,7 +296,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
       if (PERIODIC) rz = rz - a.L * std::nearbyint(rz / a.L);
       const T di = xi[3], dj = xj[3];
       L.rx[nl] = rx; L.ry[nl] = ry; L.rz[nl] = rz; L.r2[nl] = r2s[list[k]];   // the test's own r^2
-      L.dij[nl] = T(0.5) * (di + dj); L.di[nl] = di; L.dj[nl] = dj;
+      L.di[nl] = di; L.dj[nl] = dj;
       const T* vi = a.vel + 3 * i;
       const T* vj = a.vel + 3 * j;
       L.vx[nl] = vi[0] - vj[0]; L.vy[nl] = vi[1] - vj[1]; L.vz[nl] = vi[2] - vj[2];
