@@ -153,6 +153,9 @@ def parts(model, params, pair_list: PairList = None, neighbours="auto", kernel="
     (the jnp law), ``pair_forces`` (the jnp law per pair: f, fn, contact, torques, u), ``forces``,
     ``integrate`` (forces + leapfrog + NaN check), ``trigger`` (the rebuild test), ``rebuild`` and ``advance`` (one whole step; both need ``pair_list``),
     ``walls`` and ``walls_ref`` (a drum: cylinder, bumps and caps, by the kernel and by jnp),
+    ``leapfrog`` and ``leapfrog_ref`` (``(state, ref_position, acc_pairs, acc_walls) -> (position,
+    velocity, omega, need)``: the update from packed accumulators and the rebuild trigger, natively where
+    the engine's step does it so, and in jnp),
     and for the jnp column sweep ``windows``, ``count`` and ``sweep`` (its stages).  Each
     returns arrays (jit them); none is a different physics from :func:`step`'s."""
     eng = _engine(model, neighbours, kernel)
@@ -170,6 +173,10 @@ def parts(model, params, pair_list: PairList = None, neighbours="auto", kernel="
         "integrate": lambda s: eng.integrate(p, s),
         "trigger": lambda s: eng.needs_rebuild(s),
     }
+    def lf(f):
+        return lambda s, ref, accp, accw: f(p, s.position, s.velocity, s.omega, s.particles, ref, accp, accw)
+    out["leapfrog_ref"] = lf(eng.leapfrog_ref)
+    out["leapfrog"] = lf(eng.native_leapfrog) if eng.native_leapfrog is not None else out["leapfrog_ref"]
     if pair_list is not None:
         out["rebuild"] = lambda s: eng.rebuild(pair_list, s)
         out["advance"] = lambda s: eng.advance(pair_list, p, s)

@@ -51,7 +51,7 @@ class Engine:
         self._law = law_for(scene)
         self.nb = NeighbourBuilder(scene, neighbours)
         self.disp = self.nb.disp
-        self._native = self.native_walls = None
+        self._native = self.native_walls = self.native_leapfrog = None
         if kernel != "jnp" and native.supports(scene) and native.available():
             spin = scene.spin
 
@@ -68,6 +68,11 @@ class Engine:
                     native.wall_kernel(scene), packed(self.cylinder_accumulate_ref), spin, native.wall_scopes(scene),
                     "wall_u",
                     extra=lambda state: (state.step * jnp.asarray(scene.dt, state.position.dtype),))
+            # the update and the rebuild trigger natively too, where every force of the scene is native
+            # (no planes): one loop whose bits do not depend on XLA's thread count (integrate.cc)
+            if not scene.planes and (scene.cylinder is None or self.native_walls is not None):
+                self.native_leapfrog = _with_jvp(native.leapfrog_kernel(scene, scene.cylinder is not None),
+                                                 self.leapfrog_ref)
         elif kernel == "native":
             if not native.supports(scene):
                 raise RuntimeError(f"native pair kernel requested, but it does not implement this scene's sub-models "
@@ -205,8 +210,48 @@ class Engine:
         return F, T, pair_u, wall_u, plane_u
 
     # -------------------------------------------------------------- integrate
+    def leapfrog_ref(self, params, pos, vel, om, parts, ref, accp, accw):
+        """The native leapfrog kernel's contract in jnp (its derivatives): the update of
+        :meth:`integrate` from the packed accumulators, and the rebuild trigger at the new positions."""
+        scene = self.scene
+        dt = scene.dt
+        F = accp[:, :3]
+        if accw is not None:
+            F = F + accw[:, :3]
+        if "gravity" in scene.effects:
+            F = F + parts.mass[:, None] * params.gravity.astype(pos.dtype)
+        v = vel + F * (dt / parts.mass)[:, None]        # as integrate.cc: one division per particle
+        x = pos + dt * v
+        if scene.periodic_z:
+            x = x.at[:, 2].set(jnp.mod(x[:, 2], scene.cylinder.L))
+        if om is not None:
+            T = accp[:, 3:] if accw is None else accp[:, 3:] + accw[:, 3:]
+            om_new = om + T * (dt / parts.inertia)[:, None]
+            om = om_new if parts.spin_free is None else jnp.where(parts.spin_free[:, None], om_new, om)
+        return x, v, om, needs_rebuild(self.disp, x, ref, scene.skin)
+
+    def integrate_and_trigger(self, params, state: State):
+        """One leapfrog step with the current pair array and whether the pairs must be rebuilt
+        after it: (state, need)."""
+        if self.native_leapfrog is None:
+            s = self.integrate(params, state)
+            return s, self.needs_rebuild(s)
+        accp, pair_u = self._native.packed(params, state)
+        accw = wall_u = None
+        if self.native_walls is not None:
+            accw, wall_u = self.native_walls.packed(params, state)
+        with jax.named_scope("native_leapfrog"):
+            x, v, om, need = self.native_leapfrog(params, state.position, state.velocity, state.omega,
+                                                  state.particles, state.ref_position, accp, accw)
+        new = state.replace(position=x, velocity=v, omega=om,
+                            pairs=state.pairs.replace(u=pair_u) if pair_u is not None else state.pairs,
+                            wall_u=wall_u if wall_u is not None else state.wall_u, step=state.step + 1)
+        return self._check(new), need
+
     def integrate(self, params, state: State) -> State:
         """One leapfrog step with the current pair array (no rebuild)."""
+        if self.native_leapfrog is not None:
+            return self.integrate_and_trigger(params, state)[0]
         scene = self.scene
         dt = scene.dt
         F, T, pair_u, wall_u, plane_u = self.forces(params, state)
@@ -271,8 +316,7 @@ class Engine:
         collective over that axis (one rebuild call for the batch, a real ``cond``, not a select
         that would rebuild every step), and each member keeps the rebuilt pairs only where its own
         criterion fired; the step is not told that it is batched."""
-        s = self.integrate(params, state)
-        own = self.needs_rebuild(s)
+        s, own = self.integrate_and_trigger(params, state)
         need = batch_any(own)
         if need is own:                     # a single member
             return lax.cond(need, partial(self.rebuild, lists), lambda x: x, s)
@@ -310,21 +354,33 @@ def with_reference_jvp(kernel, ref, spin, scopes, field, extra=lambda state: ())
 
     Recomputing the reference primal inside the rule keeps it self-consistent for
     jvp-of-jvp.  Returns fn(params, state) -> (F, T or None, new history or None)."""
+    f = _with_jvp(kernel, ref)
+
+    def packed(params, state):
+        with native.scopes(scopes):
+            return f(params, state.position, state.velocity, state.omega, state.particles, getattr(state, field),
+                     *extra(state))
+
+    def accumulate(params, state):
+        acc, u = packed(params, state)
+        if spin:
+            return acc[:, :3], acc[:, 3:], u
+        return acc, None, u
+
+    accumulate.packed = packed      # (acc, u) as the kernel lays it out: the native leapfrog's input
+    return accumulate
+
+
+def _with_jvp(kernel, ref):
+    """``kernel`` as the primal, ``ref`` (the same contract in jnp) for every derivative; recomputing
+    the reference primal inside the rule keeps it self-consistent for jvp-of-jvp."""
     f = jax.custom_jvp(kernel)
 
     @f.defjvp
     def _jvp(primals, tangents):
         return jax.jvp(ref, primals, tangents)
 
-    def accumulate(params, state):
-        with native.scopes(scopes):
-            acc, u = f(params, state.position, state.velocity, state.omega, state.particles, getattr(state, field),
-                       *extra(state))
-        if spin:
-            return acc[:, :3], acc[:, 3:], u
-        return acc, None, u
-
-    return accumulate
+    return f
 
 
 BATCH_AXIS = "members"

@@ -321,3 +321,96 @@ def test_native_walls_match_the_jnp_walls_with_the_cohesive_law(wall_type):
         if w is not None:
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10,
                                        atol=1e-12 * float(jnp.max(jnp.abs(w))))
+
+
+@pytest.mark.parametrize("dtype,periodic,frozen", [("float64", False, False), ("float32", True, True)])
+def test_the_native_leapfrog_is_its_jnp_contract_and_differentiates_as_it(dtype, periodic, frozen):
+    """The native update of positions, velocities and spins and its rebuild trigger against the
+    jnp contract (Engine.leapfrog_ref, also its derivative rule): the same values to rounding, the same
+    decision on both sides of the threshold, a NaN that triggers nothing (as jnp.max(...) > limit), and
+    the reference's tangents."""
+    sc = scenes.drum(D=10, L=8, ends="periodic" if periodic else "caps", dtype=dtype)
+    rng = np.random.default_rng(3)
+    n = 40
+    st = _dense_state(sc, n, 0, 3)
+    if frozen:
+        st = st.replace(particles=st.particles.replace(spin_free=jnp.asarray(rng.random(n) > 0.3)))
+    parts = core.parts(sc.model, sc.params, kernel="native")
+    nat, ref_fn = parts["leapfrog"], parts["leapfrog_ref"]
+    W = 6 if sc.spin else 3
+    accp = jnp.asarray(rng.normal(size=(n, W)) * 50, sc.jdtype)
+    accw = jnp.asarray(rng.normal(size=(n, W)) * 50, sc.jdtype)
+    assert "jaxgran_leapfrog" in jax.jit(nat).lower(st, st.position, accp, accw).as_text()
+    half = 0.5 * sc.skin
+    tol = dict(rtol=1e-6, atol=1e-6) if dtype == "float32" else dict(rtol=1e-13, atol=1e-13)
+    x = ref_fn(st, st.position, accp, accw)[0]
+    for shift, expect in ((0.9 * half, False), (1.1 * half, True)):
+        # the reference positions: the new ones, but particle 0's displaced by `shift` along x
+        ref = x.at[0, 0].add(-shift)
+        got, want = nat(st, ref, accp, accw), ref_fn(st, ref, accp, accw)
+        for a, b in zip(got[:3], want[:3]):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), **tol)
+        assert bool(got[3]) == bool(want[3]) == expect
+        if frozen:
+            keep = ~np.asarray(st.particles.spin_free)
+            np.testing.assert_array_equal(np.asarray(got[2])[keep], np.asarray(st.omega)[keep])
+    bad = accp.at[5, 1].set(jnp.nan)
+    assert not bool(nat(st, st.position, bad, accw)[3]) and not bool(ref_fn(st, st.position, bad, accw)[3])
+    # derivatives: the reference's tangents, through the native primal
+    tv = jnp.asarray(rng.normal(size=st.velocity.shape), sc.jdtype)
+    ta = jnp.asarray(rng.normal(size=accp.shape), sc.jdtype)
+
+    def f(fun):
+        return lambda vel, acc: fun(st.replace(velocity=vel), st.position, acc, accw)[:2]
+    (_, dn), (_, dr) = (jax.jvp(f(g), (st.velocity, accp), (tv, ta)) for g in (nat, ref_fn))
+    for a, b in zip(dn, dr):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), **tol)
+
+
+_XLA_THREADS_SCRIPT = """
+import hashlib, sys
+import numpy as np
+import jaxgran as jg
+from jaxgran import scenes
+from jaxgran.harness.bench import settled_bed
+from jaxgran.state import make_particles
+pos, diam, species = settled_bed(30.0, 60.0)
+sc = scenes.drum(D=30, L=60, dtype="float32", omega=0.2)
+sim = jg.Simulation(sc, chunk=250)
+st = sim.fit(sim.init_state(pos, particles=make_particles(sc, diam, species)))
+st = sim.run(st, int(sys.argv[1]))
+h = hashlib.sha256()
+for a in (st.position, st.velocity, st.omega, st.pairs.u, st.wall_u):
+    h.update(np.asarray(a).tobytes())
+print("digest", sim.kernel, h.hexdigest())
+"""
+
+
+def test_the_step_gives_the_same_bits_on_one_core_as_on_two():
+    """XLA:CPU splits an elementwise loop over the particles by its thread count, and its vector body
+    and remainder loop rounded the leapfrog update's fused multiply-adds differently: the paper-size drum
+    (9,415 particles) gave other bits in a process pinned to one core than in one on two (found in
+    session 14; a kill-resume on a machine with another core count was not bit for bit).  The native
+    leapfrog does the update in one loop of fixed arithmetic: 40 steps of that bed, in a process
+    pinned to one core and in one on two, end in the same state digest."""
+    import os
+    import subprocess
+    import sys
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2:
+        pytest.skip("needs two cores to compare a one-core process with a two-core one")
+
+    def run(affinity):
+        env = dict(os.environ, JAXGRAN_NATIVE_THREADS="1")
+        # no shared compilation cache: XLA fixes a loop's partitions when it compiles, so a program compiled
+        # on two cores and loaded on one would hide the difference this test looks for
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        pin = ["taskset", "-c", ",".join(map(str, sorted(affinity)))]   # set before XLA sizes its pool
+        r = subprocess.run(pin + [sys.executable, "-c", _XLA_THREADS_SCRIPT, "1000"], capture_output=True, text=True,
+                           env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        line = [ln for ln in r.stdout.splitlines() if ln.startswith("digest")][-1]
+        assert line.split()[1] == "native"
+        return line.split()[2]
+
+    assert run({cores[0]}) == run(set(cores[:2]))

@@ -6,8 +6,10 @@ backend and is what ``jax.grad`` differentiates.  On the CPU, XLA splits the pai
 law into ~25 loops over the pair array (no multi-output fusion on CPU), so
 jaxgran also carries ``pairs.cc`` (the same law and the scatter in one loop, split
 over XLA's intra-op threads), ``walls.cc`` (cylinder and caps; both share
-``law.h``) and ``build.cc`` (a column-sweep builder, ~2 ms per rebuild of a
-9,415-particle bed instead of ~14 ms, same contract: :func:`build_pairs`).
+``law.h``), ``build.cc`` (a column-sweep builder, ~2 ms per rebuild of a
+9,415-particle bed instead of ~14 ms, same contract: :func:`build_pairs`) and
+``integrate.cc`` (the leapfrog update and the rebuild trigger in one loop whose bits
+do not depend on XLA's thread count: :func:`leapfrog_kernel`).
 
 * The shared library is compiled on first use with the system C++ compiler
   (about a minute) into ``$JAXGRAN_CACHE`` (default ``~/.cache/jaxgran``), keyed by the
@@ -38,5 +40,5 @@ from __future__ import annotations
 from .build import build, library_path  # noqa: F401
 from .kernels import (FLAG_CAPS, FLAG_DAMPING, FLAG_FRICTION, FLAG_PERIODIC, FLAG_ROUGH,  # noqa: F401
                       FLAG_SPIN, HISTORY_CODES, NORMAL_CODES, available, build_pairs, effect_flags,
-                      pair_kernel, pair_scopes, packed, reason, refuse, scopes, self_test_marker, supports,
+                      leapfrog_kernel, pair_kernel, pair_scopes, packed, reason, refuse, scopes, self_test_marker, supports,
                       wall_kernel, wall_scopes)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import jax
 
-SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc")]
+SRCS = [Path(__file__).with_name(n) for n in ("pairs.cc", "walls.cc", "build.cc", "integrate.cc")]
 HEADERS = [Path(__file__).with_name(n) for n in ("law.h", "parallel.h", "registry.h")]
 
 

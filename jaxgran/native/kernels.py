@@ -95,7 +95,7 @@ def available() -> bool:
                 import ctypes
                 so = build(verbose=True)
                 lib = ctypes.cdll.LoadLibrary(str(so))
-                for kind in ("pair_forces", "cylinder_forces", "build_pairs"):
+                for kind in ("pair_forces", "cylinder_forces", "build_pairs", "leapfrog"):
                     for suffix in ("f32", "f64"):
                         name = f"jaxgran_{kind}_{suffix}"
                         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
@@ -237,6 +237,50 @@ def pair_kernel(scene):
                       pairs.i.astype(jnp.int32), pairs.j.astype(jnp.int32),
                       pairs.u if hist else dummy, tab, scal, **attrs)
         return acc, (u if hist else None)
+
+    return native
+
+
+# bits of the leapfrog kernel's ``flags`` (integrate.cc, LF_*)
+LEAPFROG_SPIN, LEAPFROG_WALLS, LEAPFROG_GRAVITY, LEAPFROG_FROZEN, LEAPFROG_PERIODIC = 1, 2, 4, 8, 16
+
+
+def leapfrog_kernel(scene, walls: bool):
+    """The native leapfrog update and rebuild trigger of ``scene``, a pure function
+    ``(params, pos, vel, om, parts, ref_position, acc_pairs, acc_walls) -> (pos, vel, om, need)``:
+    :meth:`jaxgran.integrate.Engine.integrate`'s update from the kernels' accumulators (``acc_walls``
+    ignored unless ``walls``) and :func:`jaxgran.neighbours.needs_rebuild` at the new positions, in one
+    loop whose arithmetic does not depend on any thread count (integrate.cc says why).  No derivative
+    rule: the engine gives it the jnp update's (``custom_jvp``)."""
+    spin = scene.spin
+    periodic = bool(scene.periodic_z)
+    grav = "gravity" in scene.effects
+    L = float(scene.cylinder.L) if periodic else 0.0
+    limit = (0.5 * scene.skin) ** 2
+
+    def native(params, pos, vel, om, parts, ref, accp, accw):
+        dt_ = pos.dtype
+        frozen = spin and parts.spin_free is not None
+        flags = ((LEAPFROG_SPIN if spin else 0) | (LEAPFROG_WALLS if walls else 0) | (LEAPFROG_GRAVITY if grav else 0)
+                 | (LEAPFROG_FROZEN if frozen else 0) | (LEAPFROG_PERIODIC if periodic else 0))
+        g = jnp.asarray(params.gravity, dt_).reshape(3) if grav else jnp.zeros((3,), dt_)
+        scal = jnp.concatenate([jnp.stack([jnp.asarray(scene.dt, dt_), jnp.asarray(L, dt_),
+                                           jnp.asarray(limit, dt_)]), g])
+        dummy = jnp.zeros((1, 3), dt_)
+        name = "jaxgran_leapfrog_" + ("f64" if dt_ == jnp.float64 else "f32")
+        call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct(pos.shape, dt_), jax.ShapeDtypeStruct(vel.shape, dt_),
+                                       jax.ShapeDtypeStruct(om.shape if spin else (1, 3), dt_),
+                                       jax.ShapeDtypeStruct((1,), jnp.int32)),
+                                # each particle's new position, velocity and spin are written over its old
+                                # ones after they are read (integrate.cc): the loop carries them in place
+                                vmap_method="broadcast_all", input_output_aliases={0: 0, 1: 1, 2: 2})
+        # dt / m and dt / I as arrays: loop-invariant, so XLA computes them once outside the stepped loop
+        dt = jnp.asarray(scene.dt, dt_)
+        x, v, o, need = call(pos, vel, om if spin else dummy, accp, accw if walls else dummy, parts.mass,
+                             dt / parts.mass, dt / parts.inertia if spin else jnp.zeros((1,), dt_),
+                             parts.spin_free.astype(jnp.int32) if frozen else jnp.zeros((1,), jnp.int32),
+                             ref, scal, flags=np.int64(flags))
+        return x, v, (o if spin else om), need[0] > 0
 
     return native
 

@@ -1,0 +1,170 @@
+// jaxgran native leapfrog: the step's update of positions, velocities and spins from the pair and wall
+// accumulators (jaxgran/integrate.py: Engine.integrate), and the rebuild trigger (neighbours.needs_rebuild),
+// as one XLA FFI custom call for the CPU.
+//
+// Why: XLA:CPU splits an elementwise loop over the particles into partitions by its own thread count, and
+// its vector body and remainder loop may round a fused multiply-add differently, so the same step gave other
+// bits with two XLA threads than with one (the paper-size drum, 9,415 particles: a state digest that
+// changed with the process's core affinity, found in session 14).  Here one loop, whose arithmetic is the
+// same on any number of threads, does the whole update: a run resumed on a machine with another core count
+// goes on bit for bit (with the same library), and the step loses a dozen small XLA loops.
+//
+//   F = F_pairs (+ F_walls) (+ m g);   v' = v + F (dt / m);   x' = x + dt v'   (z wrapped when periodic)
+//   T = T_pairs (+ T_walls);          w' = w + T (dt / I)   (w' = w where a particle's spin is frozen)
+// (dt / m and dt / I come in as arrays: XLA computes them once, outside the stepped loop, as its own
+// simplifier did for the jnp update; here they would be two divisions per particle and step)
+//   rebuild when max_i |x'_i - x_ref,i|^2 > (skin / 2)^2   (z by its nearest image when periodic)
+#include <cmath>
+#include <cstdint>
+
+#include "parallel.h"
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+// bits of the `flags` attribute (kernels.py, LEAPFROG_*)
+constexpr int64_t LF_SPIN = 1, LF_WALLS = 2, LF_GRAVITY = 4, LF_FROZEN = 8, LF_PERIODIC = 16;
+
+template <typename T>
+struct Member {
+  int64_t N, W;
+  const T *x, *v, *om, *ap, *aw, *m, *km, *kI, *ref, *g;
+  const int32_t* spin_free;
+  T dt, L, limit;
+  T *xo, *vo, *oo;
+  int32_t* need;
+};
+
+// jnp.mod's result for a positive period: the remainder with the divisor's sign (fmod is exact)
+template <typename T>
+inline T wrap(T z, T L) {
+  T r = std::fmod(z, L);
+  if (r != T(0) && ((r < T(0)) != (L < T(0)))) r += L;
+  return r;
+}
+
+// The outputs may be the inputs' own buffers (kernels.py aliases x, v and omega): particle i's values are
+// all read before its new ones are written, and no particle reads another's.
+template <typename T, bool SPIN, bool WALLS, bool GRAV, bool FROZEN, bool PERIODIC>
+void member(const Member<T>& a) {
+  T worst = T(0);
+#pragma GCC ivdep
+  for (int64_t i = 0; i < a.N; ++i) {
+    const T* pa = a.ap + a.W * i;
+    const T* wa = a.aw + a.W * i;
+    const T mi = a.m[i], km = a.km[i];
+    T xn[3];
+    for (int c = 0; c < 3; ++c) {
+      T F = pa[c];
+      if (WALLS) F = F + wa[c];
+      if (GRAV) F = F + mi * a.g[c];
+      const T vn = a.v[3 * i + c] + F * km;
+      a.vo[3 * i + c] = vn;
+      xn[c] = a.x[3 * i + c] + a.dt * vn;
+    }
+    if (PERIODIC) xn[2] = wrap(xn[2], a.L);
+    for (int c = 0; c < 3; ++c) a.xo[3 * i + c] = xn[c];
+    if (SPIN) {
+      const bool free = !FROZEN || a.spin_free[i] != 0;
+      const T kI = a.kI[i];
+      for (int c = 0; c < 3; ++c) {
+        T Tq = pa[3 + c];
+        if (WALLS) Tq = Tq + wa[3 + c];
+        const T o = a.om[3 * i + c];
+        a.oo[3 * i + c] = free ? o + Tq * kI : o;
+      }
+    }
+    T d[3];
+    for (int c = 0; c < 3; ++c) d[c] = xn[c] - a.ref[3 * i + c];
+    if (PERIODIC) d[2] = d[2] - a.L * std::nearbyint(d[2] / a.L);
+    const T r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    // as jnp.max: a NaN, once met, is the maximum (no comparison with it is true); a flag or-ed per
+    // particle instead was spilled to the stack by GCC, a third of this loop's samples
+    worst = (r2 > worst || r2 != r2) ? r2 : worst;
+  }
+  a.need[0] = int32_t(worst > a.limit);     // a NaN maximum is not above the limit, as jnp's comparison
+}
+
+template <typename T, bool SPIN, bool WALLS, bool GRAV, bool FROZEN>
+void d4(const Member<T>& a, bool periodic) {
+  if (periodic) member<T, SPIN, WALLS, GRAV, FROZEN, true>(a);
+  else member<T, SPIN, WALLS, GRAV, FROZEN, false>(a);
+}
+template <typename T, bool SPIN, bool WALLS, bool GRAV>
+void d3(const Member<T>& a, bool frozen, bool periodic) {
+  if (frozen && SPIN) d4<T, SPIN, WALLS, GRAV, SPIN>(a, periodic);
+  else d4<T, SPIN, WALLS, GRAV, false>(a, periodic);
+}
+template <typename T, bool SPIN, bool WALLS>
+void d2(const Member<T>& a, bool grav, bool frozen, bool periodic) {
+  if (grav) d3<T, SPIN, WALLS, true>(a, frozen, periodic);
+  else d3<T, SPIN, WALLS, false>(a, frozen, periodic);
+}
+template <typename T, bool SPIN>
+void d1(const Member<T>& a, bool walls, bool grav, bool frozen, bool periodic) {
+  if (walls) d2<T, SPIN, true>(a, grav, frozen, periodic);
+  else d2<T, SPIN, false>(a, grav, frozen, periodic);
+}
+
+template <ffi::DataType DT>
+ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, ffi::Buffer<DT> om,
+                    ffi::Buffer<DT> ap, ffi::Buffer<DT> aw, ffi::Buffer<DT> mass, ffi::Buffer<DT> dt_m,
+                    ffi::Buffer<DT> dt_inertia,
+                    ffi::Buffer<ffi::S32> spin_free, ffi::Buffer<DT> ref, ffi::Buffer<DT> scal,
+                    ffi::ResultBuffer<DT> xo, ffi::ResultBuffer<DT> vo, ffi::ResultBuffer<DT> oo,
+                    ffi::ResultBuffer<ffi::S32> need, int64_t flags) {
+  using T = ffi::NativeType<DT>;
+  const bool spin = flags & LF_SPIN, walls = flags & LF_WALLS, grav = flags & LF_GRAVITY,
+             frozen = flags & LF_FROZEN, periodic = flags & LF_PERIODIC;
+  const int64_t B = jaxgran::batch_size(x.dimensions(), 2);
+  if (B < 1) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position must be (N, 3) (or (..., N, 3) batched)");
+  const int64_t N = mass.element_count() / B, W = spin ? 6 : 3;
+  if (x.element_count() != size_t(3 * N * B) || v.element_count() != size_t(3 * N * B) ||
+      ref.element_count() != size_t(3 * N * B))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "position, velocity, ref_position must be (N, 3)");
+  if (ap.element_count() != size_t(W * N * B) || (walls && aw.element_count() != size_t(W * N * B)))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "the accumulators must be (N, 6) with spin, else (N, 3)");
+  if (dt_m.element_count() != size_t(N * B))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "dt / mass must be (N,)");
+  if (spin && (om.element_count() != size_t(3 * N * B) || dt_inertia.element_count() != size_t(N * B)))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "omega must be (N, 3) and dt / inertia (N,)");
+  if (frozen && spin_free.element_count() != size_t(N * B))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "spin_free must be (N,)");
+  if (scal.element_count() != size_t(6 * B))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be (dt, L, limit, g_x, g_y, g_z)");
+  const int64_t nom = om.element_count() / B, naw = aw.element_count() / B, nin = dt_inertia.element_count() / B,
+                nfr = spin_free.element_count() / B, noo = oo->element_count() / B;
+  // the members one after another: the update is a few microseconds, not worth a thread's handoff
+  for (int64_t b = 0; b < B; ++b) {
+    Member<T> a;
+    a.N = N; a.W = W;
+    a.x = x.typed_data() + 3 * N * b; a.v = v.typed_data() + 3 * N * b; a.om = om.typed_data() + nom * b;
+    a.ap = ap.typed_data() + W * N * b; a.aw = aw.typed_data() + naw * b;
+    a.m = mass.typed_data() + N * b; a.km = dt_m.typed_data() + N * b; a.kI = dt_inertia.typed_data() + nin * b;
+    a.spin_free = spin_free.typed_data() + nfr * b; a.ref = ref.typed_data() + 3 * N * b;
+    const T* s = scal.typed_data() + 6 * b;
+    a.dt = s[0]; a.L = s[1]; a.limit = s[2]; a.g = s + 3;
+    a.xo = xo->typed_data() + 3 * N * b; a.vo = vo->typed_data() + 3 * N * b; a.oo = oo->typed_data() + noo * b;
+    a.need = need->typed_data() + b;
+    if (spin) d1<T, true>(a, walls, grav, frozen, periodic);
+    else d1<T, false>(a, walls, grav, frozen, periodic);
+  }
+  (void)pool;
+  return ffi::Error::Success();
+}
+
+}  // namespace
+
+#define JAXGRAN_BIND(DT)                                                                          \
+  ffi::Ffi::Bind()                                                                                \
+      .Ctx<ffi::ThreadPool>()                                                                     \
+      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()   \
+      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
+      .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                 \
+      .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<ffi::S32>>() \
+      .Attr<int64_t>("flags")
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_leapfrog_f32, Leapfrog<ffi::F32>, JAXGRAN_BIND(ffi::F32));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_leapfrog_f64, Leapfrog<ffi::F64>, JAXGRAN_BIND(ffi::F64));
