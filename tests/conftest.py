@@ -8,13 +8,21 @@ import jaxgran as jg  # noqa: E402  (changes nothing global; see the fixture bel
 
 
 def pytest_configure(config):
-    """One XLA compilation cache per test process, shared with the jaxgran processes its tests
-    start (they inherit the environment): many tests run the same small scenes, and compiling is
-    most of such a run (a tiny `jaxgran run`: 12.2 s, 6.5 s with its programs cached).  A test-only
-    choice, in a folder of the process's own, removed at its end, never the library's: importing
-    jaxgran changes nothing global.  One folder per pytest-xdist worker (the controller runs no
-    test), since jax writes its entries in place and a reader beside a writer would see half an
-    entry.  ``JAXGRAN_TEST_XLA_CACHE=0`` runs the suite without it."""
+    """One XLA compilation cache per test process: many tests run the same small scenes, and
+    compiling is most of such a run.  A test-only choice, in a folder of the process's own, removed
+    at its end, never the library's: importing jaxgran changes nothing global.  One folder per
+    pytest-xdist worker (the controller runs no test), since jax writes its entries in place and a
+    reader beside a writer would see half an entry.  ``JAXGRAN_TEST_XLA_CACHE=0`` runs the suite
+    without it.
+
+    The cache is no longer shared with the processes the tests start (it was, through the
+    environment, until session 14): on an AVX-512 (Zen 4) machine a child loading an entry that the
+    test process wrote logged `cpu_aot_loader.cc: Loading XLA:CPU AOT result. Target machine feature
+    +prefer-no-gather ...` on its stderr, which tests read line by line, and the two pinned job
+    processes of `reproduce --jobs 2` did not write a checkpoint within 300 s (10 s without the shared
+    cache): tests/test_reliability.py::test_read_only_folders_are_one_line_before_any_work and
+    tests/test_reproduce_jobs.py::test_sigterm_to_reproduce_stops_its_job_processes_at_a_checkpoint
+    failed there, at the session's first commit too.  The children compile for themselves."""
     if os.environ.get("JAXGRAN_TEST_XLA_CACHE", "1") == "0" or "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return
     if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
@@ -25,13 +33,6 @@ def pytest_configure(config):
     import jax
     folder = tempfile.mkdtemp(prefix="jaxgran-tests-xla-")
     atexit.register(shutil.rmtree, folder, True)
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    # two processes a test starts side by side may still meet at one entry: jax then compiles
-    # anew and warns; the warning must not reach the stderr that tests read line by line
-    os.environ["PYTHONWARNINGS"] = ",".join(
-        w for w in (os.environ.get("PYTHONWARNINGS"), "ignore:Error reading persistent compilation cache entry")
-        if w)
     config.addinivalue_line("filterwarnings", "ignore:Error reading persistent compilation cache entry")
     jax.config.update("jax_compilation_cache_dir", folder)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
