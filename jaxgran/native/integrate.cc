@@ -109,7 +109,7 @@ void d1(const Member<T>& a, bool walls, bool grav, bool frozen, bool periodic) {
 }
 
 template <ffi::DataType DT>
-ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, ffi::Buffer<DT> om,
+ffi::Error Leapfrog(ffi::Buffer<DT> x, ffi::Buffer<DT> v, ffi::Buffer<DT> om,
                     ffi::Buffer<DT> ap, ffi::Buffer<DT> aw, ffi::Buffer<DT> mass, ffi::Buffer<DT> dt_m,
                     ffi::Buffer<DT> dt_inertia,
                     ffi::Buffer<ffi::S32> spin_free, ffi::Buffer<DT> ref, ffi::Buffer<DT> scal,
@@ -151,7 +151,6 @@ ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, 
     if (spin) d1<T, true>(a, walls, grav, frozen, periodic);
     else d1<T, false>(a, walls, grav, frozen, periodic);
   }
-  (void)pool;
   return ffi::Error::Success();
 }
 
@@ -159,7 +158,6 @@ ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, 
 
 #define JAXGRAN_BIND(DT)                                                                          \
   ffi::Ffi::Bind()                                                                                \
-      .Ctx<ffi::ThreadPool>()                                                                     \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()   \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                 \

@@ -263,9 +263,9 @@ def leapfrog_kernel(scene, walls: bool):
         frozen = spin and parts.spin_free is not None
         flags = ((LEAPFROG_SPIN if spin else 0) | (LEAPFROG_WALLS if walls else 0) | (LEAPFROG_GRAVITY if grav else 0)
                  | (LEAPFROG_FROZEN if frozen else 0) | (LEAPFROG_PERIODIC if periodic else 0))
+        dt = jnp.asarray(scene.dt, dt_)
         g = jnp.asarray(params.gravity, dt_).reshape(3) if grav else jnp.zeros((3,), dt_)
-        scal = jnp.concatenate([jnp.stack([jnp.asarray(scene.dt, dt_), jnp.asarray(L, dt_),
-                                           jnp.asarray(limit, dt_)]), g])
+        scal = jnp.concatenate([jnp.stack([dt, jnp.asarray(L, dt_), jnp.asarray(limit, dt_)]), g])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_leapfrog_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct(pos.shape, dt_), jax.ShapeDtypeStruct(vel.shape, dt_),
@@ -275,7 +275,6 @@ def leapfrog_kernel(scene, walls: bool):
                                 # ones after they are read (integrate.cc): the loop carries them in place
                                 vmap_method="broadcast_all", input_output_aliases={0: 0, 1: 1, 2: 2})
         # dt / m and dt / I as arrays: loop-invariant, so XLA computes them once outside the stepped loop
-        dt = jnp.asarray(scene.dt, dt_)
         x, v, o, need = call(pos, vel, om if spin else dummy, accp, accw if walls else dummy, parts.mass,
                              dt / parts.mass, dt / parts.inertia if spin else jnp.zeros((1,), dt_),
                              parts.spin_free.astype(jnp.int32) if frozen else jnp.zeros((1,), jnp.int32),
