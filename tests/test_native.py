@@ -120,6 +120,28 @@ def test_native_wall_kernel_matches_the_jnp_walls(ends, rough, friction, history
     assert (got[2] is None) == (not (rough and (history != "none" or rolling != "none")))
 
 
+@pytest.mark.parametrize("history", ["spring", "none"])
+def test_native_wall_lanes_in_float32_match_the_jnp_walls(history):
+    """The curved wall's law in SIMD lanes (walls.cc, wall_lanes) in float32, the study's dtype: 16 float32
+    lanes per register, so more than one block and a part-filled last one (over 50 touching particles), the
+    particle on the axis among them; within float32 rounding of the jnp walls."""
+    cm = ContactModel(friction="viscous_coulomb", history=history)
+    sc0 = scenes.drum(D=12, L=10, ends="caps", dtype="float32", contact=cm)
+    sc = dataclasses.replace(sc0, cylinder=jg.Cylinder(12.0, 10.0, ends="caps", rough=True))
+    st = _dense_state(sc, 900, None, seed=5)
+    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["walls"])(st)
+    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["walls_ref"])(st)
+    touching = np.asarray(jnp.linalg.norm(want[0], axis=-1) > 0)
+    assert touching.sum() > 50 and touching.sum() % 16 != 0
+    for g, w in zip(got, want):
+        if w is None:
+            continue
+        assert g.dtype == jnp.float32
+        scale = float(jnp.max(jnp.abs(w)))
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-5 * scale)
+        assert np.array_equal(np.asarray(g) == 0, np.asarray(w) == 0)   # the same particles touch
+
+
 @pytest.mark.parametrize("ends,friction", [("caps", "viscous_coulomb"), ("periodic", "viscous_coulomb"),
                                            ("caps", "none")])
 def test_native_bump_wall_matches_the_jnp_bumps(ends, friction):

@@ -153,6 +153,99 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc, const T* ui) {
   }
 }
 
+// The curved wall's law in SIMD lanes: a block of up to WBLOCK touching particles gathered into a
+// structure of arrays, the same operations as wall_one's CYL branch in a branch-free loop over the lanes
+// (the compiler vectorises it, as the pair kernel's lanes_law), then each particle's row written.  A wall
+// contact's row is its particle's own, so there is nothing to sum in order.  Rolling resistance and the
+// normal laws outside normal_in_lanes keep wall_one.
+constexpr int WBLOCK = 16;
+
+template <typename T>
+struct WallLanes {
+  alignas(64) T x[WBLOCK], y[WBLOCK], vx[WBLOCK], vy[WBLOCK], vz[WBLOCK], ox[WBLOCK], oy[WBLOCK], oz[WBLOCK];
+  alignas(64) T reach[WBLOCK], kn[WBLOCK], gn[WBLOCK], gs[WBLOCK], mu[WBLOCK], ks[WBLOCK];
+  alignas(64) T u0[WBLOCK], u1[WBLOCK], u2[WBLOCK];
+  alignas(64) T fx[WBLOCK], fy[WBLOCK], fz[WBLOCK], tx[WBLOCK], ty[WBLOCK], tz[WBLOCK];
+};
+
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH>
+void wall_lanes_law(WallLanes<T>& L, const WallArgs<T>& a) {
+  constexpr bool TANG = ROUGH && (FRIC || HIST != HISTORY_NONE);
+  const T R = a.R, omega = a.omega, eps = a.eps, dt = a.dt, u_reset = a.u_reset;
+#pragma GCC ivdep
+  for (int q = 0; q < WBLOCK; ++q) {
+    const T x0 = L.x[q], x1 = L.y[q], reach = L.reach[q];
+    const T rho = snorm(x0, x1, T(0));
+    const T h = R - rho;
+    const T overlap = reach - h;
+    const T n[3] = {rho > 0 ? -x0 / rho : T(-1), rho > 0 ? -x1 / rho : T(0), T(0)};
+    const T cx = -R * n[0], cy = -R * n[1];
+    const T vr[3] = {L.vx[q] - omega * (-cy), L.vy[q] - omega * cx, L.vz[q]};
+    const T v_n = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
+    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, h, reach, v_n, eps, nullptr, reach);
+    T F[3] = {fn * n[0], fn * n[1], fn * n[2]};
+    T Tq[3] = {T(0), T(0), T(0)};
+    if (TANG) {
+      T s[3] = {vr[0] - v_n * n[0], vr[1] - v_n * n[1], vr[2] - v_n * n[2]};
+      if (SPIN) {
+        const T o[3] = {L.ox[q], L.oy[q], L.oz[q]};
+        s[0] -= h * (o[1] * n[2] - o[2] * n[1]);
+        s[1] -= h * (o[2] * n[0] - o[0] * n[2]);
+        s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
+      }
+      T u[3] = {L.u0[q], L.u1[q], L.u2[q]};
+      T t[3];
+      tangential_force<T, FRIC, HIST>(L.gs[q], L.mu[q], L.ks[q], std::fabs(fn), s, n, u, dt, u_reset, t);
+      L.u0[q] = u[0]; L.u1[q] = u[1]; L.u2[q] = u[2];
+      for (int k = 0; k < 3; ++k) F[k] += t[k];
+      if (SPIN) {
+        Tq[0] = -h * (n[1] * t[2] - n[2] * t[1]);
+        Tq[1] = -h * (n[2] * t[0] - n[0] * t[2]);
+        Tq[2] = -h * (n[0] * t[1] - n[1] * t[0]);
+      }
+    }
+    L.fx[q] = F[0]; L.fy[q] = F[1]; L.fz[q] = F[2];
+    L.tx[q] = Tq[0]; L.ty[q] = Tq[1]; L.tz[q] = Tq[2];
+  }
+}
+
+// The touching particles b0 + list[k], k < nc, through the lanes; uold: their old histories (H floats each).
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH, int H>
+void wall_lanes(const WallArgs<T>& a, int64_t b0, const int32_t* list, int nc, const T* uold, T* acc) {
+  constexpr bool HASH = ROUGH && HIST != HISTORY_NONE;
+  constexpr int W = SPIN ? 6 : 3;
+  WallLanes<T> L;
+  for (int k0 = 0; k0 < nc; k0 += WBLOCK) {
+    const int nl = std::min(WBLOCK, nc - k0);
+    for (int q = 0; q < WBLOCK; ++q) {
+      if (q < nl) {
+        const int64_t i = b0 + list[k0 + q];
+        const T* x = a.pos + 3 * i;
+        const T* v = a.vel + 3 * i;
+        const T* c = a.tab + N_COEFFS * (int64_t(a.spec[i]) * (a.S + 1));
+        L.x[q] = x[0]; L.y[q] = x[1];
+        L.vx[q] = v[0]; L.vy[q] = v[1]; L.vz[q] = v[2];
+        if (SPIN) { const T* o = a.om + 3 * i; L.ox[q] = o[0]; L.oy[q] = o[1]; L.oz[q] = o[2]; }
+        L.reach[q] = T(0.5) * a.diam[i];
+        L.kn[q] = c[C_K_N]; L.gn[q] = c[C_GAMMA_N]; L.gs[q] = c[C_GAMMA_S]; L.mu[q] = c[C_MU]; L.ks[q] = c[C_K_S];
+        if (HASH) { const T* u = uold + H * (k0 + q); L.u0[q] = u[0]; L.u1[q] = u[1]; L.u2[q] = u[2]; }
+      } else {   // an idle lane: a particle at rest on the axis' far side, touching nothing that is written
+        L.x[q] = T(1); L.y[q] = T(0); L.vx[q] = L.vy[q] = L.vz[q] = T(0); L.ox[q] = L.oy[q] = L.oz[q] = T(0);
+        L.reach[q] = T(0); L.kn[q] = L.gn[q] = L.gs[q] = L.mu[q] = L.ks[q] = T(0);
+        L.u0[q] = L.u1[q] = L.u2[q] = T(0);
+      }
+    }
+    wall_lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH>(L, a);
+    for (int q = 0; q < nl; ++q) {
+      const int64_t i = b0 + list[k0 + q];
+      T* out = acc + W * i;
+      out[0] = L.fx[q]; out[1] = L.fy[q]; out[2] = L.fz[q];
+      if (SPIN) { out[3] = L.tx[q]; out[4] = L.ty[q]; out[5] = L.tz[q]; }
+      if (HASH) { T* un = a.unew + a.H * i; un[0] = L.u0[q]; un[1] = L.u1[q]; un[2] = L.u2[q]; }
+    }
+  }
+}
+
 // Particles [i0, i1) in runs of WSWEEP: which touch the curved wall, and which may touch the bumps or a
 // cap, is decided for a run first, without a data-dependent branch (about a quarter of a drum's
 // particles touch the wall: as a branch it was mispredicted often); then the listed particles get the
@@ -166,27 +259,34 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
   constexpr bool HAS_U = ROUGH && (HIST != HISTORY_NONE || ROLLS);
   // the instance's history row: the tangential spring's floats, then the rolling model's (a.H, as a constant)
   constexpr int H = (ROUGH && HIST != HISTORY_NONE ? HISTORY_FLOATS : 0) + (ROLLS ? ROLLING_FLOATS : 0);
-  alignas(64) uint8_t flag[WSWEEP], near[WSWEEP];
+  alignas(64) int32_t flag[WSWEEP], near[WSWEEP];
   T uold[HAS_U ? (HISTORY_FLOATS + ROLLING_FLOATS) * WSWEEP : 1];   // H <= the two models' floats
-  int32_t list[WSWEEP], listn[WSWEEP];
+  int32_t list[WSWEEP + 16], listn[WSWEEP + 16];                    // compact_indices stores 16 at a time
+  const T R = a.R, Lz = a.L, dw = a.dw;
+  const bool bumps = a.dw > 0;
   for (int64_t b0 = i0; b0 < i1; b0 += WSWEEP) {
     const int nb = int(std::min<int64_t>(WSWEEP, i1 - b0));
+    // comparisons only, combined without a branch, so the compiler vectorises the run
+#pragma GCC ivdep
     for (int q = 0; q < nb; ++q) {
       const T* x = a.pos + 3 * (b0 + q);
       const T reach = T(0.5) * a.diam[b0 + q];
       const T rho = snorm(x[0], x[1], T(0));
-      flag[q] = uint8_t(reach - (a.R - rho) > 0);
+      flag[q] = int32_t(reach - (R - rho) > 0);
       // the particles the bumps or the caps may touch (the same tests as wall_one's, so none is missed)
-      const bool bump = a.dw > 0 && rho > a.R - reach - T(0.5) * a.dw;
-      const bool cap = CAPS && (reach - x[2] > 0 || reach - (a.L - x[2]) > 0);
-      near[q] = uint8_t(bump || cap);
+      const bool bump = bumps & (rho > R - reach - T(0.5) * dw);
+      const bool cap = CAPS & ((reach - x[2] > 0) | (reach - (Lz - x[2]) > 0));
+      near[q] = int32_t(bump | cap);
     }
-    int nc = 0, nn = 0;
-    for (int q = 0; q < nb; ++q) { list[nc] = q; nc += flag[q]; listn[nn] = q; nn += near[q]; }
+    const int nc = compact_indices(flag, nb, list), nn = compact_indices(near, nb, listn);
     // unew may be u's own buffer (kernels.py aliases them): wall_one writes the touching particles' rows
     if constexpr (HAS_U) set_aside_histories<H>(a.u, a.unew, b0, nb, list, nc, uold);
-    for (int k = 0; k < nc; ++k)
-      wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc, uold + H * k);
+    if constexpr (!ROLLS && normal_in_lanes(NORMAL)) {
+      wall_lanes<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, (H > 0 ? H : 1)>(a, b0, list, nc, uold, acc);
+    } else {
+      for (int k = 0; k < nc; ++k)
+        wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, true>(a, b0 + list[k], acc, uold + H * k);
+    }
     for (int k = 0; k < nn; ++k)
       wall_one<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL, false>(a, b0 + listn[k], acc, nullptr);
   }
