@@ -21,6 +21,9 @@
 #include "law.h"
 #include "parallel.h"
 #include "xla/ffi/api/ffi.h"
+#if defined(__FMA__) && defined(__SSE4_1__)
+#include <immintrin.h>   // the scatter's row updates (lanes_scatter)
+#endif
 
 namespace ffi = xla::ffi;
 
@@ -244,11 +247,49 @@ void lanes_law(Lanes<T>& L, T dt, T u_reset, T eps) {
   }
 }
 
+#if defined(__FMA__) && defined(__SSE4_1__)
+// two floats in and out as one 8-byte access, through __m128i (declared may_alias: a double* here would break
+// the strict-aliasing rule on float data, and GCC then reorders the accesses -- it did)
+inline __m128 lo64(const float* p) { return _mm_castsi128_ps(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))); }
+inline void store_lo64(float* p, __m128 v) { _mm_storel_epi64(reinterpret_cast<__m128i*>(p), _mm_castps_si128(v)); }
+#endif
+
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN>
 void lanes_scatter(const Lanes<T>& L, int nl, const Args<T>& a, T* acc) {
   constexpr bool TANG = FRIC || HIST != HISTORY_NONE;
   constexpr int W = SPIN ? 6 : 3;
   const int64_t H = a.H;
+#if defined(__FMA__) && defined(__SSE4_1__)
+  // float32 with spin and a tangential force: each particle's row of six (force, torque) updated by one
+  // 16-byte and one 8-byte read-modify-write instead of six scalar ones (the scatter was an eighth of the
+  // twin's step, most of it loads and stores).  The same operation on every element as the scalar loop:
+  // acc + f (or acc - f) for the force, and for the torque the fused acc - w * a that GCC makes of
+  // `ai[3] -= wi * ax` there (vfnmadd in its output), so the same bits; each row is always read and written
+  // in the same two pieces, so a row read right after it was written is forwarded from the store.
+  if constexpr (std::is_same_v<T, float> && TANG && SPIN) {
+    alignas(64) float v4[4 * BLOCK], yz[2 * BLOCK];   // per contact (fx, fy, fz, ax) and (ay, az)
+    for (int q = 0; q < BLOCK; ++q) {
+      v4[4 * q] = L.fx[q]; v4[4 * q + 1] = L.fy[q]; v4[4 * q + 2] = L.fz[q]; v4[4 * q + 3] = L.ax[q];
+      yz[2 * q] = L.ay[q]; yz[2 * q + 1] = L.az[q];
+    }
+    for (int q = 0; q < nl; ++q) {
+      const int64_t p = L.slot[q];
+      if (HIST != HISTORY_NONE) { a.unew[H * p] = L.u0[q]; a.unew[H * p + 1] = L.u1[q]; a.unew[H * p + 2] = L.u2[q]; }
+      float* ai = acc + 6 * int64_t(L.i[q]);
+      float* aj = acc + 6 * int64_t(L.j[q]);
+      const __m128 v = _mm_load_ps(v4 + 4 * q);
+      const __m128 t2 = lo64(yz + 2 * q);
+      const __m128 wi = _mm_set1_ps(L.wi[q]), wj = _mm_set1_ps(L.wj[q]);
+      const __m128 i0 = _mm_loadu_ps(ai);
+      _mm_storeu_ps(ai, _mm_blend_ps(_mm_add_ps(i0, v), _mm_fnmadd_ps(wi, v, i0), 0x8));
+      store_lo64(ai + 4, _mm_fnmadd_ps(wi, t2, lo64(ai + 4)));
+      const __m128 j0 = _mm_loadu_ps(aj);
+      _mm_storeu_ps(aj, _mm_blend_ps(_mm_sub_ps(j0, v), _mm_fnmadd_ps(wj, v, j0), 0x8));
+      store_lo64(aj + 4, _mm_fnmadd_ps(wj, t2, lo64(aj + 4)));
+    }
+    return;
+  }
+#endif
   for (int q = 0; q < nl; ++q) {
     const int64_t p = L.slot[q];
     if (HIST != HISTORY_NONE) { a.unew[H * p] = L.u0[q]; a.unew[H * p + 1] = L.u1[q]; a.unew[H * p + 2] = L.u2[q]; }
