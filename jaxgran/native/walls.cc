@@ -273,8 +273,11 @@ void wall_range(const WallArgs<T>& a, int64_t i0, int64_t i1, T* acc) {
       const T reach = T(0.5) * a.diam[b0 + q];
       const T rho = snorm(x[0], x[1], T(0));
       flag[q] = int32_t(reach - (R - rho) > 0);
-      // the particles the bumps or the caps may touch (the same tests as wall_one's, so none is missed)
-      const bool bump = bumps & (rho > R - reach - T(0.5) * dw);
+      // the particles the bumps or the caps may touch: wall_one's own tests, the bumps' widened by a thousandth
+      // of a bump diameter (far above float rounding), so that no particle wall_one would take is left out
+      // when the compiler contracts this copy of the expression differently from wall_one's; a particle let in
+      // by the margin meets wall_one's exact test there and gets nothing
+      const bool bump = bumps & (rho > R - reach - T(0.5) * dw - T(1e-3) * dw);
       const bool cap = CAPS & ((reach - x[2] > 0) | (reach - (Lz - x[2]) > 0));
       near[q] = int32_t(bump | cap);
     }
