@@ -568,15 +568,20 @@ def staging(out: Path) -> Path:
 _LOCKS = {}
 
 
+def _lock_path(out) -> Path:
+    """The lock file of the run ``out``: beside the folder the path resolves to (a symbolic link to a run
+    folder must not be a way around it)."""
+    res = Path(out).resolve()
+    return res.parent / f".{res.name}.lock"
+
+
 def lock_run(out: Path):
     """An exclusive lock on the run ``out`` (a hidden file beside it, so that it survives the
     folder's replacement), held until the process ends or :func:`unlock_run`; a second process
     writing the same run gets a clear error (within one process the lock is shared)."""
     import atexit
     import fcntl
-    # on the folder the path resolves to: a symbolic link to a run folder must not be a way around it
-    res = Path(out).resolve()
-    path = res.parent / f".{res.name}.lock"
+    path = _lock_path(out)
     if str(path) in _LOCKS:
         return _LOCKS[str(path)]
     while True:
@@ -607,8 +612,7 @@ def unlock_run(out: Path):
     job when it is done with it: a queue of many jobs held every finished one until it exited, so a
     second process could not continue a job the first had long finished with (session 15's campaign
     queue stopped on one)."""
-    res = Path(out).resolve()
-    path = str(res.parent / f".{res.name}.lock")
+    path = str(_lock_path(out))
     fd = _LOCKS.pop(path, None)
     if fd is not None:
         _drop_lock(path, fd)

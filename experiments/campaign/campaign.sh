@@ -27,9 +27,10 @@ JOBS="$REPO/experiments/campaign/jobs"
 # Since session 15 (2026-12-21) each queue then lifts the 300-revolution cap to 600 for its own Froude jobs
 # still undecided at 300: queue 1 for E seed 1 (claim 4) and L's two seeds, before the fixed-Omega K seed 1,
 # which no claim is judged on any more; queue 2 for C and A, then U's two seeds (claim 5), H seed 1 (claim 3)
-# and M seed 0 (claim 4).  "One queue only" counts the jobs a queue merely skips too: a `jaxgran reproduce`
-# process holds the lock of every job it has opened until it exits (jaxgran.io.lock_run), so a job listed in
-# both queues stops the second queue with a lock error (it did, in session 15, when U seed 0 was in both).
+# and M seed 0 (claim 4).  "One queue only" counts the jobs a queue merely skips too: before 5ec8672 a
+# `jaxgran reproduce` process held the lock of every job it had opened until it exited, so a job listed in both
+# queues stopped the second queue with a lock error (it did, in session 15, when U seed 0 was in both); since
+# then each job's lock is released when the job is done, but a job running in one queue still stops the other.
 # Since session 16 (2026-12-21) U's two seeds, H seed 1 and M seed 0 moved from queue 2's 600-revolution item to
 # queue 1's (queue 1 had finished L and was left with the fixed-Omega K seed 1, on which no claim is judged), so
 # both cores work on rows that keep a claim from 'reproduced'; K seed 1 runs last.
