@@ -30,6 +30,44 @@ struct WallArgs {
   int64_t threads;   // 0: the pool's
 };
 
+// The curved wall's contact with one particle (walls.cylinder_geometry: inward normal, (-1, 0, 0) on the
+// axis; the wall's surface velocity at the contact point c = -R n is omega z x c): the particle at (x0, x1)
+// with velocity v, spin o (read with SPIN) and reach; u its wall history (read and advanced with HIST).  Gives
+// the force F, the torque Tq = -h n x f_t, the normal n and |f_n| (for the rolling part).  One copy of the law
+// for the scalar wall_one and the SIMD lanes (wall_lanes_law): no branch, selects only, so it vectorises.
+template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH>
+inline void cylinder_contact(T x0, T x1, const T* v, const T* o, T reach, T k_n, T gamma_n, T gamma_s, T mu, T k_s,
+                             const T* c, T R, T omega, T eps, T dt, T u_reset, T* u, T* F, T* Tq, T* n,
+                             T& fn_abs) {
+  constexpr bool TANG = ROUGH && (FRIC || HIST != HISTORY_NONE);
+  const T rho = snorm(x0, x1, T(0));
+  const T h = R - rho;
+  const T overlap = reach - h;
+  n[0] = rho > 0 ? -x0 / rho : T(-1); n[1] = rho > 0 ? -x1 / rho : T(0); n[2] = T(0);
+  const T cx = -R * n[0], cy = -R * n[1];
+  const T vr[3] = {v[0] - omega * (-cy), v[1] - omega * cx, v[2]};
+  const T v_n = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
+  const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, h, reach, v_n, eps, c, reach);
+  fn_abs = std::fabs(fn);
+  for (int k = 0; k < 3; ++k) { F[k] = fn * n[k]; Tq[k] = T(0); }
+  if (TANG) {
+    T s[3] = {vr[0] - v_n * n[0], vr[1] - v_n * n[1], vr[2] - v_n * n[2]};
+    if (SPIN) {  // particle surface velocity at the contact: omega x (-h n)
+      s[0] -= h * (o[1] * n[2] - o[2] * n[1]);
+      s[1] -= h * (o[2] * n[0] - o[0] * n[2]);
+      s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
+    }
+    T t[3];
+    tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, fn_abs, s, n, u, dt, u_reset, t);
+    for (int k = 0; k < 3; ++k) F[k] += t[k];
+    if (SPIN) {
+      Tq[0] = -h * (n[1] * t[2] - n[2] * t[1]);
+      Tq[1] = -h * (n[2] * t[0] - n[0] * t[2]);
+      Tq[2] = -h * (n[0] * t[1] - n[1] * t[0]);
+    }
+  }
+}
+
 // Particles [i0, i1): cylinder (rough: the scene's tangential law) and caps (normal only).
 // One particle's curved-wall contact (CYL, a particle that touches it) or its bumps and caps (!CYL),
 // added to its row of acc.  `ui`: the particle's old wall history (H floats; read only with CYL).
@@ -50,45 +88,20 @@ inline void wall_one(const WallArgs<T>& a, int64_t i, T* acc, const T* ui) {
     // the bumps and caps continue the sum from the cylinder's force (the order of the one-pass loop)
     T F[3] = {CYL ? T(0) : out[0], CYL ? T(0) : out[1], CYL ? T(0) : out[2]};
     T Tq[3] = {CYL || !SPIN ? T(0) : out[3 % W], CYL || !SPIN ? T(0) : out[4 % W], CYL || !SPIN ? T(0) : out[5 % W]};
-    // curved wall (walls.cylinder_geometry): inward normal, (-1, 0, 0) on the axis
-    const T rho = snorm(x[0], x[1], T(0));
-    const T h = a.R - rho;
-    const T overlap = reach - h;
+    const T rho = snorm(x[0], x[1], T(0));   // the bumps' test below; the curved wall's in cylinder_contact
     if (CYL) {
-      // the normal only where it is used: most particles are away from the wall
-      T n[3] = {T(-1), T(0), T(0)};
-      if (rho > 0) { n[0] = -x[0] / rho; n[1] = -x[1] / rho; }
-      // wall surface velocity at the contact point c = -R n: omega z x c
-      const T cx = -a.R * n[0], cy = -a.R * n[1];
-      const T vr[3] = {v[0] - a.omega * (-cy), v[1] - a.omega * cx, v[2]};
-      const T v_n = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
-      const T fn = normal_force<T, NORMAL, DAMP>(k_n, gamma_n, overlap, h, reach, v_n, a.eps, c, reach);
-      for (int k = 0; k < 3; ++k) F[k] = fn * n[k];
-      if (TANG) {
-        T s[3] = {vr[0] - v_n * n[0], vr[1] - v_n * n[1], vr[2] - v_n * n[2]};
-        if (SPIN) {  // particle surface velocity at the contact: omega x (-h n)
-          const T* o = a.om + 3 * i;
-          s[0] -= h * (o[1] * n[2] - o[2] * n[1]);
-          s[1] -= h * (o[2] * n[0] - o[0] * n[2]);
-          s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
-        }
-        T u[3] = {0, 0, 0};
-        if (HIST != HISTORY_NONE) { u[0] = ui[0]; u[1] = ui[1]; u[2] = ui[2]; }
-        T t[3];
-        tangential_force<T, FRIC, HIST>(gamma_s, mu, k_s, std::fabs(fn), s, n, u, a.dt, a.u_reset, t);
-        if (HIST != HISTORY_NONE) { a.unew[H * i] = u[0]; a.unew[H * i + 1] = u[1]; a.unew[H * i + 2] = u[2]; }
-        for (int k = 0; k < 3; ++k) F[k] += t[k];
-        if (SPIN) {  // torque = -h n x f_t
-          Tq[0] = -h * (n[1] * t[2] - n[2] * t[1]);
-          Tq[1] = -h * (n[2] * t[0] - n[0] * t[2]);
-          Tq[2] = -h * (n[0] * t[1] - n[1] * t[0]);
-        }
-      }
+      T u[3] = {0, 0, 0};
+      if (HIST != HISTORY_NONE) { u[0] = ui[0]; u[1] = ui[1]; u[2] = ui[2]; }
+      T n[3], fn_abs;
+      cylinder_contact<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH>(x[0], x[1], v, a.om + 3 * i, reach, k_n, gamma_n,
+                                                                 gamma_s, mu, k_s, c, a.R, a.omega, a.eps, a.dt,
+                                                                 a.u_reset, u, F, Tq, n, fn_abs);
+      if (TANG && HIST != HISTORY_NONE) { a.unew[H * i] = u[0]; a.unew[H * i + 1] = u[1]; a.unew[H * i + 2] = u[2]; }
       if (ROLLS) {  // rolling resistance against the wall's spin Omega z, R_eff = the radius (walls.wall_contact)
         const T* o = a.om + 3 * i;
         const T w[3] = {o[0], o[1], o[2] - a.omega};
         T tr[3];
-        rolling_torque<T, ROLL>(c, std::fabs(fn), w, n, reach, ui + UR, a.unew + H * i + UR, a.dt, tr);
+        rolling_torque<T, ROLL>(c, fn_abs, w, n, reach, ui + UR, a.unew + H * i + UR, a.dt, tr);
         for (int k = 0; k < 3; ++k) Tq[k] += tr[k];
       }
     }
@@ -170,40 +183,17 @@ struct WallLanes {
 
 template <typename T, int NORMAL, bool DAMP, bool FRIC, int HIST, bool SPIN, bool ROUGH>
 void wall_lanes_law(WallLanes<T>& L, const WallArgs<T>& a) {
-  constexpr bool TANG = ROUGH && (FRIC || HIST != HISTORY_NONE);
   const T R = a.R, omega = a.omega, eps = a.eps, dt = a.dt, u_reset = a.u_reset;
 #pragma GCC ivdep
   for (int q = 0; q < WBLOCK; ++q) {
-    const T x0 = L.x[q], x1 = L.y[q], reach = L.reach[q];
-    const T rho = snorm(x0, x1, T(0));
-    const T h = R - rho;
-    const T overlap = reach - h;
-    const T n[3] = {rho > 0 ? -x0 / rho : T(-1), rho > 0 ? -x1 / rho : T(0), T(0)};
-    const T cx = -R * n[0], cy = -R * n[1];
-    const T vr[3] = {L.vx[q] - omega * (-cy), L.vy[q] - omega * cx, L.vz[q]};
-    const T v_n = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
-    const T fn = normal_force<T, NORMAL, DAMP>(L.kn[q], L.gn[q], overlap, h, reach, v_n, eps, nullptr, reach);
-    T F[3] = {fn * n[0], fn * n[1], fn * n[2]};
-    T Tq[3] = {T(0), T(0), T(0)};
-    if (TANG) {
-      T s[3] = {vr[0] - v_n * n[0], vr[1] - v_n * n[1], vr[2] - v_n * n[2]};
-      if (SPIN) {
-        const T o[3] = {L.ox[q], L.oy[q], L.oz[q]};
-        s[0] -= h * (o[1] * n[2] - o[2] * n[1]);
-        s[1] -= h * (o[2] * n[0] - o[0] * n[2]);
-        s[2] -= h * (o[0] * n[1] - o[1] * n[0]);
-      }
-      T u[3] = {L.u0[q], L.u1[q], L.u2[q]};
-      T t[3];
-      tangential_force<T, FRIC, HIST>(L.gs[q], L.mu[q], L.ks[q], std::fabs(fn), s, n, u, dt, u_reset, t);
-      L.u0[q] = u[0]; L.u1[q] = u[1]; L.u2[q] = u[2];
-      for (int k = 0; k < 3; ++k) F[k] += t[k];
-      if (SPIN) {
-        Tq[0] = -h * (n[1] * t[2] - n[2] * t[1]);
-        Tq[1] = -h * (n[2] * t[0] - n[0] * t[2]);
-        Tq[2] = -h * (n[0] * t[1] - n[1] * t[0]);
-      }
-    }
+    const T v[3] = {L.vx[q], L.vy[q], L.vz[q]}, o[3] = {L.ox[q], L.oy[q], L.oz[q]};
+    T u[3] = {L.u0[q], L.u1[q], L.u2[q]};
+    T F[3], Tq[3], n[3], fn_abs;
+    // the lanes' laws (normal_in_lanes) read no coefficient row
+    cylinder_contact<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH>(L.x[q], L.y[q], v, o, L.reach[q], L.kn[q], L.gn[q],
+                                                               L.gs[q], L.mu[q], L.ks[q], nullptr, R, omega, eps, dt,
+                                                               u_reset, u, F, Tq, n, fn_abs);
+    L.u0[q] = u[0]; L.u1[q] = u[1]; L.u2[q] = u[2];
     L.fx[q] = F[0]; L.fy[q] = F[1]; L.fz[q] = F[2];
     L.tx[q] = Tq[0]; L.ty[q] = Tq[1]; L.tz[q] = Tq[2];
   }
