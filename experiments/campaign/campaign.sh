@@ -34,15 +34,29 @@ JOBS="$REPO/experiments/campaign/jobs"
 # Since session 16 (2026-12-21) U's two seeds, H seed 1 and M seed 0 moved from queue 2's 600-revolution item to
 # queue 1's (queue 1 had finished L and was left with the fixed-Omega K seed 1, on which no claim is judged), so
 # both cores work on rows that keep a claim from 'reproduced'; K seed 1 runs last.
+# Since session 17 (2026-12-21) the queues hold only what still runs: every item above had finished (its
+# jobs decided or at its cap), and an item that merely skips a job still takes the job's lock for a moment,
+# which stops the other queue if that queue is running it.  The lists run until session 16 were:
+#   QUEUE1=(
+#     "--twin froude --until-decided --max-revolutions 300 --job R:0 --job R:1 --job E:2 --job J:0 --job J:1 --job B:0 --job B:1 --job E:0 --job E:1 --job K:0 --job K:1 --job P:0 --job P:1 --job S:0 --job S:1 --job L:0 --job L:1"
+#     "--twin froude --until-decided --max-revolutions 600 --job E:1 --job L:0 --job L:1"
+#     "--twin froude --until-decided --max-revolutions 600 --job U:0 --job U:1 --job H:1 --job M:0"
+#     "--until-decided --job K:1"
+#   )
+#   QUEUE2=(
+#     "--twin froude --until-decided --max-revolutions 300 --job D:0 --job D:1 --job H:0 --job H:1 --job M:0 --job M:1 --job I:0 --job I:1 --job O:0 --job O:1 --job U:0 --job U:1 --job T:0 --job T:1 --job V:0 --job V:1 --job Q:0 --job Q:1 --job C:0 --job C:1 --job A:0 --job A:1"
+#     "--twin froude --until-decided --max-revolutions 600 --job C:0 --job C:1 --job A:0 --job A:1"
+#   )
+# Session 17: H seed 1 to the paper's 730 revolutions (claim 3's last undecided run), then M seed 0 (claim 4)
+# with the cap lifted to 1200; queue 2: U's two seeds (claim 5, mixed but undecided at 600) with the cap 1200,
+# then L's two seeds (claim 1).
 QUEUE1=(
-  "--twin froude --until-decided --max-revolutions 300 --job R:0 --job R:1 --job E:2 --job J:0 --job J:1 --job B:0 --job B:1 --job E:0 --job E:1 --job K:0 --job K:1 --job P:0 --job P:1 --job S:0 --job S:1 --job L:0 --job L:1"
-  "--twin froude --until-decided --max-revolutions 600 --job E:1 --job L:0 --job L:1"
-  "--twin froude --until-decided --max-revolutions 600 --job U:0 --job U:1 --job H:1 --job M:0"
-  "--until-decided --job K:1"
+  "--twin froude --until-decided --max-revolutions 730 --job H:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job M:0"
 )
 QUEUE2=(
-  "--twin froude --until-decided --max-revolutions 300 --job D:0 --job D:1 --job H:0 --job H:1 --job M:0 --job M:1 --job I:0 --job I:1 --job O:0 --job O:1 --job U:0 --job U:1 --job T:0 --job T:1 --job V:0 --job V:1 --job Q:0 --job Q:1 --job C:0 --job C:1 --job A:0 --job A:1"
-  "--twin froude --until-decided --max-revolutions 600 --job C:0 --job C:1 --job A:0 --job A:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job L:0 --job L:1"
 )
 
 pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
