@@ -434,13 +434,31 @@ def _class_of_end(r, end):
     return "P" if end - ref >= PERMANENT_KEEP * (r["peak"] - ref) else "T"
 
 
+def latter_half_since(T, onset):
+    """The revolution from which a banded run's count must have held for the run to be decided:
+    the start of the latter half of the run in revolutions (``T / 2``, the paper's reading of B) and
+    in log-revolutions since onset (``sqrt(onset * T)``), whichever is earlier.
+
+    Why both: coarsening slows as it goes (the paper: "the experimentally observed long-term slowdown
+    in the band merging rate", "the band count falling roughly logarithmically with time"), so a count
+    that held over the last half in revolutions can still be a plateau between two steps of a log-time
+    fall. The fixed-Omega K seed 1 held 10 bands from revolution 112 to 257, which the last-half rule
+    alone calls decided from revolution 224; it then fell to 9 and, by 777, to 8. On the log axis it
+    needed to hold to 112**2 / 18 = 697. ``onset`` below one revolution counts as one."""
+    T = float(T)
+    return min(0.5 * T, math.sqrt(max(float(onset if onset is not None else 1.0), 1.0) * T))
+
+
 def decided(series, spacetime_axial, L, paper_revolutions, presegregated=False, periodic=False, null=None):
     """Whether a run is long enough to decide its outcome, by stated rules (docs/model.md,
     'Outcome rules'): returns dict(decided, bands, radial, why).
 
     * **bands**: a banded run is decided when its established count has not changed over the
-      last half of the run (the paper's reading of B: "a steady state is read when the pattern
-      holds over the latter half"); a run without bands when the S_a excess stayed below
+      latter half of the run both in revolutions and in log-revolutions since onset, i.e. since
+      ``min(T / 2, sqrt(onset * T))`` (the paper's reading of B, "during the latter portion of the
+      run, extending over more than half its total length, there is no suggestion of further
+      pattern change", read also on the logarithmic time axis on which coarsening proceeds: "the
+      band count falling roughly logarithmically with time"; see ``latter_half_since``); a run without bands when the S_a excess stayed below
       ``BAND_EXCESS`` over the last half and its trend there, extrapolated to the paper's length,
       does not reach it, and it has run at least ``NO_BANDS_MIN_REV``; a presegregated run when its banded/mixed state holds over the last half
       and the excess's trend, so extrapolated, does not cross ``BAND_EXCESS``.
@@ -472,10 +490,12 @@ def decided(series, spacetime_axial, L, paper_revolutions, presegregated=False, 
             why.append(f"S_a's excess trends to {ex_at_paper:.2f} by the paper's length (threshold {BAND_EXCESS})")
     elif banded_now:
         since = hist["final_since"]
-        bands_ok = since is not None and since <= 0.5 * T + 1e-6
+        need = latter_half_since(T, hist["onset"])
+        bands_ok = since is not None and since <= need + 1e-6
         if not bands_ok:
             why.append(f"the band count {hist['final']} holds only since revolution "
-                       f"{since if since is not None else T:.0f} (needs the last half, from {0.5 * T:.0f})")
+                       f"{since if since is not None else T:.0f} (needs the latter half in revolutions and in "
+                       f"log-revolutions since onset, from {need:.0f})")
     else:
         below = bool(np.all(ex[half] <= BAND_EXCESS))
         bands_ok = below and ex_at_paper <= BAND_EXCESS and T >= NO_BANDS_MIN_REV

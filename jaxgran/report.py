@@ -820,9 +820,10 @@ def events_section(table, by) -> list:
 
 def decided_section(table, by) -> list:
     L = ["## Which outcomes are decided, and why", "",
-         "A run is decided when its band count has held over the last half of the run (the paper's reading of B: "
+         "A run is decided when its band count has held over the latter half of the run, in revolutions and in "
+         "log-revolutions since onset (since min(T/2, √(onset·T)); the paper's reading of B: "
          "\"during the latter portion of the run, extending over more than half its total length, there is no "
-         "suggestion of further pattern change\"), or, without bands, when none formed in at least "
+         "suggestion of further pattern change\", on both time axes, as coarsening slows: docs/model.md), or, without bands, when none formed in at least "
          f"{O.NO_BANDS_MIN_REV:g} revolutions and S_a's trend does not reach the band threshold by the paper's "
          "length; and when its radial class is the same read at 2/3, 5/6 and all of the run and S_r's trend (where "
          f"{O.TREND_SIGMA:g} standard errors from zero) does not cross a class boundary by the paper's length; or "

@@ -212,3 +212,27 @@ def test_a_short_run_without_bands_is_not_called_band_free():
     assert not d["bands"] and "band-free" in d["why"]
     s = series(lambda r: 0.2 * (1 - np.exp(-r / 5)), rev_max=150)
     assert O.decided(s, _spacetime(s["revolutions"], lambda r: []), 60.0, paper_revolutions=500)["decided"]
+
+
+def test_a_plateau_between_two_steps_of_a_log_time_fall_is_not_decided():
+    """The fixed-Omega K seed 1 held 10 bands from revolution 112 to 257, then fell to 8 by 777: read at
+    250 the last-half rule alone calls its count decided; the rule on log-revolutions since onset does not."""
+    import json
+    from pathlib import Path
+    data = Path(__file__).resolve().parents[1] / "docs" / "reproduction"
+    L = json.loads((data / "index.json").read_text())["K_s1"]["config"]["scene"]["L"]
+    z = np.load(data / "K_s1.npz")
+    s = {k[7:]: z[k] for k in z.files if k.startswith("series_")}
+    st = z["spacetime_axial"].astype(float)
+    cut = s["revolutions"] <= 250
+    early = {k: v[cut] for k, v in s.items()}
+    h = O.band_history(early, st[cut], L)
+    assert h["final"] == 10 and h["final_since"] == pytest.approx(112, abs=2)
+    assert h["final_since"] <= 0.5 * 250                       # the last half alone: "decided"
+    d = O.decided(early, st[cut], L, paper_revolutions=2960)
+    assert not d["bands"] and "log-revolutions" in d["why"]
+    assert O.band_history(s, st, L)["final"] < 10              # and the count did fall later
+    # the rule itself: the earlier of the two latter halves, onset floored at one revolution
+    assert O.latter_half_since(250, 17.9) == pytest.approx((17.9 * 250) ** 0.5)
+    assert O.latter_half_since(100, 80) == 50
+    assert O.latter_half_since(100, 0.0) == 10

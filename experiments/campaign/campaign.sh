@@ -47,16 +47,17 @@ JOBS="$REPO/experiments/campaign/jobs"
 #     "--twin froude --until-decided --max-revolutions 300 --job D:0 --job D:1 --job H:0 --job H:1 --job M:0 --job M:1 --job I:0 --job I:1 --job O:0 --job O:1 --job U:0 --job U:1 --job T:0 --job T:1 --job V:0 --job V:1 --job Q:0 --job Q:1 --job C:0 --job C:1 --job A:0 --job A:1"
 #     "--twin froude --until-decided --max-revolutions 600 --job C:0 --job C:1 --job A:0 --job A:1"
 #   )
-# Session 17: H seed 1 to the paper's 730 revolutions (claim 3's last undecided run), then M seed 0 (claim 4)
-# with the cap lifted to 1200; queue 2: U's two seeds (claim 5, mixed but undecided at 600) with the cap 1200,
-# then L's two seeds (claim 1).
+# Session 17: H seed 1 to the paper's 730 revolutions (claim 3's last undecided run); then the coarsening rows
+# that the band rule on log-revolutions (outcomes.latter_half_since, 2026-12-21) no longer calls decided, with
+# the cap lifted to 1200: K seed 0 and B seed 0 (7,200 particles) and E seed 1 (row F) in queue 1, J's two seeds,
+# R seed 0 and C seed 1 in queue 2 after U's two seeds (claim 5, mixed but undecided at 600); M seed 0 (claim 4)
+# and L's two seeds (claim 1) last.
 QUEUE1=(
   "--twin froude --until-decided --max-revolutions 730 --job H:1"
-  "--twin froude --until-decided --max-revolutions 1200 --job M:0"
+  "--twin froude --until-decided --max-revolutions 1200 --job K:0 --job B:0 --job E:1 --job M:0"
 )
 QUEUE2=(
-  "--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1"
-  "--twin froude --until-decided --max-revolutions 1200 --job L:0 --job L:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1 --job J:0 --job J:1 --job R:0 --job C:1 --job L:0 --job L:1"
 )
 
 pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
