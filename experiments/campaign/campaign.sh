@@ -14,6 +14,7 @@ set -euo pipefail
 REPO="$(cd "$(dirname "$0")/../.." && pwd)"
 WORK="${JAXGRAN_CAMPAIGN_WORK:-$HOME/.cache/jaxgran-campaign}"
 JOBS="$REPO/experiments/campaign/jobs"
+SIZES="$REPO/experiments/campaign/sizes"   # runs at other sizes (queue items "size ..."), kept the same way
 # Each queue is a list of `jaxgran reproduce` invocations run one after another on one core; a finished
 # job is skipped, an interrupted one resumes.  Since 2026-12-21 the study's twin is the Froude-matched one
 # (docs/reproduction.md, 'What the twin's scaling changes'): every job still to come is `--twin froude`,
@@ -51,13 +52,23 @@ JOBS="$REPO/experiments/campaign/jobs"
 # that the band rule on log-revolutions (outcomes.latter_half_since, 2026-12-21) no longer calls decided, with
 # the cap lifted to 1200: K seed 0 and B seed 0 (7,200 particles) and E seed 1 (row F) in queue 1, J's two seeds,
 # R seed 0 and C seed 1 in queue 2 after U's two seeds (claim 5, mixed but undecided at 600); M seed 0 (claim 4)
-# and L's two seeds (claim 1) last.
+# in queue 1. Then claim 4's rows that the rules call decided without a fall, each continued to 600 revolutions
+# past the rule (`--set run.revolutions=600`, no --until-decided), so that the physics, not the rule, shows
+# whether they coarsen later, as the fixed-Omega K seed 1 did (10 bands to 257, 8 by 777): E seed 2 (row G),
+# J seed 0, P's two seeds and R seed 1 in queue 2, before L's two seeds (claim 1, already reproduced); the
+# full-size E (`size NAME CONFIG REVOLUTIONS`: `jaxgran run experiments/CONFIG` into $WORK/sizes/NAME/s0, resumed
+# when it has a checkpoint) to 450 revolutions, where its S_r, falling at 200, would reach zero, and the
+# Froude-matched K and B seeds 1 to 600, in queue 1.
 QUEUE1=(
   "--twin froude --until-decided --max-revolutions 730 --job H:1"
   "--twin froude --until-decided --max-revolutions 1200 --job K:0 --job B:0 --job E:1 --job M:0"
+  "size E E.toml 450"
+  "--twin froude --set run.revolutions=600 --job K:1 --job B:1"
 )
 QUEUE2=(
-  "--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1 --job J:0 --job J:1 --job R:0 --job C:1 --job L:0 --job L:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1 --job J:0 --job J:1 --job R:0 --job C:1"
+  "--twin froude --set run.revolutions=600 --job E:2 --job J:0 --job P:0 --job P:1 --job R:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job L:0 --job L:1"
 )
 
 pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
@@ -73,8 +84,9 @@ start)
     python3 -m venv "$WORK/venv-$rev"
     "$WORK/venv-$rev/bin/pip" install -q "$src"
   fi
-  mkdir -p "$WORK/jobs" "$WORK/logs"
+  mkdir -p "$WORK/jobs" "$WORK/sizes" "$WORK/logs"
   [ -d "$JOBS" ] && cp -an "$JOBS/." "$WORK/jobs/"          # the kept jobs (never over newer files)
+  [ -d "$SIZES" ] && cp -an "$SIZES/." "$WORK/sizes/"       # and the runs at other sizes
   cd "$src"
   for q in 1 2; do
     cores=$((q - 1))
@@ -82,12 +94,21 @@ start)
     if [ $q = 1 ]; then items=("${QUEUE1[@]}"); else items=("${QUEUE2[@]}"); fi
     # the loop's own name lets pause/stop find it; argv[0] of python names the running job's process
     JAXGRAN_NATIVE_THREADS=1 nohup taskset -c $cores nice -n 10 bash -c '
-      py=$1; out=$2; exps=$3; shift 3
+      py=$1; out=$2; exps=$3; sizes=$4; shift 4
       for item in "$@"; do
         read -r -a args <<< "$item"
+        if [ "${args[0]}" = size ]; then          # size NAME CONFIG REVOLUTIONS
+          d="$sizes/${args[1]}/s0"
+          if [ -f "$d/run.h5" ]; then cmd=(resume "$d" --revolutions "${args[3]}")
+          else cmd=(run "$exps/${args[2]}" --out "$d" --revolutions "${args[3]}" --force --set run.snapshot_every=25)
+          fi
+          cmd+=(--quiet --no-plots)
+        else
+          cmd=(reproduce --quiet --out "$out" --experiments "$exps" --set run.snapshot_every=10 --set run.checkpoint_every=5 "${args[@]}")
+        fi
         "$py" -c "import sys; sys.argv[0] = \"jaxgran-campaign-queue\"; from jaxgran.cli import console; sys.exit(console())" \
-          reproduce --quiet --out "$out" --experiments "$exps" --set run.snapshot_every=10 --set run.checkpoint_every=5 "${args[@]}" || exit $?
-      done' jaxgran-campaign-loop "$WORK/venv-$rev/bin/python" "$WORK/jobs" "$src/experiments" "${items[@]}" \
+          "${cmd[@]}" || exit $?
+      done' jaxgran-campaign-loop "$WORK/venv-$rev/bin/python" "$WORK/jobs" "$src/experiments" "$WORK/sizes" "${items[@]}" \
       >> "$WORK/logs/queue$q.log" 2>&1 &
   done
   echo "campaign: two queues started from $rev; logs in $WORK/logs" ;;
@@ -97,16 +118,20 @@ stop) for p in $(pgrep -f "jaxgran-campaign-loop"); do kill -TERM "$p"; done; fo
 sync)
   "$0" pause
   mkdir -p "$JOBS"
-  (cd "$WORK/jobs" && find . -type f ! -name '.*.lock' ! -name '*.tmp' ! -name '*.tmp.*' -print0 |
-     while IFS= read -r -d '' f; do
-       if [ ! -e "$JOBS/$f" ] || ! cmp -s "$f" "$JOBS/$f"; then mkdir -p "$JOBS/$(dirname "$f")"; cp -p "$f" "$JOBS/$f"; fi
-     done)
+  for pair in "$WORK/jobs:$JOBS" "$WORK/sizes:$SIZES"; do
+    from=${pair%%:*}; to=${pair#*:}
+    [ -d "$from" ] || continue
+    (cd "$from" && find . -type f ! -name '.*.lock' ! -name '*.tmp' ! -name '*.tmp.*' ! -name '*.png' -print0 |
+       while IFS= read -r -d '' f; do
+         if [ ! -e "$to/$f" ] || ! cmp -s "$f" "$to/$f"; then mkdir -p "$to/$(dirname "$f")"; cp -p "$f" "$to/$f"; fi
+       done)
+  done
   "$0" cont
   echo "campaign: jobs copied into $JOBS" ;;
 status)
   py=$(ls -d "$WORK"/venv-*/bin/python 2>/dev/null | tail -1)
   py=${py:-python3}
-  for d in "$WORK"/jobs/*/s* "$JOBS"/*/s*; do
+  for d in "$WORK"/jobs/*/s* "$JOBS"/*/s* "$WORK"/sizes/*/s* "$SIZES"/*/s*; do
     [ -f "$d/run.h5" ] || continue
     echo "$d: $("$py" - "$d" <<'PY'
 import json, sys, pathlib
