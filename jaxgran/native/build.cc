@@ -15,6 +15,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "parallel.h"
@@ -28,6 +29,7 @@
 #endif
 // the candidate test reads this many lanes past a window's end (padding of the sorted arrays)
 constexpr int SWEEP_PAD = 8;
+constexpr double kInf = std::numeric_limits<double>::infinity();
 
 namespace ffi = xla::ffi;
 
@@ -131,12 +133,14 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
   const double* Z = zs.data();
   const double* RS = rs.data();
   const int32_t* M = members.data();
-  auto sweep = [=, &cstart](int64_t c0, int64_t c1, std::vector<Found>& out) {
+  auto sweep = [=, &cstart, &kstart](int64_t c0, int64_t c1, std::vector<Found>& out) {
     size_t n = 0;
     out.resize(size_t(4 * N + 1024));
     // candidates b in [b0, b1) of particle a, partner images at z_b + zsh; hits are appended
     // without a branch
-    auto window = [&](int32_t a, int32_t b0, int32_t b1, double zsh) {
+    // zlo <= z_b < zhi: the z range of the window whose bounds were walked exactly (the bins' windows below
+    // are wider: their extra candidates are masked off here, so the same pairs come out in the same order)
+    auto window = [&](int32_t a, int32_t b0, int32_t b1, double zsh, double zlo, double zhi) {
       if (b1 <= b0) return;
       if (n + size_t(b1 - b0) + SWEEP_PAD > out.size()) out.resize(2 * out.size() + size_t(b1 - b0) + SWEEP_PAD);
       Found* o = out.data();
@@ -148,15 +152,17 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       // as Found lies in memory), packed by vpcompressq into a register and stored whole (the store's tail
       // is scratch the next store or the final resize drops; the memory form is microcoded on AMD's cores)
       const __m512d vxa = _mm512_set1_pd(xa), vya = _mm512_set1_pd(ya), vza = _mm512_set1_pd(za),
-                    vra = _mm512_set1_pd(ra);
+                    vra = _mm512_set1_pd(ra), vzlo = _mm512_set1_pd(zlo), vzhi = _mm512_set1_pd(zhi);
       const __m256i via = _mm256_set1_epi32(ia);
       for (int32_t b = b0; b < b1; b += 8) {
+        const __m512d zb = _mm512_loadu_pd(Z + b);
         const __m512d ex = _mm512_sub_pd(vxa, _mm512_loadu_pd(X + b));
         const __m512d ey = _mm512_sub_pd(vya, _mm512_loadu_pd(Y + b));
-        const __m512d ez = _mm512_sub_pd(vza, _mm512_loadu_pd(Z + b));
+        const __m512d ez = _mm512_sub_pd(vza, zb);
         const __m512d r2 = _mm512_fmadd_pd(ez, ez, _mm512_fmadd_pd(ey, ey, _mm512_mul_pd(ex, ex)));
         const __m512d reach = _mm512_add_pd(vra, _mm512_loadu_pd(RS + b));
-        unsigned m = _mm512_cmp_pd_mask(r2, _mm512_mul_pd(reach, reach), _CMP_LT_OQ);
+        const __mmask8 inz = _mm512_cmp_pd_mask(zb, vzlo, _CMP_GE_OQ) & _mm512_cmp_pd_mask(zb, vzhi, _CMP_LT_OQ);
+        unsigned m = _mm512_mask_cmp_pd_mask(inz, r2, _mm512_mul_pd(reach, reach), _CMP_LT_OQ);
         if (b1 - b < 8) m &= (1u << (b1 - b)) - 1u;
         const __m256i ib = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(M + b));
         const __m512i hi = _mm512_cvtepu32_epi64(_mm256_max_epi32(via, ib));
@@ -171,15 +177,17 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       // pairs in the same order; the hits' (i, j) are packed by a table permutation and stored 4 at a time
       // (the store's tail is scratch the next store or the final resize drops)
       const __m256d vxa = _mm256_set1_pd(xa), vya = _mm256_set1_pd(ya), vza = _mm256_set1_pd(za),
-                    vra = _mm256_set1_pd(ra);
+                    vra = _mm256_set1_pd(ra), vzlo = _mm256_set1_pd(zlo), vzhi = _mm256_set1_pd(zhi);
       const __m128i via = _mm_set1_epi32(ia);
       for (int32_t b = b0; b < b1; b += 4) {
+        const __m256d zb = _mm256_loadu_pd(Z + b);
         const __m256d ex = _mm256_sub_pd(vxa, _mm256_loadu_pd(X + b));
         const __m256d ey = _mm256_sub_pd(vya, _mm256_loadu_pd(Y + b));
-        const __m256d ez = _mm256_sub_pd(vza, _mm256_loadu_pd(Z + b));
+        const __m256d ez = _mm256_sub_pd(vza, zb);
         const __m256d r2 = _mm256_fmadd_pd(ez, ez, _mm256_fmadd_pd(ey, ey, _mm256_mul_pd(ex, ex)));
         const __m256d reach = _mm256_add_pd(vra, _mm256_loadu_pd(RS + b));
-        int m = _mm256_movemask_pd(_mm256_cmp_pd(r2, _mm256_mul_pd(reach, reach), _CMP_LT_OQ));
+        const __m256d inz = _mm256_and_pd(_mm256_cmp_pd(zb, vzlo, _CMP_GE_OQ), _mm256_cmp_pd(zb, vzhi, _CMP_LT_OQ));
+        int m = _mm256_movemask_pd(_mm256_and_pd(inz, _mm256_cmp_pd(r2, _mm256_mul_pd(reach, reach), _CMP_LT_OQ)));
         if (b1 - b < 4) m &= (1 << (b1 - b)) - 1;
         const __m128i ib = _mm_loadu_si128(reinterpret_cast<const __m128i*>(M + b));
         const __m128i hi = _mm_max_epi32(via, ib), lo = _mm_min_epi32(via, ib);
@@ -195,7 +203,7 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
         const double reach = ra + RS[b];
         const int32_t ib = M[b];
         o[n] = ia > ib ? Found{ia, ib} : Found{ib, ia};
-        n += (ex * ex + ey * ey + ez * ez < reach * reach);
+        n += (ex * ex + ey * ey + ez * ez < reach * reach) & (Z[b] >= zlo) & (Z[b] < zhi);
       }
 #endif
     };
@@ -218,30 +226,55 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       int32_t lo[4], hi[4], tl[4], hd[4];
       for (int k = 0; k < nn; ++k) { lo[k] = hi[k] = tl[k] = nb0[k]; hd[k] = nb0[k]; }
       int32_t own = a0, ownw = a0;
+      if (!periodic) {
+        // Without wrapping, each window's bounds are read from the counting sort's z bins (kstart: a bin's
+        // particles are contiguous and, after the insertion sort, z-ordered within their column): from the
+        // start of the bin holding za - Rm to the end of the one holding za + Rm, two loads per window, no
+        // walk. The window is up to a bin wider at each end; `window` masks those candidates off by z.
+        // (Walking the bounds was a quarter of the sweep's samples: dependent loads and a branch per step.)
+        int64_t nbc[4];   // the neighbour columns' first bins
+        for (int k = 0, q = 0; q < 4; ++q) {
+          const int64_t ax = cx + nbo[q][0], ay = cy + nbo[q][1];
+          if (ax < 0 || ax >= ncx || ay < 0 || ay >= ncy) continue;
+          const int64_t cc = ax * ncy + ay;
+          if (cstart[cc] < cstart[cc + 1]) nbc[k++] = cc * nzb;
+        }
+        const int32_t* ks = kstart.data();
+        const int64_t own_bins = c * nzb;
+        for (int32_t a = a0; a < a1; ++a) {
+          const double za = Z[a];
+          const double zlo = za - Rm, zhi = za + Rm;
+          const int64_t blo = zlo <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zlo / zb_w));
+          const int64_t bhi = (zhi <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zhi / zb_w))) + 1;
+          window(a, a + 1, std::max<int32_t>(a + 1, ks[own_bins + bhi]), 0.0, -kInf, zhi);
+          for (int k = 0; k < nn; ++k) window(a, ks[nbc[k] + blo], ks[nbc[k] + bhi], 0.0, zlo, zhi);
+        }
+        continue;
+      }
       for (int32_t a = a0; a < a1; ++a) {
         const double za = Z[a];
         // own column, forward in z (cyclically when periodic)
         if (own < a + 1) own = a + 1;
         while (own < a1 && Z[own] < za + Rm) ++own;
-        window(a, a + 1, own, 0.0);
+        window(a, a + 1, own, 0.0, -kInf, kInf);
         if (periodic) {
           while (ownw < a && Z[ownw] + L < za + Rm) ++ownw;
-          window(a, a0, std::min(ownw, a), L);        // images one period above
+          window(a, a0, std::min(ownw, a), L, -kInf, kInf);        // images one period above
         }
         // neighbour columns: the window |dz| < Rm, wrapped at the ends when periodic
         for (int k = 0; k < nn; ++k) {
           while (lo[k] < nb1[k] && Z[lo[k]] < za - Rm) ++lo[k];
           if (hi[k] < lo[k]) hi[k] = lo[k];
           while (hi[k] < nb1[k] && Z[hi[k]] < za + Rm) ++hi[k];
-          window(a, lo[k], hi[k], 0.0);
+          window(a, lo[k], hi[k], 0.0, -kInf, kInf);
           if (periodic) {
             if (za - Rm < 0) {
               while (tl[k] < nb1[k] && Z[tl[k]] < za - Rm + L) ++tl[k];
-              window(a, std::max(tl[k], hi[k]), nb1[k], -L);   // images one period below
+              window(a, std::max(tl[k], hi[k]), nb1[k], -L, -kInf, kInf);   // images one period below
             }
             if (za + Rm > L) {
               while (hd[k] < nb1[k] && Z[hd[k]] < za + Rm - L) ++hd[k];
-              window(a, nb0[k], std::min(hd[k], lo[k]), L);    // images one period above
+              window(a, nb0[k], std::min(hd[k], lo[k]), L, -kInf, kInf);    // images one period above
             }
           }
         }

@@ -1,0 +1,89 @@
+"""The native neighbour builder alone, before and after, alternated: ``python benchmarks/build_micro.py
+[--trees OLD,NEW] [--rounds 8] [--reps 300] [--case twin|paper]``.
+
+Dumps one flowing bed of the profile case (``jaxgran.harness.profile.bed``: the E twin or the paper-size
+drum, float32): its positions, diameters, the pair array of its last rebuild (the "old" pairs whose
+histories a rebuild carries) and the builder's geometry; compiles ``build_micro/bench_build.cc`` against
+each tree's ``build.cc`` with the library's own flags and runs the binaries in alternation, pinned to core 0;
+prints per tree the least and the median of the per-round best call times and the checksum of the pair
+array and history sources (equal: the builders agree bit for bit).  Stop other work on the machine first
+(the campaign: ``experiments/campaign/campaign.sh pause``)."""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def dump(case, paths, every=37):
+    """The bed after 0, ``every``, 2 ``every``, ... further steps, one file each (the calls cycle
+    through them, so that the branch predictor cannot learn one bed's pattern)."""
+    from jaxgran.harness.profile import bed
+    from jaxgran.neighbours import NeighbourBuilder
+    sc, sim, st, _ = bed(case, str(HERE.parent / "experiments"))
+    lo, box, cutoff, skin = NeighbourBuilder(sc.model, "native")._geometry
+    g = np.concatenate([lo, box, np.full(3, cutoff), [skin]]).astype(np.float64)
+    for path in paths:
+        N, P = _write(st, g, sc, path)
+        st = sim.run(st, every)
+    return N, P
+
+
+def _write(st, g, sc, path):
+    N, P = st.position.shape[0], st.pairs.i.shape[0]
+    with open(path, "wb") as f:
+        f.write(np.array([N, P, P, int(bool(sc.periodic_z))], np.int64).tobytes())
+        f.write(np.asarray(st.position, np.float32).tobytes())
+        f.write(np.asarray(st.particles.diameter, np.float32).tobytes())
+        for a in (st.pairs.i, st.pairs.j):
+            f.write(np.asarray(a, np.int32).tobytes())
+        f.write(g.tobytes())
+    return N, P
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trees", default=str(HERE.parent), help="comma-separated checkouts (default: this one)")
+    ap.add_argument("--case", default="twin", choices=["twin", "paper"])
+    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--reps", type=int, default=300)
+    ap.add_argument("--work", default="runs/build_micro")
+    a = ap.parse_args(argv)
+    import jaxlib
+    from jaxgran.native.build import _compiler, _flags
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    beds = [work / f"{a.case}_{k}.bin" for k in range(4)]
+    N, P = dump(a.case, beds)
+    print(f"beds: {a.case}, {N} particles, {P} slots, {len(beds)} states 37 steps apart")
+    inc = Path(jaxlib.__file__).parent / "include"
+    flags = [f for f in _flags() if f not in ("-shared", "-fPIC")]
+    bins = []
+    for k, tree in enumerate(a.trees.split(",")):
+        src = Path(tree).resolve() / "jaxgran" / "native"
+        exe = work / f"build_{k}"
+        subprocess.run([_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DBUILD_CC="{src / "build.cc"}"',
+                        str(HERE / "build_micro" / "bench_build.cc"), "-o", str(exe)], check=True)
+        bins.append((tree, exe))
+    best = {t: [] for t, _ in bins}
+    sums = {t: set() for t, _ in bins}
+    for _ in range(a.rounds):
+        for tree, exe in bins:
+            out = subprocess.run(["taskset", "-c", "0", str(exe), str(a.reps), *map(str, beds)], capture_output=True,
+                                 text=True, check=True).stdout
+            best[tree].append(float(out.split("best ")[1].split(" us")[0]))
+            sums[tree].add(out.split("checksum ")[1].strip())
+    for tree, _ in bins:
+        b = best[tree]
+        print(f"{tree}: least {min(b):.1f} us, median of the rounds' best {statistics.median(b):.1f} us per call "
+              f"({N / (min(b) * 1e-6) / 1e6:.1f} M particles/s), checksum {', '.join(sorted(sums[tree]))}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
