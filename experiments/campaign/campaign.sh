@@ -56,13 +56,13 @@ SIZES="$REPO/experiments/campaign/sizes"   # runs at other sizes (queue items "s
 # past the rule (`--set run.revolutions=600`, no --until-decided), so that the physics, not the rule, shows
 # whether they coarsen later, as the fixed-Omega K seed 1 did (10 bands to 257, 8 by 777): E seed 2 (row G),
 # J seed 0, P's two seeds and R seed 1 in queue 2, before L's two seeds (claim 1, already reproduced); the
-# full-size E (`size NAME CONFIG REVOLUTIONS`: `jaxgran run experiments/CONFIG` into $WORK/sizes/NAME/s0, resumed
+# full-size E (`size NAME CONFIG REVOLUTIONS`: `jaxgran run experiments/CONFIG` into $WORK/sizes/NAME/s0 (E_full: the page's name for it), resumed
 # when it has a checkpoint) to 450 revolutions, where its S_r, falling at 200, would reach zero, and the
 # Froude-matched K and B seeds 1 to 600, in queue 1.
 QUEUE1=(
   "--twin froude --until-decided --max-revolutions 730 --job H:1"
   "--twin froude --until-decided --max-revolutions 1200 --job K:0 --job B:0 --job E:1 --job M:0"
-  "size E E.toml 450"
+  "size E_full E.toml 450"
   "--twin froude --set run.revolutions=600 --job K:1 --job B:1"
 )
 QUEUE2=(
