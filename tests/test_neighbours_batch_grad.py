@@ -175,13 +175,14 @@ def test_gradient_is_finite_at_zero_sliding_and_coincident_centres():
 
 
 @pytest.mark.skipif(not jg.native.available(), reason="the native builder is not built on this machine")
+@pytest.mark.parametrize("ends", ["caps", "periodic"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_native_windows_read_from_the_z_bins_lose_no_pair_and_add_none(seed):
-    """Without wrapping, the native sweep reads each window's bounds from its counting sort's z bins (a
-    bin wider than the exact window at each end, the extra candidates masked by z): a random, overlapping
-    bed of both species in a long drum (many bins per window), with particles at both caps' planes and big
-    pairs at |dz| just under and just over their reach, must give exactly the brute-force pairs."""
-    sc = scenes.drum(D=10, L=40, dtype="float64")
+def test_native_windows_read_from_the_z_bins_lose_no_pair_and_add_none(seed, ends):
+    """The native sweep reads each direct window's bounds from its counting sort's z bins (a bin wider than
+    the exact window at each end, the extra candidates masked by z; periodic images still walk): a random,
+    overlapping bed of both species in a long drum (many bins per window), with particles on both end planes
+    and big pairs at |dz| just under and just over their reach, must give exactly the brute-force pairs."""
+    sc = scenes.drum(D=10, L=40, ends=ends, dtype="float64")
     rng = np.random.default_rng(seed)
     n = 700
     R = sc.cylinder.R - 1.0
@@ -189,7 +190,7 @@ def test_native_windows_read_from_the_z_bins_lose_no_pair_and_add_none(seed):
     th = rng.uniform(0, 2 * np.pi, n)
     pos = np.stack([rad * np.cos(th), rad * np.sin(th), rng.uniform(0, 40, n)], 1)
     pos[:20, 2] = 0.0                                   # on the caps' planes
-    pos[20:40, 2] = 40.0
+    pos[20:40, 2] = 40.0 - (1e-9 if ends == "periodic" else 0.0)
     big = rng.uniform(0, 1, n) < 0.3
     reach = sc.d_max + sc.skin
     for k, dz in enumerate((reach - 1e-9, reach + 1e-9, reach - 1e-3, 0.5 * reach)):

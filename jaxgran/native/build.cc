@@ -207,9 +207,8 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       }
 #endif
     };
-    // Windows use the largest reach Rm for every particle, so each bound only moves
-    // forward as z grows along the own column: pointers, no binary searches (their
-    // mispredicted branches cost more than the extra candidates).
+    // Windows use the largest reach Rm for every particle: one z range per particle, read from the bins
+    // (below), and the periodic images' walked bounds only move forward as z grows along the own column.
     const double Rm = 2 * rmax + skin;
     for (int64_t c = c0; c < c1; ++c) {
       const int32_t a0 = cstart[c], a1 = cstart[c + 1];
@@ -225,57 +224,51 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       }
       int32_t lo[4], hi[4], tl[4], hd[4];
       for (int k = 0; k < nn; ++k) { lo[k] = hi[k] = tl[k] = nb0[k]; hd[k] = nb0[k]; }
-      int32_t own = a0, ownw = a0;
-      if (!periodic) {
-        // Without wrapping, each window's bounds are read from the counting sort's z bins (kstart: a bin's
-        // particles are contiguous and, after the insertion sort, z-ordered within their column): from the
-        // start of the bin holding za - Rm to the end of the one holding za + Rm, two loads per window, no
-        // walk. The window is up to a bin wider at each end; `window` masks those candidates off by z.
-        // (Walking the bounds was a quarter of the sweep's samples: dependent loads and a branch per step.)
-        int64_t nbc[4];   // the neighbour columns' first bins
-        for (int k = 0, q = 0; q < 4; ++q) {
-          const int64_t ax = cx + nbo[q][0], ay = cy + nbo[q][1];
-          if (ax < 0 || ax >= ncx || ay < 0 || ay >= ncy) continue;
-          const int64_t cc = ax * ncy + ay;
-          if (cstart[cc] < cstart[cc + 1]) nbc[k++] = cc * nzb;
-        }
-        const int32_t* ks = kstart.data();
-        const int64_t own_bins = c * nzb;
-        for (int32_t a = a0; a < a1; ++a) {
-          const double za = Z[a];
-          const double zlo = za - Rm, zhi = za + Rm;
-          const int64_t blo = zlo <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zlo / zb_w));
-          const int64_t bhi = (zhi <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zhi / zb_w))) + 1;
-          window(a, a + 1, std::max<int32_t>(a + 1, ks[own_bins + bhi]), 0.0, -kInf, zhi);
-          for (int k = 0; k < nn; ++k) window(a, ks[nbc[k] + blo], ks[nbc[k] + bhi], 0.0, zlo, zhi);
-        }
-        continue;
+      int32_t ownw = a0;
+      // Each direct window's bounds are read from the counting sort's z bins (kstart: a bin's particles are
+      // contiguous and, after the insertion sort, z-ordered within their column): from the start of the bin
+      // holding za - Rm to the end of the one holding za + Rm, two loads per window, no walk. The window is up to
+      // a bin wider at each end; `window` masks those candidates off by the walked window's own z tests, so the
+      // pairs and their order are the walk's. (Walking was a quarter of the sweep's samples: chains of dependent
+      // loads.) The periodic images near the ends still walk: they start where the direct windows' exact
+      // bounds end (lo, hi below), walked only for the particles whose reach wraps (a skipped step is caught up
+      // at the next use: each bound only moves forward).
+      int64_t nbc[4];   // the neighbour columns' first bins, in the order of nb0/nb1
+      for (int k = 0, q = 0; q < 4; ++q) {
+        const int64_t ax = cx + nbo[q][0], ay = cy + nbo[q][1];
+        if (ax < 0 || ax >= ncx || ay < 0 || ay >= ncy) continue;
+        const int64_t cc = ax * ncy + ay;
+        if (cstart[cc] < cstart[cc + 1]) nbc[k++] = cc * nzb;
       }
+      const int32_t* ks = kstart.data();
+      const int64_t own_bins = c * nzb;
       for (int32_t a = a0; a < a1; ++a) {
         const double za = Z[a];
-        // own column, forward in z (cyclically when periodic)
-        if (own < a + 1) own = a + 1;
-        while (own < a1 && Z[own] < za + Rm) ++own;
-        window(a, a + 1, own, 0.0, -kInf, kInf);
-        if (periodic) {
+        const double zlo = za - Rm, zhi = za + Rm;
+        const int64_t blo = zlo <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zlo / zb_w));
+        const int64_t bhi = (zhi <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zhi / zb_w))) + 1;
+        // own column, forward in z
+        window(a, a + 1, std::max<int32_t>(a + 1, ks[own_bins + bhi]), 0.0, -kInf, zhi);
+        const bool below = periodic && za - Rm < 0, above = periodic && za + Rm > L;
+        if (above) {   // (for any other particle this window is empty: z_b + L >= L >= za + Rm)
           while (ownw < a && Z[ownw] + L < za + Rm) ++ownw;
           window(a, a0, std::min(ownw, a), L, -kInf, kInf);        // images one period above
         }
         // neighbour columns: the window |dz| < Rm, wrapped at the ends when periodic
         for (int k = 0; k < nn; ++k) {
-          while (lo[k] < nb1[k] && Z[lo[k]] < za - Rm) ++lo[k];
-          if (hi[k] < lo[k]) hi[k] = lo[k];
-          while (hi[k] < nb1[k] && Z[hi[k]] < za + Rm) ++hi[k];
-          window(a, lo[k], hi[k], 0.0, -kInf, kInf);
-          if (periodic) {
-            if (za - Rm < 0) {
-              while (tl[k] < nb1[k] && Z[tl[k]] < za - Rm + L) ++tl[k];
-              window(a, std::max(tl[k], hi[k]), nb1[k], -L, -kInf, kInf);   // images one period below
-            }
-            if (za + Rm > L) {
-              while (hd[k] < nb1[k] && Z[hd[k]] < za + Rm - L) ++hd[k];
-              window(a, nb0[k], std::min(hd[k], lo[k]), L, -kInf, kInf);    // images one period above
-            }
+          window(a, ks[nbc[k] + blo], ks[nbc[k] + bhi], 0.0, zlo, zhi);
+          if (below || above) {
+            while (lo[k] < nb1[k] && Z[lo[k]] < za - Rm) ++lo[k];
+            if (hi[k] < lo[k]) hi[k] = lo[k];
+            while (hi[k] < nb1[k] && Z[hi[k]] < za + Rm) ++hi[k];
+          }
+          if (below) {
+            while (tl[k] < nb1[k] && Z[tl[k]] < za - Rm + L) ++tl[k];
+            window(a, std::max(tl[k], hi[k]), nb1[k], -L, -kInf, kInf);   // images one period below
+          }
+          if (above) {
+            while (hd[k] < nb1[k] && Z[hd[k]] < za + Rm - L) ++hd[k];
+            window(a, nb0[k], std::min(hd[k], lo[k]), L, -kInf, kInf);    // images one period above
           }
         }
       }
