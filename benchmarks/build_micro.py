@@ -25,10 +25,10 @@ def dump(case, paths, every=37):
     """The bed after 0, ``every``, 2 ``every``, ... further steps, one file each (the calls cycle
     through them, so that the branch predictor cannot learn one bed's pattern)."""
     from jaxgran.harness.profile import bed
-    from jaxgran.neighbours import NeighbourBuilder
+    from jaxgran.neighbours import column_grid
     sc, sim, st, _ = bed(case, str(HERE.parent / "experiments"))
-    lo, box, cutoff, skin = NeighbourBuilder(sc.model, "native")._geometry
-    g = np.concatenate([lo, box, np.full(3, cutoff), [skin]]).astype(np.float64)
+    grid = column_grid(sc.model)      # the native builder's geometry operand, as kernels.build_pairs packs it
+    g = np.concatenate([grid["lo"], grid["box"], np.full(3, grid["cutoff"]), [sc.model.skin]]).astype(np.float64)
     for path in paths:
         N, P = _write(st, g, sc, path)
         st = sim.run(st, every)
