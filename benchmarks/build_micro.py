@@ -10,7 +10,6 @@ array and history sources (equal: the builders agree bit for bit).  Stop other w
 (the campaign: ``experiments/campaign/campaign.sh pause``)."""
 from __future__ import annotations
 
-import argparse
 import statistics
 import subprocess
 import sys
@@ -48,38 +47,21 @@ def _write(st, g, sc, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--trees", default=str(HERE.parent), help="comma-separated checkouts (default: this one)")
-    ap.add_argument("--case", default="twin", choices=["twin", "paper"])
-    ap.add_argument("--rounds", type=int, default=8)
-    ap.add_argument("--reps", type=int, default=300)
-    ap.add_argument("--work", default="runs/build_micro")
-    a = ap.parse_args(argv)
-    import jaxlib
-    from jaxgran.native.build import _compiler, _flags
+    from pair_micro import alternate, bench_command, micro_parser     # the micro-benchmarks' shared parts
+    a = micro_parser("runs/build_micro", __doc__.split("\n\n")[0]).parse_args(argv)
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     beds = [work / f"{a.case}_{k}.bin" for k in range(4)]
     N, P = dump(a.case, beds)
     print(f"beds: {a.case}, {N} particles, {P} slots, {len(beds)} states 37 steps apart")
-    inc = Path(jaxlib.__file__).parent / "include"
-    flags = [f for f in _flags() if f not in ("-shared", "-fPIC")]
-    bins = []
+    runs = []
     for k, tree in enumerate(a.trees.split(",")):
-        src = Path(tree).resolve() / "jaxgran" / "native"
         exe = work / f"build_{k}"
-        subprocess.run([_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DBUILD_CC="{src / "build.cc"}"',
-                        str(HERE / "build_micro" / "bench_build.cc"), "-o", str(exe)], check=True)
-        bins.append((tree, exe))
-    best = {t: [] for t, _ in bins}
-    sums = {t: set() for t, _ in bins}
-    for _ in range(a.rounds):
-        for tree, exe in bins:
-            out = subprocess.run(["taskset", "-c", "0", str(exe), str(a.reps), *map(str, beds)], capture_output=True,
-                                 text=True, check=True).stdout
-            best[tree].append(float(out.split("best ")[1].split(" us")[0]))
-            sums[tree].add(out.split("checksum ")[1].strip())
-    for tree, _ in bins:
+        subprocess.run(bench_command(tree, "build.cc", "BUILD_CC", HERE / "build_micro" / "bench_build.cc", exe),
+                       check=True)
+        runs.append((tree, [exe, a.reps, *beds]))
+    best, sums = alternate(runs, a.rounds)
+    for tree, _ in runs:
         b = best[tree]
         print(f"{tree}: least {min(b):.1f} us, median of the rounds' best {statistics.median(b):.1f} us per call "
               f"({N / (min(b) * 1e-6) / 1e6:.1f} M particles/s), checksum {', '.join(sorted(sums[tree]))}")

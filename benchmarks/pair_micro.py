@@ -66,17 +66,47 @@ def dump(case, path, order="as-built"):
     return N, P, int(ok.sum())
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def micro_parser(work, description):
+    """The options the native micro-benchmarks share (this one and build_micro.py)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--trees", default=str(HERE.parent), help="comma-separated checkouts (default: this one)")
     ap.add_argument("--case", default="twin", choices=["twin", "paper"])
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--reps", type=int, default=300)
-    ap.add_argument("--work", default="runs/pair_micro")
-    ap.add_argument("--orders", default="as-built", help="comma-separated: as-built, cells")
-    a = ap.parse_args(argv)
+    ap.add_argument("--work", default=work)
+    return ap
+
+
+def bench_command(tree, source, define, bench_cc, exe):
+    """The compiler command for ``bench_cc`` against ``tree``'s ``jaxgran/native/<source>`` (included by the
+    macro ``define``), with the library's own flags."""
     import jaxlib
     from jaxgran.native.build import _compiler, _flags
+    inc = Path(jaxlib.__file__).parent / "include"
+    flags = [f for f in _flags() if f not in ("-shared", "-fPIC")]
+    src = Path(tree).resolve() / "jaxgran" / "native"
+    return [_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-D{define}="{src / source}"', str(bench_cc),
+            "-o", str(exe)]
+
+
+def alternate(runs, rounds):
+    """Run each ``(key, argv)`` of ``runs`` in turn, ``rounds`` times, pinned to core 0: per key the rounds'
+    best call times (us) and the set of checksums printed."""
+    best = {k: [] for k, _ in runs}
+    sums = {k: set() for k, _ in runs}
+    for _ in range(rounds):
+        for key, argv in runs:
+            out = subprocess.run(["taskset", "-c", "0", *map(str, argv)], capture_output=True, text=True,
+                                 check=True).stdout
+            best[key].append(float(out.split("best ")[1].split(" us")[0]))
+            sums[key].add(out.split("checksum ")[1].strip())
+    return best, sums
+
+
+def main(argv=None):
+    ap = micro_parser("runs/pair_micro", __doc__.split("\n\n")[0])
+    ap.add_argument("--orders", default="as-built", help="comma-separated: as-built, cells")
+    a = ap.parse_args(argv)
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     beds = {}
@@ -84,26 +114,15 @@ def main(argv=None):
         beds[order] = work / f"{a.case}_{order}.bin"
         N, P, used = dump(a.case, beds[order], order)
     print(f"bed: {a.case}, {N} particles, {P} slots ({used} used); orders {', '.join(beds)}")
-    inc = Path(jaxlib.__file__).parent / "include"
-    flags = [f for f in _flags() if f not in ("-shared", "-fPIC")]
-    bins = []
+    runs = []
     for k, tree in enumerate(a.trees.split(",")):
-        src = Path(tree).resolve() / "jaxgran" / "native"
         exe = work / f"pairs_{k}"
-        cmd = [_compiler(), *flags, "-I", str(inc), "-I", str(src), f'-DPAIRS_CC="{src / "pairs.cc"}"',
-               str(HERE / "pair_micro" / "bench_pairs.cc"), "-o", str(exe)]
+        cmd = bench_command(tree, "pairs.cc", "PAIRS_CC", HERE / "pair_micro" / "bench_pairs.cc", exe)
         if subprocess.run(cmd, capture_output=True).returncode:       # a tree from before the registry's names
             subprocess.run(cmd + ["-DBENCH_NORMAL=LINEAR", "-DBENCH_HISTORY=SPRING"], check=True)
-        bins.extend(((tree, order), exe, bedf) for order, bedf in beds.items())
-    best = {t: [] for t, _, _ in bins}
-    sums = {t: set() for t, _, _ in bins}
-    for _ in range(a.rounds):
-        for key, exe, bedf in bins:
-            out = subprocess.run(["taskset", "-c", "0", str(exe), str(bedf), str(a.reps)], capture_output=True,
-                                 text=True, check=True).stdout
-            best[key].append(float(out.split("best ")[1].split(" us")[0]))
-            sums[key].add(out.split("checksum ")[1].strip())
-    for (tree, order), _, _ in bins:
+        runs.extend(((tree, order), [exe, bedf, a.reps]) for order, bedf in beds.items())
+    best, sums = alternate(runs, a.rounds)
+    for (tree, order), _ in runs:
         b = best[(tree, order)]
         print(f"{tree} [{order}]: least {min(b):.1f} us, median of the rounds' best {statistics.median(b):.1f} us "
               f"per call ({used / (min(b) * 1e-6) / 1e6:.0f} M used slots/s), "
