@@ -70,6 +70,9 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
   const double zb_w = 0.25 * cut;                        // fine z bins: the counting sort is nearly a z sort
   const int64_t nzb = std::max<int64_t>(1, int64_t(std::ceil(g[5] / zb_w)));
   const int64_t NCOL = ncx * ncy;
+  // a boxed z's fine bin: the sort key's and the sweep's windows' (they must agree for the windows to hold their
+  // candidates); below zero (a window's lower end) is bin 0
+  auto zbin = [=](double z) { return z <= 0 ? int64_t(0) : std::min<int64_t>(nzb - 1, int64_t(z / zb_w)); };
   std::vector<double> bx(3 * N);
   std::vector<int64_t> key(N);
   double rmax = 0;
@@ -82,7 +85,7 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
     }
     const int64_t cx = std::min<int64_t>(ncx - 1, int64_t(bx[3 * i] / wx));
     const int64_t cy = std::min<int64_t>(ncy - 1, int64_t(bx[3 * i + 1] / wy));
-    const int64_t zb = std::min<int64_t>(nzb - 1, int64_t(bx[3 * i + 2] / zb_w));
+    const int64_t zb = zbin(bx[3 * i + 2]);
     key[i] = (cx * ncy + cy) * nzb + zb;
     rmax = std::max(rmax, 0.5 * double(diam[i]));
   }
@@ -215,12 +218,13 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       if (a0 == a1) continue;
       const int64_t cx = c / ncy, cy = c % ncy;
       int32_t nb0[4], nb1[4];
+      int64_t nbc[4];   // each neighbour column's range and its first bin
       int nn = 0;
       for (int k = 0; k < 4; ++k) {
         const int64_t ax = cx + nbo[k][0], ay = cy + nbo[k][1];
         if (ax < 0 || ax >= ncx || ay < 0 || ay >= ncy) continue;
         const int64_t cc = ax * ncy + ay;
-        if (cstart[cc] < cstart[cc + 1]) { nb0[nn] = cstart[cc]; nb1[nn] = cstart[cc + 1]; ++nn; }
+        if (cstart[cc] < cstart[cc + 1]) { nb0[nn] = cstart[cc]; nb1[nn] = cstart[cc + 1]; nbc[nn] = cc * nzb; ++nn; }
       }
       int32_t lo[4], hi[4], tl[4], hd[4];
       for (int k = 0; k < nn; ++k) { lo[k] = hi[k] = tl[k] = nb0[k]; hd[k] = nb0[k]; }
@@ -233,20 +237,12 @@ void build_member(ffi::ThreadPool& pool, int64_t threads, const R* pos, const R*
       // loads.) The periodic images near the ends still walk: they start where the direct windows' exact
       // bounds end (lo, hi below), walked only for the particles whose reach wraps (a skipped step is caught up
       // at the next use: each bound only moves forward).
-      int64_t nbc[4];   // the neighbour columns' first bins, in the order of nb0/nb1
-      for (int k = 0, q = 0; q < 4; ++q) {
-        const int64_t ax = cx + nbo[q][0], ay = cy + nbo[q][1];
-        if (ax < 0 || ax >= ncx || ay < 0 || ay >= ncy) continue;
-        const int64_t cc = ax * ncy + ay;
-        if (cstart[cc] < cstart[cc + 1]) nbc[k++] = cc * nzb;
-      }
       const int32_t* ks = kstart.data();
       const int64_t own_bins = c * nzb;
       for (int32_t a = a0; a < a1; ++a) {
         const double za = Z[a];
         const double zlo = za - Rm, zhi = za + Rm;
-        const int64_t blo = zlo <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zlo / zb_w));
-        const int64_t bhi = (zhi <= 0 ? 0 : std::min<int64_t>(nzb - 1, int64_t(zhi / zb_w))) + 1;
+        const int64_t blo = zbin(zlo), bhi = zbin(zhi) + 1;
         // own column, forward in z
         window(a, a + 1, std::max<int32_t>(a + 1, ks[own_bins + bhi]), 0.0, -kInf, zhi);
         const bool below = periodic && za - Rm < 0, above = periodic && za + Rm > L;
