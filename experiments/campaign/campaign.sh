@@ -58,17 +58,27 @@ SIZES="$REPO/experiments/campaign/sizes"   # runs at other sizes (queue items "s
 # J seed 0, P's two seeds and R seed 1 in queue 2, before L's two seeds (claim 1, already reproduced); the
 # full-size E (`size NAME CONFIG REVOLUTIONS`: `jaxgran run experiments/CONFIG` into $WORK/sizes/NAME/s0 (E_full: the page's name for it), resumed
 # when it has a checkpoint) to 450 revolutions, where its S_r, falling at 200, would reach zero, and the
-# Froude-matched K and B seeds 1 to 600, in queue 1.
+# Froude-matched K and B seeds 1 to 600, in queue 1. Those lists (session 17) were:
+#   QUEUE1=("--twin froude --until-decided --max-revolutions 730 --job H:1"
+#           "--twin froude --until-decided --max-revolutions 1200 --job K:0 --job B:0 --job E:1 --job M:0"
+#           "size E_full E.toml 450" "--twin froude --set run.revolutions=600 --job K:1 --job B:1")
+#   QUEUE2=("--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1 --job J:0 --job J:1 --job R:0 --job C:1"
+#           "--twin froude --set run.revolutions=600 --job E:2 --job J:0 --job P:0 --job P:1 --job R:1"
+#           "--twin froude --until-decided --max-revolutions 1200 --job L:0 --job L:1")
+# Session 18: H s1, K s0, B s0, J, U and R s0 (at its cap) are done. What is left is ordered by what it decides
+# per revolution: C seed 1 (claim 1; its 5 bands would hold long enough by about 540), then claim 4's rows that
+# the rules call decided without a fall, to 600 past the rule (K s1, B s1, J s0 in queue 1; R s1, E s2, P s0,
+# P s1 in queue 2); the full-size E; then the runs whose count changed late (E s1 = row F since 186, M s0 since
+# 585), which the log-time rule decides only at the paper's length (their caps: 1310 and 1200), and L's seeds.
 QUEUE1=(
-  "--twin froude --until-decided --max-revolutions 730 --job H:1"
-  "--twin froude --until-decided --max-revolutions 1200 --job K:0 --job B:0 --job E:1 --job M:0"
-  "size E_full E.toml 450"
-  "--twin froude --set run.revolutions=600 --job K:1 --job B:1"
+  "--twin froude --until-decided --max-revolutions 1200 --job C:1"
+  "--twin froude --set run.revolutions=600 --job K:1 --job B:1 --job J:0"
+  "--twin froude --until-decided --max-revolutions 1310 --job E:1"
 )
 QUEUE2=(
-  "--twin froude --until-decided --max-revolutions 1200 --job U:0 --job U:1 --job J:0 --job J:1 --job R:0 --job C:1"
-  "--twin froude --set run.revolutions=600 --job E:2 --job J:0 --job P:0 --job P:1 --job R:1"
-  "--twin froude --until-decided --max-revolutions 1200 --job L:0 --job L:1"
+  "--twin froude --set run.revolutions=600 --job R:1 --job E:2 --job P:0 --job P:1"
+  "size E_full E.toml 450"
+  "--twin froude --until-decided --max-revolutions 1200 --job M:0 --job L:0 --job L:1"
 )
 
 pids() { pgrep -f "jaxgran-campaign-(queue|loop)" || true; }
