@@ -70,9 +70,11 @@ SIZES="$REPO/experiments/campaign/sizes"   # runs at other sizes (queue items "s
 # the rules call decided without a fall, to 600 past the rule (K s1, B s1, J s0 in queue 1; R s1, E s2, P s0,
 # P s1 in queue 2); the full-size E; then the runs whose count changed late (E s1 = row F since 186, M s0 since
 # 585), which the log-time rule decides only at the paper's length (their caps: 1310 and 1200), and L's seeds.
+# C seed 1 fell from 5 bands to 3 at revolution 361 (seen at 400), so it too is decided only at the paper's
+# 1,800: it moved behind queue 1's continuations, which it would otherwise hold for 800 revolutions.
 QUEUE1=(
-  "--twin froude --until-decided --max-revolutions 1200 --job C:1"
   "--twin froude --set run.revolutions=600 --job K:1 --job B:1 --job J:0"
+  "--twin froude --until-decided --max-revolutions 1200 --job C:1"
   "--twin froude --until-decided --max-revolutions 1310 --job E:1"
 )
 QUEUE2=(
