@@ -85,6 +85,27 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
         assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
 
 
+@pytest.mark.parametrize("history", ["spring", "none"])
+def test_native_float32_lanes_match_the_jnp_law(history):
+    """The float32 kernel fills its lanes sixteen slots at a time (pairs.cc, gather16, with AVX-512) or
+    contact by contact: either way each contact's forces, torques and new history must be the law's, on
+    a dense bed whose runs of slots end mid-group and whose histories are set (some past the reset)."""
+    cm = ContactModel(normal="linear", damping="viscous", friction="viscous_coulomb", history=history)
+    sc = scenes.box_scene(half=9.0, dtype="float32", contact=cm)
+    st = _dense_state(sc, 1500, 12.0, seed=11)
+    assert int(jnp.sum(st.pairs.i < st.n)) > 4096 and st.pairs.i.shape[0] % 16 != 0
+    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["pairs"])(st)
+    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["pairs"])(st)
+    assert (got[2] is None) == (want[2] is None) == (history == "none")
+    for g, w in zip(got, want):
+        if w is not None:
+            assert g.dtype == jnp.float32
+            scale = float(jnp.max(jnp.abs(w)))
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=2e-4, atol=2e-5 * scale)
+    if got[2] is not None:
+        assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
+
+
 # (ends, rough, friction, history, rolling)
 # default: both ends, rough and smooth, each tangential choice once; the rest of the grid is `slow`
 _WALL_FAST = {("caps", True, "viscous_coulomb", "spring"), ("periodic", True, "viscous_coulomb", "spring_projected"),

@@ -149,14 +149,16 @@ constexpr int BLOCK = 16;
 
 template <typename T>
 struct Lanes {
-  alignas(64) T rx[BLOCK], ry[BLOCK], rz[BLOCK], r2[BLOCK], di[BLOCK], dj[BLOCK];
+  // the fields the gather fills hold two blocks: the vector gather (gather16) appends a run's contacts
+  // sixteen slots at a time, and what passes the first block waits in the second for the next one
+  alignas(64) T rx[2 * BLOCK], ry[2 * BLOCK], rz[2 * BLOCK], r2[2 * BLOCK], di[2 * BLOCK], dj[2 * BLOCK];
   alignas(64) T vx[BLOCK], vy[BLOCK], vz[BLOCK];
   alignas(64) T oix[BLOCK], oiy[BLOCK], oiz[BLOCK], ojx[BLOCK], ojy[BLOCK], ojz[BLOCK];
   alignas(64) T kn[BLOCK], gn[BLOCK], gs[BLOCK], mu[BLOCK], ks[BLOCK];
-  alignas(64) T u0[BLOCK], u1[BLOCK], u2[BLOCK];
+  alignas(64) T u0[2 * BLOCK], u1[2 * BLOCK], u2[2 * BLOCK];
   alignas(64) T fx[BLOCK], fy[BLOCK], fz[BLOCK], ax[BLOCK], ay[BLOCK], az[BLOCK], wi[BLOCK], wj[BLOCK];
-  int32_t slot[BLOCK], i[BLOCK], j[BLOCK];
-  alignas(64) int32_t cls[BLOCK];   // each lane's species pair (spec_i * S + spec_j): its coefficient row
+  alignas(64) int32_t slot[2 * BLOCK], i[2 * BLOCK], j[2 * BLOCK];
+  alignas(64) int32_t cls[2 * BLOCK];   // each lane's species pair (spec_i * S + spec_j): its coefficient row
 };
 
 // The lanes' coefficients (k_n, gamma_n, gamma_s, mu, k_s) from their species pairs.  With AVX-512, float32
@@ -443,6 +445,82 @@ inline void contact_flags(const Args<T>& a, int64_t p0, int n, int32_t* __restri
   }
 }
 
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+// Sixteen slots' contacts appended to the lanes at nl, without a loop over the contacts (float32, AVX-512):
+// each field of the sixteen slots is one register (the test's geometry, the pair indices, the slots, the
+// species pairs by two gathers, the three history floats deinterleaved from the slots' rows), compressed
+// by the contact mask and stored whole at nl (the second block takes what passes the first).  The same
+// values in the same slot order as the scalar gather's copies, so the same bits.  The slots' new history
+// rows are zeroed here, after their old rows are read (unew may be u's own buffer) and before any block
+// holding their contacts is scattered.  Returns the new nl.
+template <bool HAS_U>
+inline int gather16(Lanes<float>& L, int nl, const Args<float>& a, const Geometry<float>& geo, const int32_t* flag,
+                    int64_t b0, int q, int nb) {
+  const int rows = std::min(16, nb - q);
+  const __mmask16 in = rows == 16 ? __mmask16(0xFFFF) : __mmask16((1u << rows) - 1u);
+  const __m512i f = _mm512_loadu_si512(reinterpret_cast<const void*>(flag + q));
+  const __mmask16 m = _mm512_mask_test_epi32_mask(in, f, f);
+  const int64_t p = b0 + q;
+  if constexpr (HAS_U) {
+    // rows slots' rows of three floats: at most 48 floats, the tail masked so no load passes the array
+    const float* src = a.u + 3 * p;
+    float* dst = a.unew + 3 * p;
+    const int nf = 3 * rows;
+    const __mmask16 m0 = nf >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << nf) - 1u);
+    const __mmask16 m1 = nf >= 32 ? __mmask16(0xFFFF) : nf > 16 ? __mmask16((1u << (nf - 16)) - 1u) : __mmask16(0);
+    const __mmask16 m2 = nf >= 48 ? __mmask16(0xFFFF) : nf > 32 ? __mmask16((1u << (nf - 32)) - 1u) : __mmask16(0);
+    const __m512 A = _mm512_maskz_loadu_ps(m0, src), B = _mm512_maskz_loadu_ps(m1, src + 16),
+                 C = _mm512_maskz_loadu_ps(m2, src + 32);
+    _mm512_mask_storeu_ps(dst, m0, _mm512_setzero_ps());
+    _mm512_mask_storeu_ps(dst + 16, m1, _mm512_setzero_ps());
+    _mm512_mask_storeu_ps(dst + 32, m2, _mm512_setzero_ps());
+    if (m) {
+      // component c of row r is float 3r + c: lanes from A and B first (3r + c < 32), then from C
+      const __m512i ab0 = _mm512_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 0, 0, 0, 0, 0);
+      const __m512i ab1 = _mm512_setr_epi32(1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 0, 0, 0, 0, 0);
+      const __m512i ab2 = _mm512_setr_epi32(2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 0, 0, 0, 0, 0, 0);
+      const __m512i c0 = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 17, 20, 23, 26, 29);
+      const __m512i c1 = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 18, 21, 24, 27, 30);
+      const __m512i c2 = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 19, 22, 25, 28, 31);
+      const __m512 U0 = _mm512_permutex2var_ps(_mm512_permutex2var_ps(A, ab0, B), c0, C);
+      const __m512 U1 = _mm512_permutex2var_ps(_mm512_permutex2var_ps(A, ab1, B), c1, C);
+      const __m512 U2 = _mm512_permutex2var_ps(_mm512_permutex2var_ps(A, ab2, B), c2, C);
+      _mm512_storeu_ps(L.u0 + nl, _mm512_maskz_compress_ps(m, U0));
+      _mm512_storeu_ps(L.u1 + nl, _mm512_maskz_compress_ps(m, U1));
+      _mm512_storeu_ps(L.u2 + nl, _mm512_maskz_compress_ps(m, U2));
+    }
+  }
+  if (!m) return nl;
+  _mm512_storeu_ps(L.rx + nl, _mm512_maskz_compress_ps(m, _mm512_load_ps(geo.rx + q)));
+  _mm512_storeu_ps(L.ry + nl, _mm512_maskz_compress_ps(m, _mm512_load_ps(geo.ry + q)));
+  _mm512_storeu_ps(L.rz + nl, _mm512_maskz_compress_ps(m, _mm512_load_ps(geo.rz + q)));
+  _mm512_storeu_ps(L.r2 + nl, _mm512_maskz_compress_ps(m, _mm512_load_ps(geo.r2 + q)));
+  _mm512_storeu_ps(L.di + nl, _mm512_maskz_compress_ps(m, _mm512_load_ps(geo.di + q)));
+  _mm512_storeu_ps(L.dj + nl, _mm512_maskz_compress_ps(m, _mm512_load_ps(geo.dj + q)));
+  const __m512i I = _mm512_maskz_loadu_epi32(m, a.pi + p), J = _mm512_maskz_loadu_epi32(m, a.pj + p);
+  const __m512i si = _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), m, I, a.spec, 4);
+  const __m512i sj = _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), m, J, a.spec, 4);
+  const __m512i cls = _mm512_add_epi32(_mm512_mullo_epi32(si, _mm512_set1_epi32(int32_t(a.S))), sj);
+  const __m512i slot = _mm512_add_epi32(_mm512_set1_epi32(int32_t(p)),
+                                        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
+  _mm512_storeu_si512(reinterpret_cast<void*>(L.i + nl), _mm512_maskz_compress_epi32(m, I));
+  _mm512_storeu_si512(reinterpret_cast<void*>(L.j + nl), _mm512_maskz_compress_epi32(m, J));
+  _mm512_storeu_si512(reinterpret_cast<void*>(L.cls + nl), _mm512_maskz_compress_epi32(m, cls));
+  _mm512_storeu_si512(reinterpret_cast<void*>(L.slot + nl), _mm512_maskz_compress_epi32(m, slot));
+  return nl + __builtin_popcount(unsigned(m));
+}
+
+// The second block's lanes moved to the first (after the first was scattered).
+template <bool HAS_U>
+inline void carry16(Lanes<float>& L) {
+  float* f[] = {L.rx, L.ry, L.rz, L.r2, L.di, L.dj, L.u0, L.u1, L.u2};
+  for (int k = 0; k < (HAS_U ? 9 : 6); ++k) _mm512_store_ps(f[k], _mm512_load_ps(f[k] + BLOCK));
+  int32_t* n[] = {L.i, L.j, L.cls, L.slot};
+  for (int k = 0; k < 4; ++k)
+    _mm512_store_si512(reinterpret_cast<void*>(n[k]), _mm512_load_si512(reinterpret_cast<const void*>(n[k] + BLOCK)));
+}
+#endif
+
 // The law in SIMD lanes over the pairs [p0, p1): the contacts of each run of SWEEP slots are found
 // (contact_flags) and listed without branches, every slot's new history is zeroed (a contact's is
 // written by the scatter), and the listed contacts fill blocks of BLOCK lanes in slot order, so the
@@ -472,6 +550,22 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   for (int64_t b0 = p0; b0 < p1; b0 += SWEEP) {
     const int nb = int(std::min<int64_t>(SWEEP, p1 - b0));
     contact_flags<T, PERIODIC>(a, b0, nb, flag, geo);
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+    if constexpr (VEC_MOTION) {
+      for (int q = 0; q < nb; q += 16) {
+        nl = gather16<HAS_U>(L, nl, a, geo, flag, b0, q, nb);
+        if (nl >= BLOCK) {
+          motion16<T, SPIN>(L, a);
+          coef.fill(L);
+          lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
+          lanes_scatter<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, BLOCK, a, acc);
+          carry16<HAS_U>(L);
+          nl -= BLOCK;
+        }
+      }
+      continue;
+    }
+#endif
     const int nc = compact_indices(flag, nb, list);
     // unew may be u's own buffer (kernels.py aliases them): the scatter writes the contacts' rows
     // the blocked path's rows are the spring's floats alone (rolling keeps the scalar loop): a.H == HISTORY_FLOATS
@@ -510,6 +604,12 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     }
   }
   if (nl) {
+    // the idle lanes of the last block: the harmless contact again (the vector gather leaves zeros there)
+    for (int q = nl; q < BLOCK; ++q) {
+      L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.di[q] = L.dj[q] = T(1);
+      L.u0[q] = L.u1[q] = L.u2[q] = T(0);
+      L.cls[q] = 0; L.i[q] = L.j[q] = 0;
+    }
     if constexpr (VEC_MOTION) motion16<T, SPIN>(L, a);
     coef.fill(L);
     lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
