@@ -5,6 +5,7 @@
 # (the campaign: experiments/campaign/campaign.sh pause).  PYTHON (default python3) runs every tree.
 case=$1; steps=$2; th=$3; rounds=$4; shift 4
 py=${PYTHON:-python3}
+case $py in */*) py="$(cd "$(dirname "$py")" && pwd)/$(basename "$py")" ;; esac   # absolute (the runs cd into each tree), the venv kept
 for r in $(seq "$rounds"); do
   for t in "$@"; do
     pin=(); [ "$th" = 1 ] && pin=(taskset -c 0)
