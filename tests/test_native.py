@@ -72,17 +72,24 @@ def test_native_pair_kernel_matches_the_jnp_law(normal, damping, friction, histo
                       seed=zlib.crc32(f"{normal}{damping}{friction}{history}".encode()) % 1000)
     assert int(jnp.sum(st.pairs.i < st.n)) > 4096                # the threaded split is used
     assert core.kernel_of(sc.model, kernel="native")["kernel"] == "native"
-    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["pairs"])(st)
-    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["pairs"])(st)
+    got, want = _native_and_jnp_pairs(sc, st, rtol=1e-9, atol=1e-11)
     assert (got[1] is None) == (want[1] is None) == (not sc.spin)
     assert (got[2] is None) == (want[2] is None) == (history == "none" and rolling == "none")
+
+
+def _native_and_jnp_pairs(sc, st, rtol, atol):
+    """The pair kernel's (forces, torques, new histories) on both paths, asserted equal within ``rtol`` and
+    ``atol`` x each output's scale, in the scene's dtype, with the same slots zeroed in the new histories."""
+    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["pairs"])(st)
+    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["pairs"])(st)
     for g, w in zip(got, want):
         if w is not None:
             scale = float(jnp.max(jnp.abs(w)))
-            assert scale > 0
-            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-9, atol=1e-11 * scale)
-    if got[2] is not None:   # resets happened and contacts ended: both paths zeroed the same slots
+            assert scale > 0 and g.dtype == w.dtype == sc.jdtype
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=rtol, atol=atol * scale)
+    if got[2] is not None and want[2] is not None:   # resets happened and contacts ended: the same slots zeroed
         assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
+    return got, want
 
 
 @pytest.mark.parametrize("history", ["spring", "none"])
@@ -94,16 +101,9 @@ def test_native_float32_lanes_match_the_jnp_law(history):
     sc = scenes.box_scene(half=9.0, dtype="float32", contact=cm)
     st = _dense_state(sc, 1500, 12.0, seed=11)
     assert int(jnp.sum(st.pairs.i < st.n)) > 4096 and st.pairs.i.shape[0] % 16 != 0
-    got = jax.jit(core.parts(sc.model, sc.params, kernel="native")["pairs"])(st)
-    want = jax.jit(core.parts(sc.model, sc.params, kernel="jnp")["pairs"])(st)
+    assert sc.jdtype == jnp.float32
+    got, want = _native_and_jnp_pairs(sc, st, rtol=2e-4, atol=2e-5)
     assert (got[2] is None) == (want[2] is None) == (history == "none")
-    for g, w in zip(got, want):
-        if w is not None:
-            assert g.dtype == jnp.float32
-            scale = float(jnp.max(jnp.abs(w)))
-            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=2e-4, atol=2e-5 * scale)
-    if got[2] is not None:
-        assert np.array_equal(np.asarray(got[2]) == 0, np.asarray(want[2]) == 0)
 
 
 # (ends, rough, friction, history, rolling)

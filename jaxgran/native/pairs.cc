@@ -533,13 +533,16 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
   Lanes<T> L;
   // idle lanes hold a harmless contact (unit distance, at rest, the first species pair's coefficients):
   // the law runs on every lane, only the first nl are scattered
-  for (int q = 0; q < BLOCK; ++q) {
-    L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.di[q] = L.dj[q] = T(1);
-    L.vx[q] = L.vy[q] = L.vz[q] = L.oix[q] = L.oiy[q] = L.oiz[q] = L.ojx[q] = L.ojy[q] = L.ojz[q] = T(0);
-    L.u0[q] = L.u1[q] = L.u2[q] = T(0);
-    L.cls[q] = 0;   // an idle lane's coefficients (Coefficients::fill) are the first pair's: finite, never scattered
-    L.i[q] = L.j[q] = 0;   // and its motion (motion16) particle 0's
-  }
+  auto idle_from = [&L](int q0) {
+    for (int q = q0; q < BLOCK; ++q) {
+      L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.di[q] = L.dj[q] = T(1);
+      L.vx[q] = L.vy[q] = L.vz[q] = L.oix[q] = L.oiy[q] = L.oiz[q] = L.ojx[q] = L.ojy[q] = L.ojz[q] = T(0);
+      L.u0[q] = L.u1[q] = L.u2[q] = T(0);
+      L.cls[q] = 0;   // an idle lane's coefficients (Coefficients::fill) are the first pair's: finite, never scattered
+      L.i[q] = L.j[q] = 0;   // and its motion (motion16) particle 0's
+    }
+  };
+  idle_from(0);
   constexpr bool VEC_MOTION = ROWS16 && std::is_same_v<T, float>;
   const Coefficients<T> coef(a.tab, S);
   alignas(64) int32_t flag[SWEEP];
@@ -604,12 +607,7 @@ void pair_range_blocked(const Args<T>& a, int64_t p0, int64_t p1, T* acc) {
     }
   }
   if (nl) {
-    // the idle lanes of the last block: the harmless contact again (the vector gather leaves zeros there)
-    for (int q = nl; q < BLOCK; ++q) {
-      L.rx[q] = T(1); L.ry[q] = L.rz[q] = T(0); L.r2[q] = L.di[q] = L.dj[q] = T(1);
-      L.u0[q] = L.u1[q] = L.u2[q] = T(0);
-      L.cls[q] = 0; L.i[q] = L.j[q] = 0;
-    }
+    idle_from(nl);   // the last block's idle lanes: the harmless contact again (the vector gather leaves zeros there)
     if constexpr (VEC_MOTION) motion16<T, SPIN>(L, a);
     coef.fill(L);
     lanes_law<T, NORMAL, DAMP, FRIC, HIST, SPIN>(L, a.dt, a.u_reset, a.eps);
