@@ -212,7 +212,8 @@ class Engine:
     # -------------------------------------------------------------- integrate
     def leapfrog_ref(self, params, pos, vel, om, parts, ref, accp, accw):
         """The native leapfrog kernel's contract in jnp (its derivatives): the update of
-        :meth:`integrate` from the packed accumulators, and the rebuild trigger at the new positions."""
+        :meth:`integrate` from the packed accumulators, the rebuild trigger at the new positions and
+        the new state's :meth:`bad_code`."""
         scene = self.scene
         dt = scene.dt
         F = accp[:, :3]
@@ -228,7 +229,7 @@ class Engine:
             T = accp[:, 3:] if accw is None else accp[:, 3:] + accw[:, 3:]
             om_new = om + T * (dt / parts.inertia)[:, None]
             om = om_new if parts.spin_free is None else jnp.where(parts.spin_free[:, None], om_new, om)
-        return x, v, om, needs_rebuild(self.disp, x, ref, scene.skin)
+        return x, v, om, needs_rebuild(self.disp, x, ref, scene.skin), self.bad_code(x, v, om)
 
     def integrate_and_trigger(self, params, state: State):
         """One leapfrog step with the current pair array and whether the pairs must be rebuilt
@@ -241,12 +242,12 @@ class Engine:
         if self.native_walls is not None:
             accw, wall_u = self.native_walls.packed(params, state)
         with jax.named_scope("native_leapfrog"):
-            x, v, om, need = self.native_leapfrog(params, state.position, state.velocity, state.omega,
-                                                  state.particles, state.ref_position, accp, accw)
+            x, v, om, need, bad = self.native_leapfrog(params, state.position, state.velocity, state.omega,
+                                                       state.particles, state.ref_position, accp, accw)
         new = state.replace(position=x, velocity=v, omega=om,
                             pairs=state.pairs.replace(u=pair_u) if pair_u is not None else state.pairs,
                             wall_u=wall_u if wall_u is not None else state.wall_u, step=state.step + 1)
-        return self._check(new), need
+        return self._mark_bad(new, bad), need
 
     def integrate(self, params, state: State) -> State:
         """One leapfrog step with the current pair array (no rebuild)."""
@@ -275,30 +276,40 @@ class Engine:
 
     def _check(self, s: State) -> State:
         """Record the first step, particle and quantity that went bad (no host sync)."""
-        lo = jnp.asarray(self.scene.domain_lo, s.position.dtype)
-        hi = jnp.asarray(self.scene.domain_hi, s.position.dtype)
-        tests = [~jnp.all(jnp.isfinite(s.position), -1), ~jnp.all(jnp.isfinite(s.velocity), -1)]
-        tests.append(jnp.zeros_like(tests[0]) if s.omega is None else ~jnp.all(jnp.isfinite(s.omega), -1))
+        return self._mark_bad(s, self.bad_code(s.position, s.velocity, s.omega))
+
+    def bad_code(self, x, v, om):
+        """``[p, q]`` (int32): the first particle ``p`` whose velocity, spin or position is not finite
+        or whose position is outside the domain (by more than d_max), and which quantity ``q``
+        (``BAD_QUANTITIES``), or ``[-1, -1]``.  The native leapfrog computes the same in its loop."""
+        lo = jnp.asarray(self.scene.domain_lo, x.dtype)
+        hi = jnp.asarray(self.scene.domain_hi, x.dtype)
+        tests = [~jnp.all(jnp.isfinite(x), -1), ~jnp.all(jnp.isfinite(v), -1)]
+        tests.append(jnp.zeros_like(tests[0]) if om is None else ~jnp.all(jnp.isfinite(om), -1))
         margin = self.scene.d_max
         if self.scene.cylinder is not None:
-            rho = jnp.sqrt(s.position[:, 0] ** 2 + s.position[:, 1] ** 2)
+            rho = jnp.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2)
             out = rho > self.scene.cylinder.R + margin
             if self.scene.caps:
-                out = out | (s.position[:, 2] < -margin) | (s.position[:, 2] > self.scene.cylinder.L + margin)
+                out = out | (x[:, 2] < -margin) | (x[:, 2] > self.scene.cylinder.L + margin)
         else:
-            out = jnp.any((s.position < lo - margin) | (s.position > hi + margin), -1)
+            out = jnp.any((x < lo - margin) | (x > hi + margin), -1)
         tests.append(out)
         m = jnp.stack(tests)                       # (4, N): position, velocity, omega, outside
         per_particle = jnp.any(m, 0)
-        anybad = jnp.any(per_particle)
         p = jnp.argmax(per_particle).astype(jnp.int32)
         # name the cause, not the consequence: a NaN force spoils the velocity, which spoils the
         # position in the same step, so velocity and spin are tested before position
         order = jnp.array([1, 2, 0, 3])
         q = order[jnp.argmax(m[order, p])].astype(jnp.int32)
-        fresh = (s.bad[0] < 0) & anybad
-        bad = jnp.where(fresh, jnp.stack([s.step, p, q]), s.bad)
-        return s.replace(bad=bad)
+        anybad = per_particle[p]
+        return jnp.where(anybad, jnp.stack([p, q]), jnp.int32(-1))
+
+    @staticmethod
+    def _mark_bad(s: State, code) -> State:
+        """``s`` with ``code`` (:meth:`bad_code`) recorded at its step, unless an earlier one is."""
+        fresh = (s.bad[0] < 0) & (code[0] >= 0)
+        return s.replace(bad=jnp.where(fresh, jnp.stack([s.step, code[0], code[1]]), s.bad))
 
     # ---------------------------------------------------------------- rebuild
     def rebuild(self, lists, state: State, active=None) -> State:

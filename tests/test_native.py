@@ -410,6 +410,69 @@ def test_the_native_leapfrog_is_its_jnp_contract_and_differentiates_as_it(dtype,
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), **tol)
 
 
+
+@pytest.mark.parametrize("dtype,periodic", [("float64", False), ("float32", True)])
+def test_the_native_leapfrog_names_the_first_bad_particle_as_the_jnp_check_does(dtype, periodic):
+    """The step's check (Engine.bad_code) inside the native leapfrog: the first particle whose velocity,
+    spin or position went non-finite or which left the drum, and which quantity, the same as the jnp
+    check on the same new state, case by case; a healthy step names none."""
+    from jaxgran.driver import BAD_QUANTITIES
+    sc = scenes.drum(D=10, L=8, ends="periodic" if periodic else "caps", dtype=dtype)
+    n = 40
+    st = _dense_state(sc, n, 0, 5)
+    parts = core.parts(sc.model, sc.params, kernel="native")
+    nat, ref_fn = parts["leapfrog"], parts["leapfrog_ref"]
+    W = 6 if sc.spin else 3
+    zero = jnp.zeros((n, W), sc.jdtype)
+    R, L, m = sc.cylinder.R, sc.cylinder.L, sc.d_max
+    names = {v: k for k, v in BAD_QUANTITIES.items()}
+    names["outside"] = names["position outside the domain"]
+    cases = [  # (what is done to the state and the accumulators, the expected (particle, quantity) or None)
+        ("healthy", st, zero, None),
+        ("a NaN force on 7: its velocity, not the position it spoils", st, zero.at[7, 1].set(jnp.nan), (7, "velocity")),
+        ("a NaN torque on 3 and a NaN force on 7: the lower index", st,
+         zero.at[7, 0].set(jnp.nan).at[3, 5].set(jnp.nan), (3, "omega")),
+        ("an infinite position on 9", st.replace(position=st.position.at[9, 2].set(jnp.inf)), zero, (9, "position")),
+        ("12 beyond the curved wall by more than d_max",
+         st.replace(position=st.position.at[12].set(jnp.asarray([R + 1.2 * m, 0.0, 1.0], sc.jdtype)),
+                    velocity=st.velocity.at[12].set(0.0)), zero, (12, "outside")),
+        ("12 just inside the tolerance", st.replace(position=st.position.at[12].set(
+            jnp.asarray([0.0, R + 0.8 * m, 1.0], sc.jdtype)), velocity=st.velocity.at[12].set(0.0)), zero, None),
+        ("20 beyond the far cap", st.replace(position=st.position.at[20].set(jnp.asarray([0.0, 0.0, L + 1.5 * m], sc.jdtype)),
+                                             velocity=st.velocity.at[20].set(0.0)), zero,
+         None if periodic else (20, "outside")),
+    ]
+    for what, s, acc, expect in cases:
+        if what == "healthy" or expect is None:
+            # a healthy state: no velocity that carries a particle out in one step
+            s = s.replace(velocity=jnp.zeros_like(s.velocity))
+        got = np.asarray(nat(s, s.position, acc, zero)[4])
+        want = np.asarray(ref_fn(s, s.position, acc, zero)[4])
+        np.testing.assert_array_equal(got, want, err_msg=what)
+        if expect is None:
+            assert tuple(got) == (-1, -1), what
+        else:
+            assert (int(got[0]), int(got[1])) == (expect[0], names[expect[1]]), what
+
+
+def test_a_nan_in_a_native_drum_run_is_reported_with_step_particle_and_quantity():
+    """The report of a NaN through Simulation.run where the check runs inside the native leapfrog."""
+    sc = scenes.drum(D=10, L=8, dtype="float32")
+    parts = core.parts(sc.model, sc.params, kernel="native")
+    s4 = _dense_state(sc, 4, 0, 1)
+    acc = jnp.zeros((4, 6), jnp.float32)
+    assert "jaxgran_leapfrog" in jax.jit(parts["leapfrog"]).lower(s4, s4.position, acc, acc).as_text()
+    g = np.arange(-3.0, 3.1, 1.5)                  # 25 particles apart on a grid, at rest
+    pos = np.array([(x, y, 4.0) for x in g for y in g])
+    sim = jg.Simulation(sc, kernel="native", chunk=20)
+    st = sim.fit(sim.init_state(pos, np.zeros_like(pos), diameter=np.ones(len(pos)), species=np.zeros(len(pos), int)))
+    st = sim.run(st, 5)
+    bad = st.replace(velocity=st.velocity.at[17, 0].set(jnp.nan))
+    with pytest.raises(jg.SimulationError) as e:
+        sim.run(bad, 30)
+    assert (e.value.particle, e.value.step, e.value.quantity) == (17, int(st.step) + 1, "velocity")
+
+
 _XLA_THREADS_SCRIPT = """
 import hashlib, sys
 import numpy as np

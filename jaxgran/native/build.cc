@@ -324,7 +324,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
                  ffi::Buffer<ffi::S32> oj_b, ffi::Buffer<ffi::F64> geo_b, ffi::Buffer<ffi::S32> active_b,
                  ffi::ResultBuffer<ffi::S32> ni_b,
                  ffi::ResultBuffer<ffi::S32> nj_b, ffi::ResultBuffer<ffi::S32> src_b,
-                 ffi::ResultBuffer<ffi::S32> count_b, int64_t periodic) {
+                 ffi::ResultBuffer<ffi::S32> count_b, int64_t periodic, int64_t threads) {
   using R = ffi::NativeType<T>;
   // a vmapped batch: B members, each operand's slice b is member b's (batch_size, parallel.h)
   const int64_t B = jaxgran::batch_size(pos_b.dimensions(), 2);
@@ -338,7 +338,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
   if (ng < 10) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "geometry must hold lo[3], box[3], cell[3], skin");
   const int64_t na = active_b.element_count() / B;
   if (na < 1) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "active must be (1,) per member");
-  jaxgran::batch_members(pool, B, pool.num_threads(), [&](int64_t b, int64_t nt) {
+  jaxgran::batch_members(pool, B, jaxgran::thread_count(pool, threads), [&](int64_t b, int64_t nt) {
     // a member of a batch that does not need the rebuild (its caller keeps its old pairs) skips it
     if (active_b.typed_data()[na * b] == 0) {
       std::fill_n(ni_b->typed_data() + P * b, P, int32_t(N));
@@ -365,7 +365,7 @@ ffi::Error Build(ffi::ThreadPool pool, ffi::Buffer<T> pos_b, ffi::Buffer<T> diam
       .Arg<ffi::Buffer<ffi::S32>>()                                                            \
       .Ret<ffi::Buffer<ffi::S32>>().Ret<ffi::Buffer<ffi::S32>>().Ret<ffi::Buffer<ffi::S32>>()  \
       .Ret<ffi::Buffer<ffi::S32>>()                                                            \
-      .Attr<int64_t>("periodic")
+      .Attr<int64_t>("periodic").Attr<int64_t>("threads")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_build_pairs_f32, Build<ffi::F32>, JAXGRAN_BIND_BUILD(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_build_pairs_f64, Build<ffi::F64>, JAXGRAN_BIND_BUILD(ffi::F64));

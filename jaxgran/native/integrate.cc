@@ -15,9 +15,14 @@
 // (dt / m and dt / I come in as arrays: XLA computes them once, outside the stepped loop, as its own
 // simplifier did for the jnp update; here they would be two divisions per particle and step)
 //   rebuild when max_i |x'_i - x_ref,i|^2 > (skin / 2)^2   (z by its nearest image when periodic)
+//   bad = the first particle whose v', w' or x' is not finite or whose x' left the domain, and which
+//         (Engine._bad_code: velocity, then spin, then position, then outside), or -1
+// The check was a dozen small XLA loops per step after the call (a twentieth of the paper-size drum's
+// step on one thread, all of it serial on two); here it is one more vector loop over what was just written.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 
 #include "parallel.h"
 #include "xla/ffi/api/ffi.h"
@@ -35,9 +40,39 @@ struct Member {
   const T *x, *v, *om, *ap, *aw, *m, *km, *kI, *ref, *g;
   const int32_t* spin_free;
   T dt, L, limit;
+  // the domain (kernels.py, leapfrog_kernel): cylinder: rho > rlim, z < zlo or z > zhi (+-inf without caps);
+  // box: any coordinate below lo or above hi
+  bool cylinder;
+  T rlim, zlo, zhi, lo[3], hi[3];
   T *xo, *vo, *oo;
-  int32_t* need;
+  int32_t *need, *bad;
 };
+
+// a value is finite when its magnitude is at most the largest finite one (false for NaN and inf; vectorises)
+template <typename T>
+inline bool finite(T x) { return std::abs(x) <= std::numeric_limits<T>::max(); }
+
+// which quantity of particle i went bad, in Engine._bad_code's order (1 velocity, 2 spin, 0 position,
+// 3 outside), or -1
+template <typename T, bool SPIN>
+inline int32_t bad_quantity(const Member<T>& a, int64_t i) {
+  const T* x = a.xo + 3 * i;
+  const T* v = a.vo + 3 * i;
+  if (!(finite(v[0]) && finite(v[1]) && finite(v[2]))) return 1;
+  if (SPIN) {
+    const T* o = a.oo + 3 * i;
+    if (!(finite(o[0]) && finite(o[1]) && finite(o[2]))) return 2;
+  }
+  if (!(finite(x[0]) && finite(x[1]) && finite(x[2]))) return 0;
+  bool out;
+  if (a.cylinder) {
+    out = std::sqrt(x[0] * x[0] + x[1] * x[1]) > a.rlim || x[2] < a.zlo || x[2] > a.zhi;
+  } else {
+    out = false;
+    for (int c = 0; c < 3; ++c) out = out || x[c] < a.lo[c] || x[c] > a.hi[c];
+  }
+  return out ? 3 : -1;
+}
 
 // jnp.mod's result for a positive period: the remainder with the divisor's sign (fmod is exact)
 template <typename T>
@@ -52,7 +87,8 @@ inline T wrap(T z, T L) {
 // Particles [i0, i1); the trigger's two flags are or-ed into over and any_nan (a split of the particles
 // between threads changes no value: each particle's update is its own, and "or" does not care for order).
 template <typename T, bool SPIN, bool WALLS, bool GRAV, bool FROZEN, bool PERIODIC>
-void member(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32_t& nan_out) {
+void member(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32_t& nan_out, int32_t& bad_p,
+            int32_t& bad_q) {
 #pragma GCC ivdep
   for (int64_t i = i0; i < i1; ++i) {
     const T* pa = a.ap + a.W * i;
@@ -98,6 +134,37 @@ void member(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32
   }
   over_out |= over;
   nan_out |= any_nan;
+  // the check: one or-ed flag over the chunk in a loop that vectorises, the particle and quantity
+  // looked for only where it is set (every step of a healthy run takes the first loop alone)
+  const T* __restrict vo = a.vo;
+  const T* __restrict oo = a.oo;
+  int32_t any = 0;
+  if (a.cylinder) {
+    const T rlim = a.rlim, zlo = a.zlo, zhi = a.zhi;
+    for (int64_t i = i0; i < i1; ++i) {
+      const T x0 = xo[3 * i], x1 = xo[3 * i + 1], x2 = xo[3 * i + 2];
+      // a non-finite position fails these comparisons by itself: a NaN fails every one, an inf exceeds a bound
+      const bool in = std::sqrt(x0 * x0 + x1 * x1) <= rlim && x2 >= zlo && x2 <= zhi;
+      bool ok = in && finite(vo[3 * i]) && finite(vo[3 * i + 1]) && finite(vo[3 * i + 2]);
+      if (SPIN) ok = ok && finite(oo[3 * i]) && finite(oo[3 * i + 1]) && finite(oo[3 * i + 2]);
+      any |= int32_t(!ok);
+    }
+  } else {
+    for (int64_t i = i0; i < i1; ++i) {
+      bool ok = true;
+      for (int c = 0; c < 3; ++c) ok = ok && xo[3 * i + c] >= a.lo[c] && xo[3 * i + c] <= a.hi[c] && finite(vo[3 * i + c]);
+      if (SPIN) ok = ok && finite(oo[3 * i]) && finite(oo[3 * i + 1]) && finite(oo[3 * i + 2]);
+      any |= int32_t(!ok);
+    }
+  }
+  bad_p = -1;
+  bad_q = -1;
+  if (any) {
+    for (int64_t i = i0; i < i1; ++i) {
+      const int32_t q = bad_quantity<T, SPIN>(a, i);
+      if (q >= 0) { bad_p = int32_t(i); bad_q = q; break; }
+    }
+  }
 }
 
 // The particles in fixed chunks of CHUNK_N (at most MAX_CHUNKS), set by N alone, run on as many threads as
@@ -111,14 +178,19 @@ void ranges(const Member<T>& a, ffi::ThreadPool& pool, int64_t threads) {
   const int64_t nc = std::min<int64_t>(MAX_CHUNKS, std::max<int64_t>(1, (a.N + CHUNK_N - 1) / CHUNK_N));
   const int64_t part = std::max<int64_t>(CHUNK_N, (a.N + nc - 1) / nc);
   const int64_t nt = std::min<int64_t>(nc, std::max<int64_t>(1, threads));
-  int32_t over[MAX_CHUNKS] = {0}, bad[MAX_CHUNKS] = {0};
+  int32_t over[MAX_CHUNKS] = {0}, bad[MAX_CHUNKS] = {0}, bp[MAX_CHUNKS], bq[MAX_CHUNKS];
   jaxgran::parallel_chunks(pool, int(nc), int(nt - 1), [&](int r) {
     member<T, SPIN, WALLS, GRAV, FROZEN, PERIODIC>(a, std::min(a.N, r * part), std::min(a.N, (r + 1) * part),
-                                                    over[r], bad[r]);
+                                                    over[r], bad[r], bp[r], bq[r]);
   });
   int32_t o = 0, n = 0;
   for (int64_t r = 0; r < nc; ++r) { o |= over[r]; n |= bad[r]; }
   a.need[0] = o & (n ^ 1);
+  // the first bad particle: the lowest chunk that has one holds the lowest index
+  a.bad[0] = -1;
+  a.bad[1] = -1;
+  for (int64_t r = 0; r < nc; ++r)
+    if (bp[r] >= 0) { a.bad[0] = bp[r]; a.bad[1] = bq[r]; break; }
 }
 
 template <typename T, bool SPIN, bool WALLS, bool GRAV, bool FROZEN>
@@ -147,8 +219,9 @@ ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, 
                     ffi::Buffer<DT> ap, ffi::Buffer<DT> aw, ffi::Buffer<DT> mass, ffi::Buffer<DT> dt_m,
                     ffi::Buffer<DT> dt_inertia,
                     ffi::Buffer<ffi::S32> spin_free, ffi::Buffer<DT> ref, ffi::Buffer<DT> scal,
-                    ffi::ResultBuffer<DT> xo, ffi::ResultBuffer<DT> vo, ffi::ResultBuffer<DT> oo,
-                    ffi::ResultBuffer<ffi::S32> need, int64_t flags, int64_t threads) {
+                    ffi::Buffer<DT> dom, ffi::ResultBuffer<DT> xo, ffi::ResultBuffer<DT> vo,
+                    ffi::ResultBuffer<DT> oo, ffi::ResultBuffer<ffi::S32> need, ffi::ResultBuffer<ffi::S32> bad,
+                    int64_t flags, int64_t threads) {
   using T = ffi::NativeType<DT>;
   const bool spin = flags & LF_SPIN, walls = flags & LF_WALLS, grav = flags & LF_GRAVITY,
              frozen = flags & LF_FROZEN, periodic = flags & LF_PERIODIC;
@@ -168,10 +241,13 @@ ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, 
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "spin_free must be (N,)");
   if (scal.element_count() != size_t(6 * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be (dt, L, limit, g_x, g_y, g_z)");
+  if (dom.element_count() != size_t(10 * B) || bad->element_count() != size_t(2 * B))
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument,
+                      "the domain must be (cylinder, rlim, zlo, zhi, lo[3], hi[3]) and bad (2,)");
   const int64_t nom = om.element_count() / B, naw = aw.element_count() / B, nin = dt_inertia.element_count() / B,
                 nfr = spin_free.element_count() / B, noo = oo->element_count() / B;
   // the members one after another, each in fixed chunks shared by the threads (ranges)
-  const int64_t nt = threads > 0 ? threads : pool.num_threads();
+  const int64_t nt = jaxgran::thread_count(pool, threads);
   for (int64_t b = 0; b < B; ++b) {
     Member<T> a;
     a.N = N; a.W = W;
@@ -183,6 +259,10 @@ ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, 
     a.dt = s[0]; a.L = s[1]; a.limit = s[2]; a.g = s + 3;
     a.xo = xo->typed_data() + 3 * N * b; a.vo = vo->typed_data() + 3 * N * b; a.oo = oo->typed_data() + noo * b;
     a.need = need->typed_data() + b;
+    a.bad = bad->typed_data() + 2 * b;
+    const T* d = dom.typed_data() + 10 * b;
+    a.cylinder = d[0] != T(0); a.rlim = d[1]; a.zlo = d[2]; a.zhi = d[3];
+    for (int c = 0; c < 3; ++c) { a.lo[c] = d[4 + c]; a.hi[c] = d[7 + c]; }
     if (spin) d1<T, true>(a, pool, nt, walls, grav, frozen, periodic);
     else d1<T, false>(a, pool, nt, walls, grav, frozen, periodic);
   }
@@ -196,8 +276,9 @@ ffi::Error Leapfrog(ffi::ThreadPool pool, ffi::Buffer<DT> x, ffi::Buffer<DT> v, 
       .Ctx<ffi::ThreadPool>()                                                                     \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()   \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
-      .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                 \
+      .Arg<ffi::Buffer<ffi::S32>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>() \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<ffi::S32>>() \
+      .Ret<ffi::Buffer<ffi::S32>>()                                                               \
       .Attr<int64_t>("flags").Attr<int64_t>("threads")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxgran_leapfrog_f32, Leapfrog<ffi::F32>, JAXGRAN_BIND(ffi::F32));

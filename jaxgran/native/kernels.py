@@ -247,16 +247,25 @@ LEAPFROG_SPIN, LEAPFROG_WALLS, LEAPFROG_GRAVITY, LEAPFROG_FROZEN, LEAPFROG_PERIO
 
 def leapfrog_kernel(scene, walls: bool):
     """The native leapfrog update and rebuild trigger of ``scene``, a pure function
-    ``(params, pos, vel, om, parts, ref_position, acc_pairs, acc_walls) -> (pos, vel, om, need)``:
+    ``(params, pos, vel, om, parts, ref_position, acc_pairs, acc_walls) -> (pos, vel, om, need, bad)``:
     :meth:`jaxgran.integrate.Engine.integrate`'s update from the kernels' accumulators (``acc_walls``
-    ignored unless ``walls``) and :func:`jaxgran.neighbours.needs_rebuild` at the new positions, in one
-    loop whose arithmetic does not depend on any thread count (integrate.cc says why).  No derivative
+    ignored unless ``walls``), :func:`jaxgran.neighbours.needs_rebuild` at the new positions and the
+    step's check (``bad``: :meth:`jaxgran.integrate.Engine.bad_code` of the new state, int32 (2,)), in
+    loops whose arithmetic does not depend on any thread count (integrate.cc says why).  No derivative
     rule: the engine gives it the jnp update's (``custom_jvp``)."""
     spin = scene.spin
     periodic = bool(scene.periodic_z)
     grav = "gravity" in scene.effects
     L = float(scene.cylinder.L) if periodic else 0.0
     limit = (0.5 * scene.skin) ** 2
+    margin = scene.d_max
+    if scene.cylinder is not None:
+        inf = float("inf")
+        zlo, zhi = (-margin, scene.cylinder.L + margin) if scene.caps else (-inf, inf)
+        # the bounds as Engine.bad_code compares them: R + margin in double, rounded once to the state's dtype
+        domain = [1.0, scene.cylinder.R + margin, zlo, zhi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    else:
+        domain = None
 
     def native(params, pos, vel, om, parts, ref, accp, accw):
         dt_ = pos.dtype
@@ -266,20 +275,25 @@ def leapfrog_kernel(scene, walls: bool):
         dt = jnp.asarray(scene.dt, dt_)
         g = jnp.asarray(params.gravity, dt_).reshape(3) if grav else jnp.zeros((3,), dt_)
         scal = jnp.concatenate([jnp.stack([dt, jnp.asarray(L, dt_), jnp.asarray(limit, dt_)]), g])
+        if domain is not None:
+            dom = jnp.asarray(domain, dt_)
+        else:   # a box: lo - margin and hi + margin as Engine.bad_code computes them
+            dom = jnp.concatenate([jnp.zeros((4,), dt_), jnp.asarray(scene.domain_lo, dt_) - margin,
+                                   jnp.asarray(scene.domain_hi, dt_) + margin])
         dummy = jnp.zeros((1, 3), dt_)
         name = "jaxgran_leapfrog_" + ("f64" if dt_ == jnp.float64 else "f32")
         call = jax.ffi.ffi_call(name, (jax.ShapeDtypeStruct(pos.shape, dt_), jax.ShapeDtypeStruct(vel.shape, dt_),
                                        jax.ShapeDtypeStruct(om.shape if spin else (1, 3), dt_),
-                                       jax.ShapeDtypeStruct((1,), jnp.int32)),
+                                       jax.ShapeDtypeStruct((1,), jnp.int32), jax.ShapeDtypeStruct((2,), jnp.int32)),
                                 # each particle's new position, velocity and spin are written over its old
                                 # ones after they are read (integrate.cc): the loop carries them in place
                                 vmap_method="broadcast_all", input_output_aliases={0: 0, 1: 1, 2: 2})
         # dt / m and dt / I as arrays: loop-invariant, so XLA computes them once outside the stepped loop
-        x, v, o, need = call(pos, vel, om if spin else dummy, accp, accw if walls else dummy, parts.mass,
-                             dt / parts.mass, dt / parts.inertia if spin else jnp.zeros((1,), dt_),
-                             parts.spin_free.astype(jnp.int32) if frozen else jnp.zeros((1,), jnp.int32),
-                             ref, scal, flags=np.int64(flags), threads=np.int64(native_threads()))
-        return x, v, (o if spin else om), need[0] > 0
+        x, v, o, need, bad = call(pos, vel, om if spin else dummy, accp, accw if walls else dummy, parts.mass,
+                                  dt / parts.mass, dt / parts.inertia if spin else jnp.zeros((1,), dt_),
+                                  parts.spin_free.astype(jnp.int32) if frozen else jnp.zeros((1,), jnp.int32),
+                                  ref, scal, dom, flags=np.int64(flags), threads=np.int64(native_threads()))
+        return x, v, (o if spin else om), need[0] > 0, bad
 
     return native
 
@@ -308,5 +322,6 @@ def build_pairs(geometry, periodic: bool, position, diameter, old_i, old_j, capa
                             vmap_method="broadcast_all")
     act = jnp.ones((1,), i32) if active is None else jnp.reshape(jnp.asarray(active).astype(i32), (1,))
     pi, pj, src, n = call(position, diameter.astype(dt_), old_i.astype(i32), old_j.astype(i32),
-                          jnp.asarray(geo), act, periodic=np.int64(bool(periodic)))
+                          jnp.asarray(geo), act, periodic=np.int64(bool(periodic)),
+                          threads=np.int64(native_threads()))
     return pi, pj, src, n[0]

@@ -714,7 +714,7 @@ ffi::Error PairForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer<DT>
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be N_PAIR_SCALARS");
   const int64_t W = spin ? 6 : 3;
   const bool d = damping, f = friction, sp = spin, per = periodic;
-  batch_members(pool, B, threads > 0 ? threads : pool.num_threads(), [&](int64_t b, int64_t nt) {
+  batch_members(pool, B, thread_count(pool, threads), [&](int64_t b, int64_t nt) {
     Args<T> a;
     a.N = N; a.P = P; a.S = S; a.H = H;
     a.pos = pos.typed_data() + 3 * N * b; a.vel = vel.typed_data() + 3 * N * b; a.om = om.typed_data() + nom * b;

@@ -53,6 +53,15 @@ void parallel_chunks(xla::ffi::ThreadPool& pool, int n, int helpers, F&& f) {
   }
 }
 
+// The thread count a kernel uses: `threads` (the kernels' attribute, $JAXGRAN_NATIVE_THREADS; 0: the pool's),
+// never more than XLA's pool has.  The caller is one of the pool's threads, so a helper beyond them waits
+// behind it and every call spent parallel_chunks' 2 ms grace (measured: 9 ms per step instead of 0.6 on the
+// paper-size drum with JAXGRAN_NATIVE_THREADS=2 and a pool of one thread, NPROC=1).
+inline int64_t thread_count(xla::ffi::ThreadPool& pool, int64_t threads) {
+  const int64_t p = std::max<int64_t>(1, int64_t(pool.num_threads()));
+  return threads > 0 ? std::min(threads, p) : p;
+}
+
 // A vmapped batch reaches a kernel as one call (vmap_method "broadcast_all": every operand carries the
 // batch's leading dimensions in front of its own `rank`); this is the number of members, 0 for an
 // operand of lower rank.

@@ -292,7 +292,7 @@ void wall_run(const WallArgs<T>& a, T* out, ffi::ThreadPool& pool) {
   // Each particle's row is its own, so chunks of particles give the same bits on any number of
   // threads; two chunks from 1,024 particles.
   const int64_t nc = a.N >= 1024 ? 2 : 1;
-  const int64_t nt = std::min<int64_t>(nc, std::max<int64_t>(1, a.threads > 0 ? a.threads : pool.num_threads()));
+  const int64_t nt = std::min<int64_t>(nc, jaxgran::thread_count(pool, a.threads));
   const int64_t chunk = (a.N + nc - 1) / nc;
   jaxgran::parallel_chunks(pool, int(nc), int(nt - 1), [&](int k) {
     wall_range<T, NORMAL, DAMP, FRIC, HIST, SPIN, ROUGH, CAPS, ROLL>(a, std::min(a.N, k * chunk),
@@ -360,7 +360,7 @@ ffi::Error CylinderForces(ffi::ThreadPool pool, ffi::Buffer<DT> pos, ffi::Buffer
   if (scal.element_count() != size_t(N_WALL_SCALARS * B))
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "scalars must be N_WALL_SCALARS");
   const int64_t W = spin ? 6 : 3;
-  batch_members(pool, B, threads > 0 ? threads : pool.num_threads(), [&](int64_t b, int64_t nt) {
+  batch_members(pool, B, jaxgran::thread_count(pool, threads), [&](int64_t b, int64_t nt) {
     WallArgs<T> a;
     a.N = N; a.S = S; a.H = H;
     a.pos = pos.typed_data() + 3 * N * b; a.vel = vel.typed_data() + 3 * N * b; a.om = om.typed_data() + nom * b;
