@@ -72,8 +72,12 @@ SIZES="$REPO/experiments/campaign/sizes"   # runs at other sizes (queue items "s
 # 585), which the log-time rule decides only at the paper's length (their caps: 1310 and 1200), and L's seeds.
 # C seed 1 fell from 5 bands to 3 at revolution 361 (seen at 400), so it too is decided only at the paper's
 # 1,800: it moved behind queue 1's continuations, which it would otherwise hold for 800 revolutions.
+# Session 19: B seed 1, continued past the rule, fell from 10 bands to 8 at revolution 489 (two big bands merged):
+# the band rule had called it decided at 315, so it goes on to the paper's 2,630 (under the log-time rule a count
+# that changed at 489 is decided only there), before C seed 1: claim 4's coarsening is the paper's run B story.
 QUEUE1=(
   "--twin froude --set run.revolutions=600 --job K:1 --job B:1 --job J:0"
+  "--twin froude --until-decided --max-revolutions 2630 --job B:1"
   "--twin froude --until-decided --max-revolutions 1200 --job C:1"
   "--twin froude --until-decided --max-revolutions 1310 --job E:1"
 )
