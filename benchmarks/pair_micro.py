@@ -106,6 +106,9 @@ def alternate(runs, rounds):
 def main(argv=None):
     ap = micro_parser("runs/pair_micro", __doc__.split("\n\n")[0])
     ap.add_argument("--orders", default="as-built", help="comma-separated: as-built, cells")
+    ap.add_argument("--threads", action="store_true",
+                    help="instead: the kernel's chunks on one thread, on two pinned threads, and two copies side by "
+                         "side (pair_micro/bench_pairs_threads.cc), for each tree, without XLA's pool")
     a = ap.parse_args(argv)
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -114,6 +117,15 @@ def main(argv=None):
         beds[order] = work / f"{a.case}_{order}.bin"
         N, P, used = dump(a.case, beds[order], order)
     print(f"bed: {a.case}, {N} particles, {P} slots ({used} used); orders {', '.join(beds)}")
+    if a.threads:
+        for k, tree in enumerate(a.trees.split(",")):
+            exe = work / f"pairs_threads_{k}"
+            subprocess.run(bench_command(tree, "pairs.cc", "PAIRS_CC", HERE / "pair_micro" / "bench_pairs_threads.cc",
+                                         exe) + ["-pthread"], check=True)
+            for order, bedf in beds.items():
+                print(f"{tree} [{order}]")
+                print(subprocess.run([str(exe), str(bedf), str(a.reps)], capture_output=True, text=True, check=True).stdout, end="")
+        return 0
     runs = []
     for k, tree in enumerate(a.trees.split(",")):
         exe = work / f"pairs_{k}"

@@ -39,21 +39,40 @@ def main(argv=None):
     ap.add_argument("--case", default="paper", choices=["paper", "twin"])
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--every", type=int, default=0,
+                    help="renumber again every EVERY steps (0: once), as a library renumbering at its rebuilds "
+                         "would; both beds are cleared the same way each time, only the cleared steps are timed")
     a = ap.parse_args(argv)
     sc, sim, st, _ = bed(a.case, str(HERE.parent / "experiments"))
     st = sim.run(st, 500)
     x = np.asarray(st.position)
     c = 1.2 * float(np.max(np.asarray(st.particles.diameter)))
-    order = np.lexsort((x[:, 2], np.floor(x[:, 1] / c), np.floor(x[:, 0] / c)))
+    def along_cells(st):
+        x = np.asarray(st.position)
+        return np.lexsort((x[:, 2], np.floor(x[:, 1] / c), np.floor(x[:, 0] / c)))
+
+    order = along_cells(st)
     beds = {"as-is": sim.run(_cleared(sim, st), 200), "renumbered": sim.run(_cleared(sim, st, order), 200)}
     T = {k: [] for k in beds}
     for r in range(a.rounds):
         for name in (list(beds) if r % 2 == 0 else list(beds)[::-1]):
             s = beds[name]
-            jax.block_until_ready(s.position)
-            t0 = time.perf_counter()
-            jax.block_until_ready(sim.run(s, a.steps).position)
-            T[name].append((time.perf_counter() - t0) / a.steps * 1e3)
+            if not a.every:
+                jax.block_until_ready(s.position)
+                t0 = time.perf_counter()
+                jax.block_until_ready(sim.run(s, a.steps).position)
+                T[name].append((time.perf_counter() - t0) / a.steps * 1e3)
+                continue
+            spent = 0.0
+            for _ in range(a.steps // a.every):
+                s = _cleared(sim, s, along_cells(s) if name == "renumbered" else None)
+                jax.block_until_ready(s.position)
+                t0 = time.perf_counter()
+                s = sim.run(s, a.every)
+                jax.block_until_ready(s.position)
+                spent += time.perf_counter() - t0
+            beds[name] = s
+            T[name].append(spent / (a.steps // a.every * a.every) * 1e3)
     for k, v in T.items():
         print(f"{a.case} {k}: median {np.median(v):.4f}, least {np.min(v):.4f} ms/step;", " ".join(f"{b:.3f}" for b in v))
     print("as-is / renumbered per round:", " ".join(f"{x / y:.3f}" for x, y in zip(T["as-is"], T["renumbered"])))
