@@ -84,6 +84,52 @@ inline T wrap(T z, T L) {
 
 // The outputs may be the inputs' own buffers (kernels.py aliases x, v and omega): particle i's values are
 // all read before its new ones are written, and no particle reads another's.
+// The trigger, as jnp.max(r2) > limit, over the new positions: a NaN anywhere makes the maximum NaN, which is
+// not above the limit, so the answer is "no NaN, and some r2 above the limit".  Or-ed flags carry no dependence
+// from one particle to the next (the running maximum in the update's loop, a compare-and-branch chain, was two
+// fifths of that loop's samples), so the loop vectorises.  The step's check rides in the same loop: one more
+// or-ed flag, a particle not inside the domain or with a non-finite velocity or spin (a non-finite position
+// fails the domain's comparisons by itself: a NaN fails every one, an inf exceeds a bound), combined with `&`,
+// not `&&`: short-circuits were branches that kept the loop scalar (the check alone cost as much as the XLA
+// loops it replaced).
+template <typename T, bool SPIN, bool PERIODIC, bool CYL>
+void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32_t& nan_out,
+                   int32_t& bad_out) {
+  const T* __restrict xo = a.xo;
+  const T* __restrict ref = a.ref;
+  const T* __restrict vo = a.vo;
+  const T* __restrict oo = a.oo;
+  const T limit = a.limit, L = a.L, big = std::numeric_limits<T>::max();
+  const T rlim = a.rlim, zlo = a.zlo, zhi = a.zhi;
+  const T lo0 = a.lo[0], lo1 = a.lo[1], lo2 = a.lo[2], hi0 = a.hi[0], hi1 = a.hi[1], hi2 = a.hi[2];
+  int32_t over = 0, any_nan = 0, bad = 0;
+  for (int64_t i = i0; i < i1; ++i) {
+    T d[3];
+    for (int c = 0; c < 3; ++c) d[c] = xo[3 * i + c] - ref[3 * i + c];
+    if (PERIODIC) d[2] = d[2] - L * std::nearbyint(d[2] / L);
+    const T r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    over |= int32_t(r2 > limit);
+    any_nan |= int32_t(r2 != r2);
+    const T x0 = xo[3 * i], x1 = xo[3 * i + 1], x2 = xo[3 * i + 2];
+    int32_t ok;
+    if (CYL) {
+      ok = int32_t(std::sqrt(x0 * x0 + x1 * x1) <= rlim) & int32_t(x2 >= zlo) & int32_t(x2 <= zhi);
+    } else {
+      ok = int32_t(x0 >= lo0) & int32_t(x0 <= hi0) & int32_t(x1 >= lo1) & int32_t(x1 <= hi1) & int32_t(x2 >= lo2) &
+           int32_t(x2 <= hi2);
+    }
+    ok &= int32_t(std::abs(vo[3 * i]) <= big) & int32_t(std::abs(vo[3 * i + 1]) <= big) &
+          int32_t(std::abs(vo[3 * i + 2]) <= big);
+    if (SPIN)
+      ok &= int32_t(std::abs(oo[3 * i]) <= big) & int32_t(std::abs(oo[3 * i + 1]) <= big) &
+            int32_t(std::abs(oo[3 * i + 2]) <= big);
+    bad |= ok ^ 1;
+  }
+  over_out |= over;
+  nan_out |= any_nan;
+  bad_out = bad;
+}
+
 // Particles [i0, i1); the trigger's two flags are or-ed into over and any_nan (a split of the particles
 // between threads changes no value: each particle's update is its own, and "or" does not care for order).
 template <typename T, bool SPIN, bool WALLS, bool GRAV, bool FROZEN, bool PERIODIC>
@@ -116,50 +162,13 @@ void member(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32
       }
     }
   }
-  // The trigger, as jnp.max(r2) > limit, in its own loop over the new positions: a NaN anywhere makes the
-  // maximum NaN, which is not above the limit, so the answer is "no NaN, and some r2 above the limit".
-  // Two or-ed flags carry no dependence from one particle to the next (the running maximum in the update's
-  // loop, a compare-and-branch chain, was two fifths of that loop's samples), and this loop vectorises.
-  const T* __restrict xo = a.xo;
-  const T* __restrict ref = a.ref;
-  const T limit = a.limit, L = a.L;
-  int32_t over = 0, any_nan = 0;
-  for (int64_t i = i0; i < i1; ++i) {
-    T d[3];
-    for (int c = 0; c < 3; ++c) d[c] = xo[3 * i + c] - ref[3 * i + c];
-    if (PERIODIC) d[2] = d[2] - L * std::nearbyint(d[2] / L);
-    const T r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-    over |= int32_t(r2 > limit);
-    any_nan |= int32_t(r2 != r2);
-  }
-  over_out |= over;
-  nan_out |= any_nan;
-  // the check: one or-ed flag over the chunk in a loop that vectorises, the particle and quantity
-  // looked for only where it is set (every step of a healthy run takes the first loop alone)
-  const T* __restrict vo = a.vo;
-  const T* __restrict oo = a.oo;
-  int32_t any = 0;
-  if (a.cylinder) {
-    const T rlim = a.rlim, zlo = a.zlo, zhi = a.zhi;
-    for (int64_t i = i0; i < i1; ++i) {
-      const T x0 = xo[3 * i], x1 = xo[3 * i + 1], x2 = xo[3 * i + 2];
-      // a non-finite position fails these comparisons by itself: a NaN fails every one, an inf exceeds a bound
-      const bool in = std::sqrt(x0 * x0 + x1 * x1) <= rlim && x2 >= zlo && x2 <= zhi;
-      bool ok = in && finite(vo[3 * i]) && finite(vo[3 * i + 1]) && finite(vo[3 * i + 2]);
-      if (SPIN) ok = ok && finite(oo[3 * i]) && finite(oo[3 * i + 1]) && finite(oo[3 * i + 2]);
-      any |= int32_t(!ok);
-    }
-  } else {
-    for (int64_t i = i0; i < i1; ++i) {
-      bool ok = true;
-      for (int c = 0; c < 3; ++c) ok = ok && xo[3 * i + c] >= a.lo[c] && xo[3 * i + c] <= a.hi[c] && finite(vo[3 * i + c]);
-      if (SPIN) ok = ok && finite(oo[3 * i]) && finite(oo[3 * i + 1]) && finite(oo[3 * i + 2]);
-      any |= int32_t(!ok);
-    }
-  }
+  // The trigger and the check in their own loop over the new values, in the kind of domain's instance
+  int32_t bad = 0;
+  if (a.cylinder) trigger_check<T, SPIN, PERIODIC, true>(a, i0, i1, over_out, nan_out, bad);
+  else trigger_check<T, SPIN, PERIODIC, false>(a, i0, i1, over_out, nan_out, bad);
   bad_p = -1;
   bad_q = -1;
-  if (any) {
+  if (bad) {
     for (int64_t i = i0; i < i1; ++i) {
       const int32_t q = bad_quantity<T, SPIN>(a, i);
       if (q >= 0) { bad_p = int32_t(i); bad_q = q; break; }
