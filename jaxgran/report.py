@@ -97,6 +97,12 @@ def collect(out, data, force=False, log=print) -> list:
         if "position" in snaps and len(snaps["position"]):
             arrays["final_position"] = np.asarray(snaps["position"][-1], np.float32)
             arrays["final_revolutions"] = np.asarray(snaps["revolutions"][-1])
+            # the state at the scaling section's horizon too, for a run that went on past it: its radial
+            # class at the horizon is read against the banded null of that state, not of a later one
+            at = np.nonzero(np.asarray(snaps["revolutions"]) <= SCALING_HORIZON + 1e-6)[0]
+            if len(at) and at[-1] < len(snaps["position"]) - 1:
+                arrays["horizon_position"] = np.asarray(snaps["position"][at[-1]], np.float32)
+                arrays["horizon_revolutions"] = np.asarray(snaps["revolutions"][at[-1]])
         arrays["diameter"] = np.asarray(r["particles"]["diameter"], np.float32)
         arrays["species"] = np.asarray(r["particles"]["species"], np.int8)
         tmp = data / f".{key}.tmp.npz"
@@ -894,6 +900,12 @@ def _ready(r) -> bool:
     return bool(r["meta"].get("complete", True)) or r["meta"]["revolutions"] >= READY_REV - 1e-6
 
 
+# the revolutions over which the scaling section reads both twins of a row (fewer where a run is shorter),
+# and how far before it the kept state may be (the campaign's snapshots are 10 revolutions apart)
+SCALING_HORIZON = 150.0
+HORIZON_SNAPSHOT_GAP = 10.0 + 1e-6
+
+
 def scaling_rows(by):
     rows = []
     for rid in SCALING_ROWS:
@@ -904,7 +916,7 @@ def scaling_rows(by):
         if not by.get(f"{rid}_froude"):
             continue
         # one horizon for the row: both twins read over the same revolutions
-        horizon = min([150.0] + [r["meta"]["revolutions"] for r in both])
+        horizon = min([SCALING_HORIZON] + [r["meta"]["revolutions"] for r in both])
         for kind, key in ((FIXED, rid), (FROUDE, f"{rid}_froude")):
             for r in by.get(key, []):
                 if (key == rid and r["meta"]["seed"] > 1) or not _ready(r):
@@ -915,8 +927,13 @@ def scaling_rows(by):
                 cut = dict(r, series={k: np.asarray(v)[keep] for k, v in r["series"].items()},
                            spacetime={k: np.asarray(v)[keep] for k, v in r["spacetime"].items()})
                 cut.pop("_outcome", None)
-                # the banded null stays the last state's (the only positions kept): an approximation
-                # for a run read short of its end, whose bands may have moved since
+                # a run read short of its end is read against the banded null of its state at the horizon
+                # (kept by collect within one snapshot of it); the last state's would let the class at the
+                # horizon change as the run goes on (J's Froude seed 0 read I at 150 revolutions once it
+                # had run to 600, T at 355, the same S_r): only where no such state is kept, the last one's
+                at = cut.pop("horizon_position", None)
+                if at is not None and 0.0 <= horizon - float(cut["horizon_revolutions"]) + 1e-6 <= HORIZON_SNAPSHOT_GAP:
+                    cut["final_position"] = at
                 y = outcome(cut) if horizon < r["meta"]["revolutions"] - 0.01 else x
                 rows.append(dict(run=rid, kind=kind, seed=r["meta"]["seed"], Fr=_froude(sc), omega=sc["omega"],
                                  horizon=horizon, radial=y["radial"], peak=y["peak"], peak_rev=y["peak_rev"],

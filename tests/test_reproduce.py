@@ -341,3 +341,28 @@ def test_each_row_is_judged_on_the_chosen_twin_once_two_of_its_seeds_are_read(mo
     runs, twin, running = report.judged(by)
     assert set(twin.values()) == {report.FIXED} and running == []
     assert [r["meta"]["run"] for r in runs["E"]] == ["E"] * 3
+
+
+def test_a_runs_reading_at_the_scaling_horizon_does_not_change_as_the_run_goes_on():
+    """The scaling section reads both twins of a row over a common horizon (150 revolutions).  A run
+    that went on past it is read against the banded null of its state at the horizon (kept by collect),
+    so its class there is the class of the same run stopped at the horizon: J's Froude-matched seed 0,
+    run to 600 revolutions (committed), read I at 150 against its last state's null and T as it stood
+    at 150 (and at 355), which flipped the study's twin rule."""
+    from jaxgran import report
+    runs = report.load(ROOT / "docs" / "reproduction")
+    full = runs["J_froude_s0"]
+    assert full["meta"]["revolutions"] > report.SCALING_HORIZON + 100 and "horizon_position" in full
+    rev = np.asarray(full["series"]["revolutions"])
+    keep = rev <= float(full["horizon_revolutions"]) + 1e-9
+    stopped = dict(meta=dict(full["meta"], revolutions=float(rev[keep][-1]), complete=True),   # a job of 150
+                   series={k: np.asarray(v)[keep] for k, v in full["series"].items()},
+                   spacetime={k: np.asarray(v)[keep] for k, v in full["spacetime"].items()},
+                   final_position=full["horizon_position"], diameter=full["diameter"], species=full["species"])
+
+    def at_horizon(run):
+        rs = dict(runs, J_froude_s0=run)
+        rows = report.scaling_rows(report._by_run(rs))
+        return [(r["radial"], r["bands"]) for r in rows if r["run"] == "J" and r["kind"] == report.FROUDE and r["seed"] == 0]
+
+    assert at_horizon(full) == at_horizon(stopped) != []
