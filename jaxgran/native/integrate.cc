@@ -82,8 +82,6 @@ inline T wrap(T z, T L) {
   return r;
 }
 
-// The outputs may be the inputs' own buffers (kernels.py aliases x, v and omega): particle i's values are
-// all read before its new ones are written, and no particle reads another's.
 // The trigger, as jnp.max(r2) > limit, over the new positions: a NaN anywhere makes the maximum NaN, which is
 // not above the limit, so the answer is "no NaN, and some r2 above the limit".  Or-ed flags carry no dependence
 // from one particle to the next (the running maximum in the update's loop, a compare-and-branch chain, was two
@@ -99,7 +97,7 @@ void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out
   const T* __restrict ref = a.ref;
   const T* __restrict vo = a.vo;
   const T* __restrict oo = a.oo;
-  const T limit = a.limit, L = a.L, big = std::numeric_limits<T>::max();
+  const T limit = a.limit, L = a.L;
   const T rlim = a.rlim, zlo = a.zlo, zhi = a.zhi;
   const T lo0 = a.lo[0], lo1 = a.lo[1], lo2 = a.lo[2], hi0 = a.hi[0], hi1 = a.hi[1], hi2 = a.hi[2];
   int32_t over = 0, any_nan = 0, bad = 0;
@@ -118,11 +116,8 @@ void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out
       ok = int32_t(x0 >= lo0) & int32_t(x0 <= hi0) & int32_t(x1 >= lo1) & int32_t(x1 <= hi1) & int32_t(x2 >= lo2) &
            int32_t(x2 <= hi2);
     }
-    ok &= int32_t(std::abs(vo[3 * i]) <= big) & int32_t(std::abs(vo[3 * i + 1]) <= big) &
-          int32_t(std::abs(vo[3 * i + 2]) <= big);
-    if (SPIN)
-      ok &= int32_t(std::abs(oo[3 * i]) <= big) & int32_t(std::abs(oo[3 * i + 1]) <= big) &
-            int32_t(std::abs(oo[3 * i + 2]) <= big);
+    ok &= int32_t(finite(vo[3 * i])) & int32_t(finite(vo[3 * i + 1])) & int32_t(finite(vo[3 * i + 2]));
+    if (SPIN) ok &= int32_t(finite(oo[3 * i])) & int32_t(finite(oo[3 * i + 1])) & int32_t(finite(oo[3 * i + 2]));
     bad |= ok ^ 1;
   }
   over_out |= over;
@@ -130,8 +125,12 @@ void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out
   bad_out = bad;
 }
 
-// Particles [i0, i1); the trigger's two flags are or-ed into over and any_nan (a split of the particles
-// between threads changes no value: each particle's update is its own, and "or" does not care for order).
+// The outputs may be the inputs' own buffers (kernels.py aliases x, v and omega): particle i's values are
+// all read before its new ones are written, and no particle reads another's.
+// Particles [i0, i1); the trigger's two flags are or-ed into over and any_nan, and the chunk's first bad
+// particle and its quantity (-1, -1 where none) are bad_p and bad_q (a split of the particles between threads
+// changes no value: each particle's update is its own, "or" does not care for order, and ranges takes the
+// lowest chunk's first).
 template <typename T, bool SPIN, bool WALLS, bool GRAV, bool FROZEN, bool PERIODIC>
 void member(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32_t& nan_out, int32_t& bad_p,
             int32_t& bad_q) {
