@@ -362,7 +362,7 @@ def test_a_runs_reading_at_the_scaling_horizon_does_not_change_as_the_run_goes_o
 
     def at_horizon(run):
         rs = dict(runs, J_froude_s0=run)
-        rows = report.scaling_rows(report._by_run(rs))
+        rows = report.scaling_rows(report.by_run(rs))
         return [(r["radial"], r["bands"]) for r in rows if r["run"] == "J" and r["kind"] == report.FROUDE and r["seed"] == 0]
 
     assert at_horizon(full) == at_horizon(stopped) != []
