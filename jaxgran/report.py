@@ -904,7 +904,7 @@ def _ready(r) -> bool:
 # the revolutions over which the scaling section reads both twins of a row (fewer where a run is shorter),
 # and how far before it the kept state may be (the campaign's snapshots are 10 revolutions apart)
 SCALING_HORIZON = 150.0
-HORIZON_SNAPSHOT_GAP = 10.0 + 1e-6
+HORIZON_SNAPSHOT_GAP = 10.0
 
 
 def scaling_rows(by):
@@ -933,7 +933,7 @@ def scaling_rows(by):
                 # horizon change as the run goes on (J's Froude seed 0 read I at 150 revolutions once it
                 # had run to 600, T at 355, the same S_r): only where no such state is kept, the last one's
                 at = cut.pop("horizon_position", None)
-                if at is not None and 0.0 <= horizon - float(cut["horizon_revolutions"]) + 1e-6 <= HORIZON_SNAPSHOT_GAP:
+                if at is not None and -1e-6 <= horizon - float(cut["horizon_revolutions"]) <= HORIZON_SNAPSHOT_GAP + 1e-6:
                     cut["final_position"] = at
                 y = outcome(cut) if horizon < r["meta"]["revolutions"] - 0.01 else x
                 rows.append(dict(run=rid, kind=kind, seed=r["meta"]["seed"], Fr=_froude(sc), omega=sc["omega"],

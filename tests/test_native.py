@@ -410,7 +410,6 @@ def test_the_native_leapfrog_is_its_jnp_contract_and_differentiates_as_it(dtype,
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), **tol)
 
 
-
 @pytest.mark.parametrize("dtype,periodic", [("float64", False), ("float32", True)])
 def test_the_native_leapfrog_names_the_first_bad_particle_as_the_jnp_check_does(dtype, periodic):
     """The step's check (Engine.bad_code) inside the native leapfrog: the first particle whose velocity,

@@ -16,9 +16,9 @@
 // simplifier did for the jnp update; here they would be two divisions per particle and step)
 //   rebuild when max_i |x'_i - x_ref,i|^2 > (skin / 2)^2   (z by its nearest image when periodic)
 //   bad = the first particle whose v', w' or x' is not finite or whose x' left the domain, and which
-//         (Engine._bad_code: velocity, then spin, then position, then outside), or -1
+//         (Engine.bad_code: velocity, then spin, then position, then outside), or -1
 // The check was a dozen small XLA loops per step after the call (a twentieth of the paper-size drum's
-// step on one thread, all of it serial on two); here it is one more vector loop over what was just written.
+// step on one thread, all of it serial on two); here it rides in the trigger's vector loop.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -52,7 +52,16 @@ struct Member {
 template <typename T>
 inline bool finite(T x) { return std::abs(x) <= std::numeric_limits<T>::max(); }
 
-// which quantity of particle i went bad, in Engine._bad_code's order (1 velocity, 2 spin, 0 position,
+// whether a position is inside the domain by the check's tolerance (a non-finite one is not: a NaN fails every
+// comparison, an inf exceeds a bound); `&`, not `&&`, so that the loop calling it vectorises
+template <typename T, bool CYL>
+inline int32_t inside(const Member<T>& a, T x0, T x1, T x2) {
+  if (CYL) return int32_t(std::sqrt(x0 * x0 + x1 * x1) <= a.rlim) & int32_t(x2 >= a.zlo) & int32_t(x2 <= a.zhi);
+  return int32_t(x0 >= a.lo[0]) & int32_t(x0 <= a.hi[0]) & int32_t(x1 >= a.lo[1]) & int32_t(x1 <= a.hi[1]) &
+         int32_t(x2 >= a.lo[2]) & int32_t(x2 <= a.hi[2]);
+}
+
+// which quantity of particle i went bad, in Engine.bad_code's order (1 velocity, 2 spin, 0 position,
 // 3 outside), or -1
 template <typename T, bool SPIN>
 inline int32_t bad_quantity(const Member<T>& a, int64_t i) {
@@ -64,14 +73,8 @@ inline int32_t bad_quantity(const Member<T>& a, int64_t i) {
     if (!(finite(o[0]) && finite(o[1]) && finite(o[2]))) return 2;
   }
   if (!(finite(x[0]) && finite(x[1]) && finite(x[2]))) return 0;
-  bool out;
-  if (a.cylinder) {
-    out = std::sqrt(x[0] * x[0] + x[1] * x[1]) > a.rlim || x[2] < a.zlo || x[2] > a.zhi;
-  } else {
-    out = false;
-    for (int c = 0; c < 3; ++c) out = out || x[c] < a.lo[c] || x[c] > a.hi[c];
-  }
-  return out ? 3 : -1;
+  const int32_t in = a.cylinder ? inside<T, true>(a, x[0], x[1], x[2]) : inside<T, false>(a, x[0], x[1], x[2]);
+  return in ? -1 : 3;
 }
 
 // jnp.mod's result for a positive period: the remainder with the divisor's sign (fmod is exact)
@@ -86,10 +89,9 @@ inline T wrap(T z, T L) {
 // not above the limit, so the answer is "no NaN, and some r2 above the limit".  Or-ed flags carry no dependence
 // from one particle to the next (the running maximum in the update's loop, a compare-and-branch chain, was two
 // fifths of that loop's samples), so the loop vectorises.  The step's check rides in the same loop: one more
-// or-ed flag, a particle not inside the domain or with a non-finite velocity or spin (a non-finite position
-// fails the domain's comparisons by itself: a NaN fails every one, an inf exceeds a bound), combined with `&`,
-// not `&&`: short-circuits were branches that kept the loop scalar (the check alone cost as much as the XLA
-// loops it replaced).
+// or-ed flag, a particle not inside the domain or with a non-finite velocity or spin, combined with `&`, not
+// `&&`: short-circuits were branches that kept the loop scalar (the check alone cost as much as the XLA loops
+// it replaced).
 template <typename T, bool SPIN, bool PERIODIC, bool CYL>
 void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out, int32_t& nan_out,
                    int32_t& bad_out) {
@@ -98,8 +100,6 @@ void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out
   const T* __restrict vo = a.vo;
   const T* __restrict oo = a.oo;
   const T limit = a.limit, L = a.L;
-  const T rlim = a.rlim, zlo = a.zlo, zhi = a.zhi;
-  const T lo0 = a.lo[0], lo1 = a.lo[1], lo2 = a.lo[2], hi0 = a.hi[0], hi1 = a.hi[1], hi2 = a.hi[2];
   int32_t over = 0, any_nan = 0, bad = 0;
   for (int64_t i = i0; i < i1; ++i) {
     T d[3];
@@ -108,14 +108,7 @@ void trigger_check(const Member<T>& a, int64_t i0, int64_t i1, int32_t& over_out
     const T r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
     over |= int32_t(r2 > limit);
     any_nan |= int32_t(r2 != r2);
-    const T x0 = xo[3 * i], x1 = xo[3 * i + 1], x2 = xo[3 * i + 2];
-    int32_t ok;
-    if (CYL) {
-      ok = int32_t(std::sqrt(x0 * x0 + x1 * x1) <= rlim) & int32_t(x2 >= zlo) & int32_t(x2 <= zhi);
-    } else {
-      ok = int32_t(x0 >= lo0) & int32_t(x0 <= hi0) & int32_t(x1 >= lo1) & int32_t(x1 <= hi1) & int32_t(x2 >= lo2) &
-           int32_t(x2 <= hi2);
-    }
+    int32_t ok = inside<T, CYL>(a, xo[3 * i], xo[3 * i + 1], xo[3 * i + 2]);
     ok &= int32_t(finite(vo[3 * i])) & int32_t(finite(vo[3 * i + 1])) & int32_t(finite(vo[3 * i + 2]));
     if (SPIN) ok &= int32_t(finite(oo[3 * i])) & int32_t(finite(oo[3 * i + 1])) & int32_t(finite(oo[3 * i + 2]));
     bad |= ok ^ 1;
